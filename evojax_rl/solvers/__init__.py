@@ -1,0 +1,49 @@
+"""Black-box solvers as pure functions over pytrees (see :class:`evojax_rl.solvers.base.Solver`).
+
+Each factory takes ``pop_size`` first and keyword hyperparameters, validates them in Python, and returns a
+``Solver(init, ask, tell, best, center, pop_size, name)``::
+
+    solver = evojax_rl.solvers.openai_es(pop_size=64, sigma=0.1)
+    state = solver.init(key, params)
+    population, state = solver.ask(key, state)
+    state = solver.tell(state, population, fitness)   # higher fitness is better
+"""
+
+from __future__ import annotations
+
+import difflib
+from typing import Callable
+
+from evojax_rl.solvers.ars import ars
+from evojax_rl.solvers.base import BestSoFar, Solver
+from evojax_rl.solvers.cma_es import cma_es
+from evojax_rl.solvers.one_plus_one_es import one_plus_one_es
+from evojax_rl.solvers.openai_es import openai_es
+from evojax_rl.solvers.pepg import pepg
+from evojax_rl.solvers.sep_cma_es import sep_cma_es
+from evojax_rl.solvers.simple_ga import simple_ga
+from evojax_rl.solvers.snes import snes
+
+REGISTRY: dict[str, Callable[..., Solver]] = {
+    "openai_es": openai_es,
+    "pepg": pepg,
+    "cma_es": cma_es,
+    "sep_cma_es": sep_cma_es,
+    "simple_ga": simple_ga,
+    "ars": ars,
+    "one_plus_one_es": one_plus_one_es,
+    "snes": snes,
+}
+NAMES = tuple(REGISTRY)
+
+
+def get(name: str) -> Callable[..., Solver]:
+    """The factory registered under ``name``; a ValueError lists the names and suggests the closest."""
+    if name in REGISTRY:
+        return REGISTRY[name]
+    close = difflib.get_close_matches(str(name), NAMES, n=1)
+    hint = f"; did you mean {close[0]!r}?" if close else ""
+    raise ValueError(f"unknown solver {name!r}: choose one of {', '.join(NAMES)}{hint}")
+
+
+__all__ = ["Solver", "BestSoFar", "REGISTRY", "NAMES", "get", *NAMES]

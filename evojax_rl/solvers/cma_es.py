@@ -1,0 +1,285 @@
+"""CMA-ES: covariance matrix adaptation evolution strategy.
+
+Hansen (2016, rev. 2023), "The CMA Evolution Strategy: A Tutorial", arXiv:1604.00772. Equation numbers below
+refer to that tutorial; the defaults are its Table 1 (section A, "default parameters"), which pycma uses too:
+
+- population ``lambda = 4 + floor(3 ln n)``, parents ``mu = floor(lambda / 2)``;
+- weights (eq. 49-53): ``w'_i = ln((lambda + 1) / 2) - ln i``; the positive ones sum to 1, the negative ones
+  (active CMA) are scaled by ``min(alpha_mu^-, alpha_mueff^-, alpha_posdef^-)``;
+- ``c_sigma = (mueff + 2) / (n + mueff + 5)``, ``d_sigma = 1 + 2 max(0, sqrt((mueff - 1) / (n + 1)) - 1) + c_sigma``
+  (eq. 55), ``c_c = (4 + mueff / n) / (n + 4 + 2 mueff / n)`` (eq. 56),
+  ``c_1 = 2 / ((n + 1.3)^2 + mueff)`` (eq. 57),
+  ``c_mu = min(1 - c_1, 2 (1/4 + mueff + 1/mueff - 2) / ((n + 2)^2 + mueff))`` (eq. 58), ``c_m = 1`` (eq. 54).
+
+One generation (section 4, "Summary"): sample ``y_k = B D z_k``, ``x_k = m + sigma y_k`` (eq. 38-40); rank by
+fitness, best first; move the mean (eq. 41); cumulative step-size adaptation (eq. 43-44); the rank-one path
+(eq. 45) with the ``h_sigma`` stall (section A); the rank-one plus rank-mu covariance update with the active
+weights' Mahalanobis rescaling (eq. 46-47).
+
+Lazy eigendecomposition (section B.2): ``B`` and ``D`` are refreshed only when ``1 / (10 n (c_1 + c_mu))``
+generations have passed since the last decomposition, as in pycma; in between the stored ``B`` and ``D`` serve
+for sampling and for ``C^{-1/2}``. Numerical safeguards (section B.3): ``C`` is kept exactly symmetric, its
+eigenvalues are floored at a tiny positive value, and the diagonal is raised when the condition number passes
+``1e14``; a generation whose best and ``ceil(0.1 + lambda / 4)``-th best fitness tie increases sigma by
+``exp(0.2 + c_sigma / d_sigma)`` (the flat-fitness rule); a generation with no finite fitness leaves the state
+unchanged.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from evojax_rl import shaping as shaping_lib
+from evojax_rl.solvers import base
+
+MAX_CONDITION = 1e14
+
+
+def default_pop_size(dimension: int) -> int:
+    """``4 + floor(3 ln n)`` (Table 1)."""
+    return 4 + int(math.floor(3 * math.log(dimension)))
+
+
+def resolve_pop_size(pop_size: int | None, dimension: int | None, *, solver: str) -> int:
+    """Checks ``dimension`` and returns ``pop_size``, defaulting to :func:`default_pop_size` of ``dimension``."""
+    if dimension is not None:
+        if isinstance(dimension, bool) or not isinstance(dimension, int) or dimension < 1:
+            raise ValueError(f"{solver}: dimension must be a positive int, got {dimension!r}")
+    if pop_size is None:
+        if dimension is None:
+            raise ValueError(f"{solver}: pass pop_size, or dimension so that the default 4 + floor(3 ln n) applies")
+        pop_size = default_pop_size(dimension)
+    return base.check_pop_size(pop_size, solver=solver)
+
+
+class CMAConstants(NamedTuple):
+    """Strategy parameters of Table 1, computed in float64 numpy for a dimension and population."""
+
+    weights: np.ndarray      # [lambda], best first; positive ones sum to 1, negative ones are active-CMA
+    mu: int
+    mueff: float
+    c_sigma: float
+    d_sigma: float
+    c_c: float
+    c_1: float
+    c_mu: float
+    chi_n: float             # E||N(0, I)||
+    decomposition_gap: float  # generations between eigendecompositions (section B.2)
+
+
+def cma_constants(dimension: int, pop_size: int, *, active: bool = True) -> CMAConstants:
+    """Table 1 of the tutorial for ``n = dimension`` and ``lambda = pop_size``."""
+    n, lam = float(dimension), pop_size
+    mu = lam // 2
+    raw = math.log((lam + 1) / 2) - np.log(np.arange(1, lam + 1))
+    positive, negative = raw[:mu], raw[mu:]
+    mueff = positive.sum() ** 2 / (positive**2).sum()
+    c_sigma = (mueff + 2) / (n + mueff + 5)
+    d_sigma = 1 + 2 * max(0.0, math.sqrt((mueff - 1) / (n + 1)) - 1) + c_sigma
+    c_c = (4 + mueff / n) / (n + 4 + 2 * mueff / n)
+    alpha_cov = 2.0
+    c_1 = alpha_cov / ((n + 1.3) ** 2 + mueff)
+    c_mu = min(1 - c_1, alpha_cov * (0.25 + mueff + 1 / mueff - 2) / ((n + 2) ** 2 + alpha_cov * mueff / 2))
+    weights = np.zeros(lam)
+    weights[:mu] = positive / positive.sum()
+    if active and negative.size and np.any(negative < 0):
+        mueff_minus = negative.sum() ** 2 / (negative**2).sum()
+        alpha_mu = 1 + c_1 / c_mu
+        alpha_mueff = 1 + 2 * mueff_minus / (mueff + 2)
+        alpha_posdef = (1 - c_1 - c_mu) / (n * c_mu)
+        weights[mu:] = min(alpha_mu, alpha_mueff, alpha_posdef) * negative / np.abs(negative).sum()
+    chi_n = math.sqrt(n) * (1 - 1 / (4 * n) + 1 / (21 * n**2))
+    gap = 1.0 / ((c_1 + c_mu) * n * 10)
+    return CMAConstants(weights, mu, float(mueff), c_sigma, d_sigma, c_c, c_1, c_mu, chi_n, gap)
+
+
+class CMAESState(NamedTuple):
+    mean: Any                  # pytree like params: m
+    sigma: jax.Array           # scalar step size
+    covariance: jax.Array      # [n, n] C
+    eigenvectors: jax.Array    # [n, n] B (columns), from the last decomposition
+    scales: jax.Array          # [n] D: square roots of C's eigenvalues, from the last decomposition
+    path_sigma: jax.Array      # [n] p_sigma (conjugate evolution path)
+    path_c: jax.Array          # [n] p_c
+    best: base.BestSoFar
+    generation: jax.Array      # int32, number of tells so far
+    decomposed_at: jax.Array   # int32, the generation of the last eigendecomposition
+
+
+def cma_es(
+    pop_size: int | None = None,
+    *,
+    dimension: int | None = None,
+    sigma: float = 1.0,
+    active: bool = True,
+    shaping: base.Shaping | None = None,
+) -> base.Solver:
+    """Builds a CMA-ES solver (full covariance, active CMA).
+
+    Args:
+      pop_size: lambda, candidates per generation (>= 4 recommended, >= 2 required). Default (None) is
+        ``4 + floor(3 ln dimension)``, which needs ``dimension``.
+      dimension: number of scalars in params. Needed only for the default population; if given, ``init``
+        checks that params has this size.
+      sigma: initial step size (> 0); about a third of the search range per coordinate. Default 1.0.
+      active: use the negative (active CMA) weights of eq. 53 in the covariance update. Default True.
+      shaping: fitness transform applied before ranking (monotone transforms change nothing; weight decay
+        does). Default :func:`evojax_rl.shaping.identity`.
+
+    Returns:
+      A :class:`~evojax_rl.solvers.base.Solver`; its state is :class:`CMAESState`. The strategy constants for
+      the params' size are available as ``cma_constants(n, pop_size)``.
+    """
+    name = "cma_es"
+    pop_size = resolve_pop_size(pop_size, dimension, solver=name)
+    sigma = base.check_positive(sigma, "sigma", solver=name)
+    shaping = base.check_shaping(shaping_lib.identity() if shaping is None else shaping, solver=name)
+    return _build(name, pop_size, dimension, sigma, shaping, active=active, diagonal=False)
+
+
+def _build(name, pop_size, dimension, sigma, shaping, *, active: bool, diagonal: bool) -> base.Solver:
+    """The ask/tell shared by full and separable CMA-ES; ``diagonal`` selects Ros & Hansen's variant.
+
+    With ``diagonal`` the covariance is stored as its diagonal ``[n]``, ``B`` is the identity (stored as an
+    empty array) and the learning rates are multiplied by ``(n + 2) / 3``; see ``sep_cma_es``.
+    """
+
+    def constants(n: int) -> CMAConstants:
+        c = cma_constants(n, pop_size, active=active and not diagonal)
+        if diagonal:
+            # Ros & Hansen (2008), section 3: a diagonal C has n, not n^2 / 2, degrees of freedom, so it can
+            # learn (n + 2) / 3 times faster.
+            c_1 = c.c_1 * (n + 2) / 3
+            c_mu = min(1 - c_1, c.c_mu * (n + 2) / 3)
+            c = c._replace(c_1=c_1, c_mu=c_mu)
+        return c
+
+    def init(key: jax.Array, params) -> CMAESState:
+        del key
+        base.check_params(params, solver=name)
+        flat_mean, _ = base.flatten(params)
+        n, dtype = flat_mean.size, flat_mean.dtype
+        if dimension is not None and n != dimension:
+            raise ValueError(f"{name}: params has {n} scalars but dimension={dimension} was given")
+        return CMAESState(
+            mean=params,
+            sigma=jnp.asarray(sigma, dtype),
+            covariance=jnp.ones(n, dtype) if diagonal else jnp.eye(n, dtype=dtype),
+            eigenvectors=jnp.zeros((0,), dtype) if diagonal else jnp.eye(n, dtype=dtype),
+            scales=jnp.ones(n, dtype),
+            path_sigma=jnp.zeros(n, dtype),
+            path_c=jnp.zeros(n, dtype),
+            best=base.init_best(params, dtype),
+            generation=jnp.zeros((), jnp.int32),
+            decomposed_at=jnp.zeros((), jnp.int32),
+        )
+
+    def to_search_space(state: CMAESState, z: jax.Array) -> jax.Array:
+        """z [..., n] -> B D z."""
+        scaled = z * state.scales
+        return scaled if diagonal else scaled @ state.eigenvectors.T
+
+    def whiten(state: CMAESState, y: jax.Array) -> jax.Array:
+        """y [..., n] -> C^{-1/2} y = B D^{-1} B^T y, with the stored B and D."""
+        if diagonal:
+            return y / state.scales
+        return ((y @ state.eigenvectors) / state.scales) @ state.eigenvectors.T
+
+    def ask(key: jax.Array, state: CMAESState):
+        flat_mean, unravel = base.flatten(state.mean)
+        z = jax.random.normal(key, (pop_size, flat_mean.size), flat_mean.dtype)            # eq. 38
+        population = flat_mean + state.sigma * to_search_space(state, z)                   # eq. 39-40
+        return base.unflatten_population(unravel, population), state
+
+    def tell(state: CMAESState, population, fitness) -> CMAESState:
+        fitness, flat_population, shaped = base.prepare_tell(
+            state.mean, population, fitness, pop_size, shaping, solver=name)
+        flat_mean, unravel = base.flatten(state.mean)
+        n, dtype = flat_mean.size, flat_mean.dtype
+        c = constants(n)
+        weights = jnp.asarray(c.weights, dtype)
+        generation = state.generation + 1
+
+        # Rank on the shaped fitness, with failures (NaN, -inf in the raw fitness) always last.
+        order_key = jnp.where(jnp.isnan(fitness) | (fitness == -jnp.inf), -jnp.inf, shaped)
+        order = base.descending_order(order_key)
+        y = (flat_population[order] - flat_mean) / state.sigma                               # y_{i:lambda}
+        y_mean = weights[: c.mu] @ y[: c.mu]                                                 # <y>_w, eq. 41
+        new_mean = flat_mean + state.sigma * y_mean                                          # c_m = 1
+
+        # Cumulative step-size adaptation, eq. 43-44.
+        path_sigma = (1 - c.c_sigma) * state.path_sigma + math.sqrt(
+            c.c_sigma * (2 - c.c_sigma) * c.mueff) * whiten(state, y_mean)
+        norm_sigma = jnp.linalg.norm(path_sigma)
+        log_sigma_change = (c.c_sigma / c.d_sigma) * (norm_sigma / c.chi_n - 1)
+        # Flat fitness (section B.3): the ranking carries no information, so widen the search.
+        tie_index = min(pop_size - 1, int(math.ceil(0.1 + pop_size / 4)) - 1)
+        flat = order_key[order[0]] == order_key[order[tie_index]]
+        log_sigma_change = log_sigma_change + jnp.where(flat, 0.2 + c.c_sigma / c.d_sigma, 0.0)
+        new_sigma = state.sigma * jnp.exp(log_sigma_change)
+
+        # Rank-one path with the stall indicator h_sigma (section A, after eq. 45).
+        correction = jnp.sqrt(1 - (1 - c.c_sigma) ** (2 * generation.astype(dtype)))
+        h_sigma = (norm_sigma / correction < (1.4 + 2 / (n + 1)) * c.chi_n).astype(dtype)
+        path_c = (1 - c.c_c) * state.path_c + h_sigma * math.sqrt(c.c_c * (2 - c.c_c) * c.mueff) * y_mean
+        delta_h = (1 - h_sigma) * c.c_c * (2 - c.c_c)
+
+        # Active weights are rescaled by n / ||C^{-1/2} y||^2 so that they cannot make C indefinite (eq. 46).
+        whitened_sq = jnp.sum(whiten(state, y) ** 2, axis=1)
+        weights_circ = jnp.where(weights >= 0, weights, weights * n / jnp.maximum(whitened_sq, 1e-30))
+        decay = 1 + c.c_1 * delta_h - c.c_1 - c.c_mu * float(np.sum(c.weights))
+        if diagonal:
+            covariance = (decay * state.covariance + c.c_1 * path_c**2
+                          + c.c_mu * (weights_circ @ (y**2)))                                 # eq. 47, diag
+            covariance = jnp.maximum(covariance, jnp.finfo(dtype).tiny)
+            eigenvectors = state.eigenvectors
+            scales = jnp.sqrt(covariance)
+            decomposed_at = generation
+        else:
+            covariance = (decay * state.covariance + c.c_1 * jnp.outer(path_c, path_c)
+                          + c.c_mu * (y.T * weights_circ) @ y)                                # eq. 47
+            covariance = (covariance + covariance.T) / 2
+            due = (generation - state.decomposed_at).astype(jnp.float32) >= c.decomposition_gap
+            covariance, eigenvectors, scales, decomposed_at = jax.lax.cond(
+                due,
+                lambda: (*_decompose(covariance), generation),
+                lambda: (covariance, state.eigenvectors, state.scales, state.decomposed_at),
+            )
+
+        new_state = CMAESState(
+            mean=unravel(new_mean),
+            sigma=new_sigma.astype(dtype),
+            covariance=covariance,
+            eigenvectors=eigenvectors,
+            scales=scales,
+            path_sigma=path_sigma,
+            path_c=path_c,
+            best=state.best,
+            generation=generation,
+            decomposed_at=decomposed_at,
+        )
+        # A generation without any finite fitness carries no information: keep the distribution as it was.
+        informative = jnp.any(jnp.isfinite(fitness))
+        new_state = jax.tree_util.tree_map(lambda new, old: jnp.where(informative, new, old), new_state, state)
+        return new_state._replace(best=base.update_best(state.best, population, fitness), generation=generation)
+
+    return base.Solver(init=init, ask=ask, tell=tell, best=base.best_of, center=base.mean_of,
+                       pop_size=pop_size, name=name)
+
+
+def _decompose(covariance: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """C -> (C, B, D) with C's eigenvalues floored and its condition number bounded (section B.3)."""
+    eigenvalues, eigenvectors = jnp.linalg.eigh(covariance)
+    tiny = jnp.finfo(covariance.dtype).tiny
+    eigenvalues = jnp.maximum(eigenvalues, tiny)
+    largest, smallest = jnp.max(eigenvalues), jnp.min(eigenvalues)
+    # Raising every eigenvalue by the same amount is adding a multiple of I to C.
+    lift = jnp.maximum(largest / MAX_CONDITION - smallest, 0.0)
+    eigenvalues = eigenvalues + lift
+    covariance = covariance + lift * jnp.eye(covariance.shape[0], dtype=covariance.dtype)
+    return covariance, eigenvectors, jnp.sqrt(eigenvalues)

@@ -1,0 +1,123 @@
+"""OpenAI-ES: natural evolution strategies for policy search.
+
+Salimans, Ho, Chen, Sidor & Sutskever (2017), "Evolution Strategies as a Scalable Alternative to
+Reinforcement Learning", arXiv:1703.03864. Algorithm 1 with the paper's section 2.1 refinements: mirrored
+(antithetic) sampling, fitness shaping by centered ranks, an off-the-shelf optimiser (Adam) applied to the
+gradient estimate, and L2 weight decay.
+
+Search distribution: ``N(mean, sigma^2 I)``. With noise ``eps_i ~ N(0, I)`` and shaped fitness ``F_i`` the
+gradient of the expected fitness is estimated as (Algorithm 1, line 5)::
+
+    g = 1 / (pop_size * sigma) * sum_i F_i eps_i
+
+and the optimiser, which minimises, receives ``-g + weight_decay * mean`` (OpenAI's ``l2coeff``). After each
+tell ``sigma <- max(sigma * sigma_decay, sigma_limit)`` (estool's schedule; ``sigma_decay=1`` keeps it
+constant).
+
+Defaults (estool's OpenES): sigma 0.1 decaying by 0.999 per generation to 0.01, Adam with learning rate 0.01,
+antithetic sampling, centered ranks, no weight decay.
+"""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import optax
+
+from evojax_rl import shaping as shaping_lib
+from evojax_rl.solvers import base
+
+
+class OpenAIESState(NamedTuple):
+    mean: Any                 # pytree like params: the centre of the search distribution
+    sigma: jax.Array          # scalar noise scale
+    opt_state: Any            # the optimiser's state over the flat mean
+    best: base.BestSoFar
+    generation: jax.Array     # int32, number of tells so far
+
+
+def openai_es(
+    pop_size: int,
+    *,
+    sigma: float = 0.1,
+    sigma_decay: float = 0.999,
+    sigma_limit: float = 0.01,
+    learning_rate: float = 0.01,
+    optimizer: optax.GradientTransformation | None = None,
+    weight_decay: float = 0.0,
+    antithetic: bool = True,
+    shaping: base.Shaping | None = None,
+) -> base.Solver:
+    """Builds an OpenAI-ES solver.
+
+    Args:
+      pop_size: candidates per generation (>= 2; even when ``antithetic``).
+      sigma: initial standard deviation of the Gaussian perturbations (> 0). Default 0.1.
+      sigma_decay: multiplicative decay of sigma per generation, in (0, 1]. Default 0.999.
+      sigma_limit: floor for the decayed sigma (> 0, at most ``sigma``). Default 0.01.
+      learning_rate: Adam's step size when ``optimizer`` is None. Default 0.01.
+      optimizer: any optax transformation; it is fed the negated gradient estimate, so it minimises as usual.
+        Default ``optax.adam(learning_rate)``.
+      weight_decay: L2 coefficient added to the optimiser's input, ``-g + weight_decay * mean`` (>= 0).
+        Default 0.
+      antithetic: mirrored sampling, ``mean +- sigma * eps``. Default True.
+      shaping: fitness transform ``(fitness, population) -> fitness``. Default
+        :func:`evojax_rl.shaping.centered_rank`.
+
+    Returns:
+      A :class:`~evojax_rl.solvers.base.Solver`; its state is :class:`OpenAIESState`.
+    """
+    name = "openai_es"
+    pop_size = base.check_pop_size(pop_size, even=antithetic, solver=name)
+    sigma = base.check_positive(sigma, "sigma", solver=name)
+    sigma_decay = base.check_fraction(sigma_decay, "sigma_decay", solver=name, include_low=False)
+    sigma_limit = base.check_positive(sigma_limit, "sigma_limit", solver=name)
+    if sigma_limit > sigma:
+        raise ValueError(f"{name}: sigma_limit ({sigma_limit}) must not exceed sigma ({sigma})")
+    weight_decay = base.check_positive(weight_decay, "weight_decay", solver=name, allow_zero=True)
+    if optimizer is None:
+        optimizer = optax.adam(base.check_positive(learning_rate, "learning_rate", solver=name))
+    elif not isinstance(optimizer, optax.GradientTransformation):
+        raise TypeError(f"{name}: optimizer must be an optax.GradientTransformation, got {optimizer!r}")
+    shaping = base.check_shaping(shaping_lib.centered_rank() if shaping is None else shaping, solver=name)
+
+    def init(key: jax.Array, params) -> OpenAIESState:
+        del key  # the initial state is deterministic; the argument keeps every solver's init alike
+        base.check_params(params, solver=name)
+        flat_mean, _ = base.flatten(params)
+        return OpenAIESState(
+            mean=params,
+            sigma=jnp.asarray(sigma, flat_mean.dtype),
+            opt_state=optimizer.init(flat_mean),
+            best=base.init_best(params, flat_mean.dtype),
+            generation=jnp.zeros((), jnp.int32),
+        )
+
+    def ask(key: jax.Array, state: OpenAIESState):
+        flat_mean, unravel = base.flatten(state.mean)
+        noise = base.sample_normal(key, pop_size, flat_mean.size, flat_mean.dtype, antithetic=antithetic)
+        population = flat_mean + state.sigma * noise
+        return base.unflatten_population(unravel, population), state
+
+    def tell(state: OpenAIESState, population, fitness) -> OpenAIESState:
+        fitness, flat_population, shaped = base.prepare_tell(
+            state.mean, population, fitness, pop_size, shaping, solver=name)
+        flat_mean, unravel = base.flatten(state.mean)
+        # The noise is recovered from the population, so a caller that edits candidates (clipping, say)
+        # gets the gradient of what was actually evaluated.
+        noise = (flat_population - flat_mean) / state.sigma
+        gradient = noise.T @ shaped.astype(noise.dtype) / (pop_size * state.sigma)
+        updates, opt_state = optimizer.update(-gradient + weight_decay * flat_mean, state.opt_state, flat_mean)
+        new_mean = optax.apply_updates(flat_mean, updates)
+        return OpenAIESState(
+            mean=unravel(new_mean),
+            sigma=jnp.maximum(state.sigma * sigma_decay, sigma_limit).astype(state.sigma.dtype),
+            opt_state=opt_state,
+            best=base.update_best(state.best, population, fitness),
+            generation=state.generation + 1,
+        )
+
+    return base.Solver(init=init, ask=ask, tell=tell, best=base.best_of, center=base.mean_of,
+                       pop_size=pop_size, name=name)
