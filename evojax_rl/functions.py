@@ -415,7 +415,7 @@ def _check_rotation(rotation: Any, dimension: int) -> np.ndarray | None:
     if rotation is None:
         return None
     if isinstance(rotation, numbers.Integral) and not isinstance(rotation, bool):
-        return np.asarray(random_rotation(int(rotation), dimension), dtype=np.float64)
+        return _random_rotation_np(int(rotation), dimension)
     if isinstance(rotation, (bool, numbers.Number, str, bytes)):
         raise TypeError(
             f"rotation must be None, an int seed or a [{dimension}, {dimension}] orthogonal "
@@ -468,6 +468,12 @@ def random_rotation(seed: int, dimension: int) -> jax.Array:
     Reference: F. Mezzadri, "How to generate random matrices from the
     classical compact groups", Notices of the AMS 54(5), 2007.
     """
+    return jnp.asarray(_random_rotation_np(seed, dimension))
+
+
+def _random_rotation_np(seed: int, dimension: int) -> np.ndarray:
+    # make() keeps this float64 matrix, so x64 evaluation gets a rotation that
+    # is orthogonal to float64 precision rather than a float32 round trip.
     if isinstance(seed, bool) or not isinstance(seed, numbers.Integral):
         raise TypeError(f"rotation seed must be an int, got {type(seed).__name__}")
     d = _check_dimension(dimension)
@@ -478,7 +484,7 @@ def random_rotation(seed: int, dimension: int) -> jax.Array:
     signs = np.sign(np.diag(r))
     # A zero pivot has probability zero; map it to +1 rather than zeroing a column.
     signs[signs == 0] = 1.0
-    return jnp.asarray(q * signs[None, :])
+    return q * signs[None, :]
 
 
 def make(

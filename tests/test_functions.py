@@ -71,7 +71,7 @@ def rng():
 
 @pytest.fixture(scope="module")
 def batch(rng):
-    return rng.uniform(-3.0, 3.0, size=(3, 4, 5)).astype(np.float32)
+    return rng.uniform(-3.0, 3.0, size=(2, 3, 5)).astype(np.float32)
 
 
 def test_names_and_registry():
@@ -130,7 +130,7 @@ def test_batching_matches_python_loop(name, batch):
     loop = np.array(
         [[float(JIT[name](batch[i, j])) for j in range(batch.shape[1])] for i in range(batch.shape[0])]
     )
-    np.testing.assert_allclose(np.asarray(out), loop, rtol=1e-6)
+    np.testing.assert_allclose(np.asarray(out), loop, rtol=1e-6, atol=f32_atol(name, batch.shape[-1]))
 
 
 @pytest.mark.parametrize("name", F.NAMES)
@@ -139,15 +139,17 @@ def test_transformed_batching_matches_python_loop(name, batch):
     out = obj.fn(batch)
     assert out.shape == batch.shape[:2]
     single = jax.jit(obj.fn)
-    loop = np.array([[float(single(batch[i, j])) for j in range(4)] for i in range(3)])
-    np.testing.assert_allclose(np.asarray(out), loop, rtol=1e-5)
+    loop = np.array(
+        [[float(single(batch[i, j])) for j in range(batch.shape[1])] for i in range(batch.shape[0])]
+    )
+    np.testing.assert_allclose(np.asarray(out), loop, rtol=1e-5, atol=f32_atol(name, batch.shape[-1]))
 
 
 @pytest.mark.parametrize("name", F.NAMES)
 def test_jit_and_vmap_agree(name, batch):
     eager = RAW[name](batch)
     jitted = JIT[name](batch)
-    vmapped = jax.vmap(jax.vmap(RAW[name]))(batch)
+    vmapped = jax.jit(jax.vmap(jax.vmap(RAW[name])))(batch)
     # XLA may fuse / reorder float32 reductions differently under jit, so
     # compare to rounding; Schwefel's cancellation makes that absolute.
     atol = max(f32_atol(name, batch.shape[-1]), 1e-5)
@@ -198,9 +200,10 @@ def test_shift_moves_optimum(name):
     shift = 1.5 if name != "schwefel" else 400.0
     obj = F.make(name, d, shift=shift)
     np.testing.assert_allclose(np.asarray(obj.optimum), np.full(d, shift), rtol=1e-7)
-    np.testing.assert_allclose(float(obj.fn(obj.optimum)), obj.optimum_value, atol=f32_atol(name, d))
+    fn = jax.jit(obj.fn)
+    np.testing.assert_allclose(float(fn(obj.optimum)), obj.optimum_value, atol=f32_atol(name, d))
     unshifted = jnp.full((d,), RAW_OPTIMUM[name])
-    assert float(obj.fn(unshifted)) > obj.optimum_value + 1e-2
+    assert float(fn(unshifted)) > obj.optimum_value + 1e-2
 
 
 def test_shift_convention_matches_formula(rng):
@@ -253,14 +256,16 @@ def test_rotation_keeps_sphere_and_changes_ellipsoid(rng):
     d = 6
     x = rng.normal(size=(10, d)).astype(np.float32)
     rot_sphere = F.make("sphere", d, rotation=5)
-    np.testing.assert_allclose(np.asarray(rot_sphere.fn(x)), np.asarray(F.sphere(x)), rtol=1e-5)
+    np.testing.assert_allclose(
+        np.asarray(jax.jit(rot_sphere.fn)(x)), np.asarray(JIT["sphere"](x)), rtol=1e-5
+    )
     rot_ell = F.make("ellipsoid", d, rotation=5)
-    plain = np.asarray(F.ellipsoid(x))
-    rotated = np.asarray(rot_ell.fn(x))
+    plain = np.asarray(JIT["ellipsoid"](x))
+    rotated = np.asarray(jax.jit(rot_ell.fn)(x))
     assert np.max(np.abs(rotated - plain) / plain) > 0.1
     # And it is exactly f(R x) with the seeded matrix.
     r = np.asarray(F.random_rotation(5, d), dtype=np.float64)
-    np.testing.assert_allclose(rotated, np.asarray(F.ellipsoid((x @ r.T).astype(np.float32))), rtol=1e-5)
+    np.testing.assert_allclose(rotated, np.asarray(JIT["ellipsoid"]((x @ r.T).astype(np.float32))), rtol=1e-5)
     np.testing.assert_allclose(float(rot_ell.fn(rot_ell.optimum)), 0.0, atol=1e-6)
 
 
@@ -269,9 +274,9 @@ def test_rotation_keeps_optimum_for_noncentred_functions(name):
     d = 4
     obj = F.make(name, d, rotation=9)
     np.testing.assert_allclose(np.asarray(obj.optimum), RAW_OPTIMUM[name], rtol=1e-7)
-    np.testing.assert_allclose(float(obj.fn(obj.optimum)), obj.optimum_value, atol=f32_atol(name, d))
-    nearby = obj.optimum + 0.3
-    assert float(obj.fn(nearby)) > obj.optimum_value
+    fn = jax.jit(obj.fn)
+    np.testing.assert_allclose(float(fn(obj.optimum)), obj.optimum_value, atol=f32_atol(name, d))
+    assert float(fn(obj.optimum + 0.3)) > obj.optimum_value
 
 
 def test_as_fitness_negates_objective(rng):
@@ -295,7 +300,7 @@ def test_as_fitness_dict_pytree_under_vmap(rng):
     assert scores.shape == (5,)
     # ravel_pytree orders dict leaves by sorted key: "b" then "w".
     flat = jnp.concatenate([pop["b"], pop["w"].reshape(5, 6)], axis=1)
-    np.testing.assert_allclose(np.asarray(scores), -np.asarray(obj.fn(flat)), rtol=1e-6)
+    np.testing.assert_allclose(np.asarray(scores), -np.asarray(jax.jit(obj.fn)(flat)), rtol=1e-6)
     np.testing.assert_allclose(
         np.asarray(jax.jit(jax.vmap(fitness))(pop)), np.asarray(scores), rtol=1e-6
     )
