@@ -21,7 +21,8 @@ generations have passed since the last decomposition, as in pycma; in between th
 for sampling and for ``C^{-1/2}``. Numerical safeguards (section B.3): ``C`` is kept exactly symmetric, its
 eigenvalues are floored at a tiny positive value, and the diagonal is raised when the condition number passes
 ``1e14``; a generation whose best and ``ceil(0.1 + lambda / 4)``-th best fitness tie increases sigma by
-``exp(0.2 + c_sigma / d_sigma)`` (the flat-fitness rule); a generation with no finite fitness leaves the state
+``exp(0.2 + c_sigma / d_sigma)`` (the flat-fitness rule); sigma changes by at most a factor ``e`` per
+generation (as pycma's ``max_delta_log_sigma``); a generation with no finite fitness leaves the distribution
 unchanged.
 """
 
@@ -38,6 +39,7 @@ from evojax_rl import shaping as shaping_lib
 from evojax_rl.solvers import base
 
 MAX_CONDITION = 1e14
+MAX_LOG_SIGMA_CHANGE = 1.0
 
 
 def default_pop_size(dimension: int) -> int:
@@ -221,6 +223,8 @@ def _build(name, pop_size, dimension, sigma, shaping, *, active: bool, diagonal:
         tie_index = min(pop_size - 1, int(math.ceil(0.1 + pop_size / 4)) - 1)
         flat = order_key[order[0]] == order_key[order[tie_index]]
         log_sigma_change = log_sigma_change + jnp.where(flat, 0.2 + c.c_sigma / c.d_sigma, 0.0)
+        # At most a factor e per generation (pycma's max_delta_log_sigma): one wild path cannot blow sigma up.
+        log_sigma_change = jnp.clip(log_sigma_change, -MAX_LOG_SIGMA_CHANGE, MAX_LOG_SIGMA_CHANGE)
         new_sigma = state.sigma * jnp.exp(log_sigma_change)
 
         # Rank-one path with the stall indicator h_sigma (section A, after eq. 45).
