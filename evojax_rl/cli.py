@@ -83,6 +83,14 @@ def main(argv: list[str] | None = None) -> int:
     if args.generations < 1:
         raise SystemExit(f"evojax-rl: error: --generations must be >= 1, got {args.generations}")
 
+    objectives = []
+    for function_name in function_names:   # every input is checked before anything is compiled
+        try:
+            objectives.append(functions.make(function_name, args.dimension, shift=args.shift,
+                                             rotation=args.seed if args.rotate else None))
+        except ValueError as error:
+            raise SystemExit(f"evojax-rl: error: {error}") from None
+
     device = jax.devices()[0]
     print(f"evojax_rl on {device.platform} ({device.device_kind}), jax {jax.__version__}; "
           f"d={args.dimension}, {args.generations} generations, seed {args.seed}")
@@ -91,12 +99,7 @@ def main(argv: list[str] | None = None) -> int:
               "| --- | --- | ---: | ---: | ---: | ---: | ---: |")
     print(header, flush=True)
     key = jax.random.PRNGKey(args.seed)
-    for function_name in function_names:
-        try:
-            objective = functions.make(function_name, args.dimension, shift=args.shift,
-                                       rotation=args.seed if args.rotate else None)
-        except ValueError as error:
-            raise SystemExit(f"evojax-rl: error: {error}") from None
+    for objective in objectives:
         low, high = objective.bounds
         # The start is drawn from the function's usual box; a --shift moves the optimum, not the box.
         start = jax.random.uniform(jax.random.fold_in(key, 1), (args.dimension,), minval=low, maxval=high)
@@ -108,7 +111,7 @@ def main(argv: list[str] | None = None) -> int:
             best = -float(result.metrics.best_fitness[-1]) - objective.optimum_value
             center = -float(result.metrics.center_fitness[-1]) - objective.optimum_value
             seconds = time.perf_counter() - began
-            print(f"| {solver_name} | {function_name} | {solver.pop_size} | {solver.pop_size * args.generations} | "
+            print(f"| {solver_name} | {objective.name} | {solver.pop_size} | {solver.pop_size * args.generations} | "
                   f"{best:.3g} | {center:.3g} | {seconds:.1f} |", flush=True)
     return 0
 

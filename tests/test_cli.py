@@ -1,0 +1,44 @@
+"""The command line: the results table, and errors that name the bad value and suggest the right one."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+from evojax_rl.cli import main
+
+
+def test_prints_one_row_per_solver_and_function(capsys):
+    assert main(["--solvers", "cma_es,openai_es", "--functions", "sphere,rastrigin", "--dimension", "3",
+                 "--generations", "40"]) == 0
+    out = capsys.readouterr().out
+    rows = [line for line in out.splitlines() if line.startswith("| ") and "---" not in line]
+    assert rows[0].startswith("| solver | function | pop |")
+    body = [row.split("|")[1:-1] for row in rows[1:]]
+    assert [(r[0].strip(), r[1].strip()) for r in body] == [
+        ("cma_es", "sphere"), ("openai_es", "sphere"), ("cma_es", "rastrigin"), ("openai_es", "rastrigin")]
+    cma_sphere = body[0]
+    assert int(cma_sphere[2]) == 7 and int(cma_sphere[3]) == 7 * 40   # default population 4 + 3 ln 3
+    assert float(cma_sphere[4]) < 1e-3                                 # 40 generations solve 3-D sphere
+
+
+def test_unknown_solver_suggests_the_closest(capsys):
+    with pytest.raises(SystemExit, match="unknown solver 'cmaes': choose from .*; did you mean 'cma_es'"):
+        main(["--solvers", "cmaes"])
+    with pytest.raises(SystemExit, match="unknown function 'rastrigen'.*did you mean 'rastrigin'"):
+        main(["--functions", "rastrigen"])
+    with pytest.raises(SystemExit, match="--generations must be >= 1, got 0"):
+        main(["--generations", "0"])
+    with pytest.raises(SystemExit, match="dimension must be >= 2 for rosenbrock, got 1"):
+        main(["--functions", "rosenbrock", "--dimension", "1"])
+    assert "| solver |" not in capsys.readouterr().out   # refused before any run started
+
+
+def test_module_entry_point_help():
+    result = subprocess.run([sys.executable, "-m", "evojax_rl", "--help"], capture_output=True, text=True,
+                            check=True)
+    assert "usage: evojax-rl" in result.stdout
+    for flag in ("--solvers", "--functions", "--dimension", "--generations", "--shift", "--rotate", "--seed"):
+        assert flag in result.stdout
