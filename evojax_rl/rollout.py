@@ -1,0 +1,175 @@
+"""Episodes of a batch of policies on a task, streamed: returns and statistics accumulate in the scan carry.
+
+One call runs ``N`` episodes side by side (``N`` = population x episodes per candidate): the task's ``step``
+and the policy's ``apply`` are vmapped over the batch and iterated with ``lax.scan``. Nothing per step is
+kept: the carry holds the environment states, the policies' carries and a few running sums per episode, so
+peak memory depends on ``N`` and not on ``episode_length``.
+
+Masking: a step counts for an episode while the episode is alive, i.e. before the step at which ``done``
+first became true; the terminating step's reward counts (as in Gymnasium), everything after it is masked
+with selects (never by multiplying with 0, so NaN in a dead physics state cannot leak).
+
+Early exit (``early_exit=True``): the steps run in chunks inside a ``lax.while_loop`` that stops as soon as
+every episode of the batch has ended, so early generations of terminating tasks (most episodes end after
+tens of steps) cost tens of steps, not ``episode_length``.
+
+Fitness variants (the plain return is always reported too — it is the real objective):
+
+- ``"return"``: ``sum_t r_t``;
+- ``"discounted"``: ``sum_t discount^t r_t``;
+- ``"reward_to_go"``: ``mean_t sum_{t' >= t} r_t'`` over the alive steps, computed in one pass as
+  ``sum_t (t + 1) r_t / T``;
+- ``"standardized"``: ``sum_t (r_t - mu) / sigma`` with the running reward statistics ``mu, sigma`` of earlier
+  generations (raw rewards until they exist), i.e. ``(R - T mu) / sigma``.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from evojax_rl import normalize
+from evojax_rl.policies.base import Policy
+from evojax_rl.tasks.base import Task
+
+FITNESS_VARIANTS = ("return", "discounted", "reward_to_go", "standardized")
+
+
+class EpisodeResult(NamedTuple):
+    """Per-episode outcomes [N] and batch statistics."""
+
+    total_return: jax.Array     # [N] plain return, sum of rewards while alive
+    fitness: jax.Array          # [N] the chosen fitness variant
+    length: jax.Array           # [N] int32 steps taken while alive (<= episode_length)
+    obs_stats: normalize.RunningStats      # raw observations seen while alive, merged over the batch
+    reward_stats: normalize.RunningStats   # rewards while alive, merged over the batch
+    steps_simulated: jax.Array  # () float32 env steps computed, N x steps run (dead episodes included)
+
+
+class _Accumulators(NamedTuple):
+    total_return: jax.Array
+    discounted: jax.Array
+    weighted: jax.Array         # sum_t (t + 1) r_t, for reward-to-go
+    length: jax.Array
+    obs_stats: normalize.RunningStats   # per episode: leading axis N
+    reward_stats: normalize.RunningStats
+
+
+def check_fitness_variant(fitness: str) -> str:
+    if fitness not in FITNESS_VARIANTS:
+        import difflib
+        close = difflib.get_close_matches(str(fitness), FITNESS_VARIANTS, n=1)
+        hint = f"; did you mean {close[0]!r}?" if close else ""
+        raise ValueError(f"fitness must be one of {FITNESS_VARIANTS}, got {fitness!r}{hint}")
+    return fitness
+
+
+def make_rollout(
+    task: Task,
+    policy: Policy,
+    *,
+    episode_length: int | None = None,
+    fitness: str = "return",
+    discount: float = 0.99,
+    normalize_obs: bool = True,
+    obs_clip: float | None = 10.0,
+    early_exit: bool = True,
+    chunk_size: int = 16,
+) -> Callable[..., EpisodeResult]:
+    """Builds ``rollout(params, reset_keys, policy_keys, obs_norm, reward_norm) -> EpisodeResult``.
+
+    Args:
+      task: a :class:`~evojax_rl.tasks.base.Task`.
+      policy: a :class:`~evojax_rl.policies.base.Policy`.
+      episode_length: steps per episode (the time limit). Default: the task's.
+      fitness: one of :data:`FITNESS_VARIANTS`. Default ``"return"``.
+      discount: gamma of the ``"discounted"`` variant, in (0, 1]. Default 0.99.
+      normalize_obs: feed the policy ``(obs - mean) / std`` with the frozen statistics ``obs_norm``.
+        Default True.
+      obs_clip: bound on normalised observations (None: no bound). Default 10.
+      early_exit: stop once every episode of the batch is done. Default True.
+      chunk_size: steps per while-loop iteration with ``early_exit``. Default 16.
+
+    The returned function takes ``params`` (a pytree with leading axis N: one parameter set per episode),
+    ``reset_keys`` [N] and ``policy_keys`` [N] (PRNG keys), and the frozen ``obs_norm`` and ``reward_norm``
+    statistics (see :mod:`evojax_rl.normalize`). It is pure and jit-able; vmap it for several seeds.
+    """
+    episode_length = task.episode_length if episode_length is None else episode_length
+    if isinstance(episode_length, bool) or not isinstance(episode_length, int) or episode_length < 1:
+        raise ValueError(f"episode_length must be a positive int, got {episode_length!r}")
+    check_fitness_variant(fitness)
+    if not (0 < discount <= 1):
+        raise ValueError(f"discount must lie in (0, 1], got {discount}")
+    if isinstance(chunk_size, bool) or not isinstance(chunk_size, int) or chunk_size < 1:
+        raise ValueError(f"chunk_size must be a positive int, got {chunk_size!r}")
+    chunk_size = min(chunk_size, episode_length)
+
+    def rollout(params, reset_keys, policy_keys, obs_norm, reward_norm) -> EpisodeResult:
+        batch = reset_keys.shape[0]
+        env_states = jax.vmap(task.reset)(reset_keys)
+        carries = jax.vmap(policy.initial_carry)(params)
+        zeros = jnp.zeros(batch, jnp.float32)
+        accumulators = _Accumulators(
+            total_return=zeros, discounted=zeros, weighted=zeros, length=jnp.zeros(batch, jnp.int32),
+            obs_stats=jax.vmap(lambda _: normalize.init((task.obs_size,)))(zeros),
+            reward_stats=jax.vmap(lambda _: normalize.init(()))(zeros),
+        )
+
+        def one_step(loop, _):
+            env_states, carries, done, acc, t = loop
+            alive = ~done & (t < episode_length)
+            obs = env_states.obs
+            policy_obs = normalize.standardize(obs_norm, obs, clip=obs_clip) if normalize_obs else obs
+            step_keys = jax.vmap(jax.random.fold_in, in_axes=(0, None))(policy_keys, t)
+            actions, carries = jax.vmap(policy.apply)(params, policy_obs, carries, step_keys)
+            env_states = jax.vmap(task.step)(env_states, actions)
+            reward = jnp.where(alive, env_states.reward.astype(jnp.float32), 0.0)
+            time = t.astype(jnp.float32)
+            acc = _Accumulators(
+                total_return=acc.total_return + reward,
+                discounted=acc.discounted + discount**time * reward,
+                weighted=acc.weighted + (time + 1) * reward,
+                length=acc.length + alive.astype(jnp.int32),
+                obs_stats=jax.vmap(normalize.update)(acc.obs_stats, obs, alive),
+                reward_stats=jax.vmap(normalize.update)(acc.reward_stats, reward, alive),
+            )
+            done = done | (alive & env_states.done.astype(bool)) | (t + 1 >= episode_length)
+            return (env_states, carries, done, acc, t + 1), None
+
+        def run_chunk(loop):
+            loop, _ = jax.lax.scan(one_step, loop, None, length=chunk_size)
+            return loop
+
+        start = (env_states, carries, jnp.zeros(batch, bool), accumulators, jnp.zeros((), jnp.int32))
+        if early_exit:
+            final = jax.lax.while_loop(lambda loop: ~jnp.all(loop[2]), run_chunk, start)
+            steps_run = final[4]
+        else:
+            final, _ = jax.lax.scan(one_step, start, None, length=episode_length)
+            steps_run = jnp.asarray(episode_length, jnp.int32)
+        _, _, _, acc, _ = final
+
+        length = acc.length.astype(jnp.float32)
+        if fitness == "return":
+            value = acc.total_return
+        elif fitness == "discounted":
+            value = acc.discounted
+        elif fitness == "reward_to_go":
+            value = acc.weighted / jnp.maximum(length, 1.0)
+        else:
+            ready = reward_norm.count >= 2
+            mu = jnp.where(ready, reward_norm.mean, 0.0)
+            sigma = jnp.where(ready, jnp.sqrt(jnp.maximum(normalize.variance(reward_norm), 1e-8)), 1.0)
+            value = (acc.total_return - length * mu) / sigma
+        return EpisodeResult(
+            total_return=acc.total_return,
+            fitness=value,
+            length=acc.length,
+            obs_stats=normalize.merge_batch(acc.obs_stats),
+            reward_stats=normalize.merge_batch(acc.reward_stats),
+            steps_simulated=(steps_run * batch).astype(jnp.float32),
+        )
+
+    return rollout

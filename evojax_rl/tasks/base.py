@@ -1,0 +1,54 @@
+"""The task protocol: a JAX environment as two pure functions.
+
+A :class:`Task` is what the rollout layer needs to know about an environment, and nothing about solvers or
+policies::
+
+    state = task.reset(key)              # TaskState, at time 0 (reward 0, done False)
+    state = task.step(state, action)     # TaskState after one step
+
+Both are pure, jit-able and vmappable (the rollout vmaps them over the population). ``state.obs`` is a float
+vector of shape ``[task.obs_size]``; ``state.reward`` a float32 scalar, the reward of the step that produced
+this state; ``state.done`` a bool scalar, true once the episode has terminated (a terminal state of the
+MDP). Truncation at ``task.episode_length`` steps is the rollout's business, not the task's.
+
+Actions: continuous tasks take a float vector of shape ``[task.action_size]`` in ``[-1, 1]`` (brax's
+convention; a task whose native range differs, such as Pendulum's torque in [-2, 2], rescales inside
+``step``). Discrete tasks (``task.discrete``) take an int32 scalar in ``[0, task.action_size)``.
+
+Users plug in their own environments by building a :class:`Task` from their own reset/step functions.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable, NamedTuple
+
+import jax
+
+
+class TaskState(NamedTuple):
+    env: Any                # the environment's own state (physics), any pytree
+    obs: jax.Array          # [obs_size] float32 observation
+    reward: jax.Array       # () float32 reward of the step that led here; 0 after reset
+    done: jax.Array         # () bool, True once the episode has terminated
+
+
+class Task(NamedTuple):
+    """An environment as pure functions plus its static description.
+
+    Attributes:
+      name: registry name, e.g. ``"cartpole"``.
+      reset: ``reset(key) -> TaskState``.
+      step: ``step(state, action) -> TaskState``; after ``done`` the result is unspecified (the rollout masks it).
+      obs_size: length of ``obs``.
+      action_size: continuous: length of the action vector; discrete: number of actions.
+      discrete: whether actions are integer indices.
+      episode_length: the default number of steps per episode (the time limit), e.g. 500 for CartPole-v1.
+    """
+
+    name: str
+    reset: Callable[[jax.Array], TaskState]
+    step: Callable[[TaskState, jax.Array], TaskState]
+    obs_size: int
+    action_size: int
+    discrete: bool
+    episode_length: int

@@ -1,0 +1,71 @@
+"""Brax environments (every backend: mjx, spring, positional, generalized) as :class:`Task`s.
+
+The environment is used without brax's training wrappers: no auto-reset (the rollout masks steps after
+``done`` itself) and no episode wrapper (the rollout owns the time limit), so one physics step is all that
+``step`` does.
+"""
+
+from __future__ import annotations
+
+import difflib
+from typing import Any
+
+import jax.numpy as jnp
+
+from evojax_rl.tasks.base import Task, TaskState
+
+BACKENDS = ("mjx", "spring", "positional", "generalized")
+# The MuJoCo tasks of the ES (Salimans et al. 2017) and ARS (Mania et al. 2018) papers, in brax.
+ENVIRONMENTS = ("ant", "halfcheetah", "hopper", "walker2d", "humanoid", "humanoidstandup", "swimmer",
+                "inverted_pendulum", "inverted_double_pendulum", "reacher", "pusher")
+
+
+def _closest(value: str, allowed) -> str:
+    close = difflib.get_close_matches(str(value), list(allowed), n=1)
+    return f"; did you mean {close[0]!r}?" if close else ""
+
+
+def brax(name_or_env: Any, backend: str = "mjx", episode_length: int = 1000, **env_kwargs) -> Task:
+    """Wraps a brax environment, by registry name or as an instance, as a :class:`Task`.
+
+    Args:
+      name_or_env: a name from ``brax.envs`` (e.g. ``"ant"``; see :data:`ENVIRONMENTS`) or a
+        ``brax.envs.Env`` instance (then ``backend`` and ``env_kwargs`` must be left at their defaults).
+      backend: physics pipeline, one of :data:`BACKENDS`. Default ``"mjx"``.
+      episode_length: time limit in steps. Default 1000.
+      **env_kwargs: passed to the environment's constructor (e.g. ``reset_noise_scale``).
+
+    Returns:
+      A continuous-action :class:`Task` whose ``TaskState.env`` is the brax ``State``.
+    """
+    from brax import envs  # imported here so that solver-only users never pay for brax's import
+
+    if isinstance(episode_length, bool) or not isinstance(episode_length, int) or episode_length < 1:
+        raise ValueError(f"episode_length must be a positive int, got {episode_length!r}")
+    if isinstance(name_or_env, str):
+        registered = tuple(sorted(envs._envs)) if hasattr(envs, "_envs") else ENVIRONMENTS
+        if name_or_env not in registered:
+            raise ValueError(f"unknown brax environment {name_or_env!r}: choose one of "
+                             f"{', '.join(registered)}{_closest(name_or_env, registered)}")
+        if backend not in BACKENDS:
+            raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}{_closest(backend, BACKENDS)}")
+        env = envs.get_environment(name_or_env, backend=backend, **env_kwargs)
+        name = name_or_env
+    elif isinstance(name_or_env, envs.Env):
+        if env_kwargs:
+            raise ValueError(f"env_kwargs {sorted(env_kwargs)} apply to a name, not to an Env instance")
+        env = name_or_env
+        name = type(env.unwrapped).__name__.lower()
+    else:
+        raise TypeError(f"name_or_env must be a brax environment name or a brax.envs.Env, got {name_or_env!r}")
+
+    def reset(key):
+        state = env.reset(key)
+        return TaskState(env=state, obs=state.obs, reward=jnp.zeros((), jnp.float32), done=jnp.zeros((), bool))
+
+    def step(task_state: TaskState, action):
+        state = env.step(task_state.env, action)
+        return TaskState(env=state, obs=state.obs, reward=state.reward.astype(jnp.float32), done=state.done > 0.5)
+
+    return Task(name=name, reset=reset, step=step, obs_size=int(env.observation_size),
+                action_size=int(env.action_size), discrete=False, episode_length=episode_length)
