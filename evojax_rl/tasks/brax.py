@@ -65,7 +65,9 @@ def brax(name_or_env: Any, backend: str = "mjx", episode_length: int = 1000, **e
 
     def step(task_state: TaskState, action):
         state = env.step(task_state.env, action)
-        return TaskState(env=state, obs=state.obs, reward=state.reward.astype(jnp.float32), done=state.done > 0.5)
+        # Some brax environments report Python floats (e.g. reward 1.0 of inverted_pendulum): make them arrays.
+        return TaskState(env=state, obs=state.obs, reward=jnp.asarray(state.reward, jnp.float32),
+                         done=jnp.asarray(state.done) > 0.5)
 
     return Task(name=name, reset=reset, step=step, obs_size=int(env.observation_size),
                 action_size=int(env.action_size), discrete=False, episode_length=episode_length)

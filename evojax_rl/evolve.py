@@ -1,0 +1,347 @@
+"""The compiled generation: ask -> every rollout -> fitness -> tell -> statistics, as one XLA program.
+
+Three levels, each a plain function of the one below:
+
+- :func:`make_generation` returns ``init(key) -> carry`` and a pure ``step(carry, key) -> (carry, metrics)``:
+  one generation. Everything in it (sampling the population, all ``pop_size x episodes_per_candidate``
+  episodes, fitness averaging, the solver's update, the merge of the observation and reward statistics)
+  is traced into one function.
+- :func:`make_chunk` scans ``step`` over K generations: the host sees metrics once per chunk. With
+  ``seeds`` it is vmapped over independent runs, so a seed sweep costs one compilation.
+- :func:`evolve` drives chunks from Python, evaluates the deployed parameters on fresh episodes every
+  ``eval_every`` generations and returns a :class:`Result`.
+
+Keys: run ``seed`` uses ``PRNGKey(seed)``; generation ``g`` uses ``fold_in(run_key, g)``, split by role with
+``fold_in`` (ask, resets, policy noise), so a run continued from a saved carry draws exactly the numbers of
+an uninterrupted one.
+
+Devices: when more than one device is visible, the population axis is sharded over a one-axis
+``jax.sharding.Mesh`` of all local devices with ``with_sharding_constraint``; XLA partitions the rollouts and
+gathers the fitness for the (replicated) solver update. The same program runs on 1..N devices. Multi-host:
+call ``jax.distributed.initialize()`` in every process first; ``jax.devices()`` then lists every host's
+devices and the same code shards the population across all of them (each host needs the same config).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from typing import Any, Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+from evojax_rl import normalize
+from evojax_rl.policies.base import Policy
+from evojax_rl.rollout import EpisodeResult, check_fitness_variant, make_rollout
+from evojax_rl.solvers.base import Solver
+from evojax_rl.tasks.base import Task
+
+# fold_in roles within a generation's key
+ROLE_ASK, ROLE_RESET, ROLE_POLICY = 0, 1, 2
+# fold_in roles of the run key outside the generations (generation indices are >= 0 and < 2**30)
+ROLE_INIT, ROLE_EVAL = 2**30 + 1, 2**30 + 2
+
+
+class GenerationCarry(NamedTuple):
+    solver_state: Any
+    obs_stats: normalize.RunningStats       # over every alive step of every generation so far
+    reward_stats: normalize.RunningStats
+    generation: jax.Array                   # int32 index of the next generation
+
+
+class GenerationMetrics(NamedTuple):
+    generation: jax.Array
+    max_return: jax.Array         # over candidates (each averaged over its episodes)
+    mean_return: jax.Array
+    min_return: jax.Array
+    max_fitness: jax.Array        # the fitness variant the solver optimises
+    mean_fitness: jax.Array
+    best_fitness: jax.Array       # solver.best: best fitness evaluated so far
+    mean_length: jax.Array        # mean episode length in steps
+    env_steps: jax.Array          # alive env steps this generation (int32)
+    steps_simulated: jax.Array    # env steps computed this generation, dead ones included (early exit)
+
+
+def device_mesh(devices=None) -> Mesh:
+    """A one-axis mesh named ``"population"`` over ``devices`` (default: all devices)."""
+    devices = jax.devices() if devices is None else devices
+    return Mesh(np.asarray(devices), ("population",))
+
+
+def make_generation(
+    task: Task,
+    policy: Policy,
+    solver: Solver,
+    *,
+    episode_length: int | None = None,
+    episodes_per_candidate: int = 1,
+    fitness: str = "return",
+    discount: float = 0.99,
+    normalize_obs: bool = True,
+    common_random_numbers: bool = False,
+    early_exit: bool = True,
+    mesh: Mesh | None = None,
+) -> tuple[Callable[[jax.Array], GenerationCarry], Callable[[GenerationCarry, jax.Array], tuple]]:
+    """Builds ``init(run_key) -> carry`` and ``step(carry, generation_key) -> (carry, GenerationMetrics)``.
+
+    Args:
+      task, policy, solver: the three layers.
+      episode_length: steps per episode. Default: the task's.
+      episodes_per_candidate: episodes averaged into each candidate's fitness (>= 1). Default 1.
+      fitness: a variant of :data:`evojax_rl.rollout.FITNESS_VARIANTS`. Default ``"return"``.
+      discount: gamma for ``fitness="discounted"``. Default 0.99.
+      normalize_obs: normalise observations with running statistics (ARS V2). Default True.
+      common_random_numbers: every candidate sees the same ``episodes_per_candidate`` reset keys within a
+        generation. Default False.
+      early_exit: end the rollout once every episode is done. Default True.
+      mesh: shard the population over this mesh's one axis. Default: all devices when there are several.
+
+    Both functions are pure; ``step`` is meant to be jit-compiled (``make_chunk`` does that).
+    """
+    _check_layers(task, policy, solver)
+    check_fitness_variant(fitness)
+    if isinstance(episodes_per_candidate, bool) or not isinstance(episodes_per_candidate, int) \
+            or episodes_per_candidate < 1:
+        raise ValueError(f"episodes_per_candidate must be an int >= 1, got {episodes_per_candidate!r}")
+    pop_size, episodes = solver.pop_size, episodes_per_candidate
+    if mesh is None and len(jax.devices()) > 1:
+        mesh = device_mesh()
+    if mesh is not None and pop_size % mesh.size:
+        raise ValueError(f"pop_size {pop_size} must be divisible by the number of devices ({mesh.size}) "
+                         f"to shard the population; use a multiple of {mesh.size}")
+    rollout = make_rollout(task, policy, episode_length=episode_length, fitness=fitness, discount=discount,
+                           normalize_obs=normalize_obs, early_exit=early_exit)
+
+    def shard(tree):
+        if mesh is None:
+            return tree
+        sharding = NamedSharding(mesh, PartitionSpec("population"))
+        return jax.tree_util.tree_map(lambda leaf: jax.lax.with_sharding_constraint(leaf, sharding), tree)
+
+    def init(run_key: jax.Array) -> GenerationCarry:
+        init_key = jax.random.fold_in(run_key, ROLE_INIT)
+        params = policy.init(init_key, task.obs_size, task.action_size)
+        return GenerationCarry(
+            solver_state=solver.init(init_key, params),
+            obs_stats=normalize.init((task.obs_size,)),
+            reward_stats=normalize.init(()),
+            generation=jnp.zeros((), jnp.int32),
+        )
+
+    def step(carry: GenerationCarry, key: jax.Array):
+        population, solver_state = solver.ask(jax.random.fold_in(key, ROLE_ASK), carry.solver_state)
+        population = shard(population)
+        batch = pop_size * episodes
+        params = jax.tree_util.tree_map(lambda leaf: jnp.repeat(leaf, episodes, axis=0), population)
+        if common_random_numbers:
+            reset_keys = jnp.tile(jax.random.split(jax.random.fold_in(key, ROLE_RESET), episodes), (pop_size, 1))
+        else:
+            reset_keys = jax.random.split(jax.random.fold_in(key, ROLE_RESET), batch)
+        policy_keys = jax.random.split(jax.random.fold_in(key, ROLE_POLICY), batch)
+        result: EpisodeResult = rollout(shard(params), shard(reset_keys), shard(policy_keys),
+                                        carry.obs_stats, carry.reward_stats)
+        candidate_fitness = jnp.mean(result.fitness.reshape(pop_size, episodes), axis=1)
+        candidate_return = jnp.mean(result.total_return.reshape(pop_size, episodes), axis=1)
+        solver_state = solver.tell(solver_state, population, candidate_fitness)
+        obs_stats = normalize.merge(carry.obs_stats, result.obs_stats) if normalize_obs else carry.obs_stats
+        metrics = GenerationMetrics(
+            generation=carry.generation,
+            max_return=_nan_max(candidate_return),
+            mean_return=_finite_mean(candidate_return),
+            min_return=jnp.min(jnp.where(jnp.isnan(candidate_return), jnp.inf, candidate_return)),
+            max_fitness=_nan_max(candidate_fitness),
+            mean_fitness=_finite_mean(candidate_fitness),
+            best_fitness=solver.best(solver_state)[1],
+            mean_length=jnp.mean(result.length.astype(jnp.float32)),
+            env_steps=jnp.sum(result.length),
+            steps_simulated=result.steps_simulated,
+        )
+        new_carry = GenerationCarry(
+            solver_state=solver_state,
+            obs_stats=obs_stats,
+            reward_stats=normalize.merge(carry.reward_stats, result.reward_stats),
+            generation=carry.generation + 1,
+        )
+        return new_carry, metrics
+
+    return init, step
+
+
+def _nan_max(values):
+    return jnp.max(jnp.where(jnp.isnan(values), -jnp.inf, values))
+
+
+def _finite_mean(values):
+    finite = jnp.isfinite(values)
+    return jnp.sum(jnp.where(finite, values, 0.0)) / jnp.maximum(jnp.sum(finite), 1)
+
+
+def _check_layers(task, policy, solver) -> None:
+    if not isinstance(task, Task):
+        raise TypeError(f"task must be an evojax_rl Task (e.g. evojax_rl.tasks.make('cartpole')), got {task!r}")
+    if not isinstance(policy, Policy):
+        raise TypeError(f"policy must be an evojax_rl Policy (e.g. evojax_rl.policies.mlp()), got {policy!r}")
+    if not isinstance(solver, Solver):
+        raise TypeError(f"solver must be an evojax_rl Solver (e.g. evojax_rl.solvers.openai_es(64)), got {solver!r}")
+    # Run the policy once abstractly (shapes only, nothing compiled): a policy that does not fit the task
+    # fails here, in Python, with a message about sizes, not inside XLA.
+    key = jax.random.PRNGKey(0)
+    params = jax.eval_shape(lambda k: policy.init(k, task.obs_size, task.action_size), key)
+    carry = jax.eval_shape(policy.initial_carry, params)
+    obs = jax.ShapeDtypeStruct((task.obs_size,), jnp.float32)
+    action, _ = jax.eval_shape(policy.apply, params, obs, carry, key)
+    if task.discrete:
+        if action.shape != () or not jnp.issubdtype(action.dtype, jnp.integer):
+            raise ValueError(
+                f"task {task.name!r} takes a discrete action (an int index in [0, {task.action_size})), but policy "
+                f"{policy.name!r} returns {action.dtype}{list(action.shape)}; use a discrete head such as "
+                "evojax_rl.policies.argmax()")
+    elif action.shape != (task.action_size,) or not jnp.issubdtype(action.dtype, jnp.floating):
+        raise ValueError(
+            f"task {task.name!r} takes a float action of shape ({task.action_size},), but policy {policy.name!r} "
+            f"returns {action.dtype}{list(action.shape)} for observations of shape ({task.obs_size},)")
+
+
+def make_chunk(step: Callable, generations: int, *, seeds: int | None = None) -> Callable:
+    """``chunk(carry, run_key) -> (carry, metrics [generations])``: ``generations`` steps in one lax.scan,
+    jit-compiled; with ``seeds``, vmapped over carries and run keys with a leading seed axis."""
+    if isinstance(generations, bool) or not isinstance(generations, int) or generations < 1:
+        raise ValueError(f"generations per chunk must be an int >= 1, got {generations!r}")
+
+    def chunk(carry, run_key):
+        def body(carry, _):
+            key = jax.random.fold_in(run_key, carry.generation)
+            return step(carry, key)
+
+        return jax.lax.scan(body, carry, None, length=generations)
+
+    if seeds is not None:
+        chunk = jax.vmap(chunk)
+    return jax.jit(chunk)
+
+
+def make_evaluation(task: Task, policy: Policy, *, episodes: int, episode_length: int | None = None,
+                    normalize_obs: bool = True) -> Callable:
+    """``evaluate(params, obs_stats, key) -> returns [episodes]``: fresh episodes of one parameter set,
+    plain return, observation statistics frozen, no early-exit bookkeeping beyond the done mask."""
+    rollout = make_rollout(task, policy, episode_length=episode_length, fitness="return",
+                           normalize_obs=normalize_obs)
+
+    def evaluate(params, obs_stats, key):
+        batch = jax.tree_util.tree_map(lambda leaf: jnp.broadcast_to(leaf, (episodes, *leaf.shape)), params)
+        reset_keys = jax.random.split(jax.random.fold_in(key, ROLE_RESET), episodes)
+        policy_keys = jax.random.split(jax.random.fold_in(key, ROLE_POLICY), episodes)
+        return rollout(batch, reset_keys, policy_keys, obs_stats, normalize.init(())).total_return
+
+    return evaluate
+
+
+@dataclasses.dataclass
+class Result:
+    """What :func:`evolve` returns. With several seeds every array has a leading seed axis."""
+
+    history: dict[str, np.ndarray]      # GenerationMetrics fields -> [G] (or [S, G])
+    evaluations: list[dict]             # {"generation", "mean", "std"} of the centre on fresh episodes
+    carry: GenerationCarry              # final state: solver state, statistics, generation counter
+    center: Any                         # solver.center: the parameters to deploy
+    best_params: Any
+    best_fitness: Any
+    obs_stats: normalize.RunningStats
+    env_steps: int                      # alive env steps over the whole run (all seeds)
+    wall_seconds: float
+
+
+def evolve(
+    task: Task,
+    policy: Policy,
+    solver: Solver,
+    *,
+    generations: int,
+    seed: int = 0,
+    seeds: list[int] | None = None,
+    episodes_per_candidate: int = 1,
+    fitness: str = "return",
+    normalize_obs: bool = True,
+    eval_every: int | None = None,
+    eval_episodes: int = 16,
+    episode_length: int | None = None,
+    common_random_numbers: bool = False,
+    early_exit: bool = True,
+    discount: float = 0.99,
+    callback: Callable[[dict], None] | None = None,
+) -> Result:
+    """Evolves ``policy`` on ``task`` with ``solver`` for ``generations`` generations.
+
+    Args:
+      generations: total generations (>= 1).
+      seed: the run's seed (ignored when ``seeds`` is given).
+      seeds: several seeds, run as independent runs vmapped in one compiled program.
+      eval_every: every this many generations (and after the last), score ``solver.center`` on
+        ``eval_episodes`` fresh episodes (plain return, frozen observation statistics). Also the number of
+        generations per compiled chunk. Default: one chunk, evaluated once at the end.
+      callback: called after each chunk with ``{"generation", "metrics", "evaluation"}`` (host values).
+      Other arguments: see :func:`make_generation`.
+
+    Returns:
+      :class:`Result`.
+    """
+    if isinstance(generations, bool) or not isinstance(generations, int) or generations < 1:
+        raise ValueError(f"generations must be an int >= 1, got {generations!r}")
+    eval_every = generations if eval_every is None else eval_every
+    if isinstance(eval_every, bool) or not isinstance(eval_every, int) or eval_every < 1:
+        raise ValueError(f"eval_every must be an int >= 1, got {eval_every!r}")
+    if isinstance(eval_episodes, bool) or not isinstance(eval_episodes, int) or eval_episodes < 1:
+        raise ValueError(f"eval_episodes must be an int >= 1, got {eval_episodes!r}")
+    seed_list = [seed] if seeds is None else [int(s) for s in seeds]
+    if not seed_list:
+        raise ValueError("seeds must name at least one seed")
+    init, step = make_generation(task, policy, solver, episode_length=episode_length,
+                                 episodes_per_candidate=episodes_per_candidate, fitness=fitness,
+                                 discount=discount, normalize_obs=normalize_obs,
+                                 common_random_numbers=common_random_numbers, early_exit=early_exit)
+    batched = seeds is not None
+    run_keys = jnp.stack([jax.random.PRNGKey(s) for s in seed_list])
+    if not batched:
+        run_keys = run_keys[0]
+    carry = jax.jit(jax.vmap(init) if batched else init)(run_keys)
+    evaluate = make_evaluation(task, policy, episodes=eval_episodes, episode_length=episode_length,
+                               normalize_obs=normalize_obs)
+
+    def score(carry, run_keys):
+        center = solver.center(carry.solver_state)
+        key = jax.random.fold_in(jax.random.fold_in(run_keys, ROLE_EVAL), carry.generation)
+        return evaluate(center, carry.obs_stats, key)
+
+    score = jax.jit(jax.vmap(score) if batched else score)
+
+    chunks: dict[int, Callable] = {}
+    history: list[GenerationMetrics] = []
+    evaluations: list[dict] = []
+    env_steps = 0
+    began = time.perf_counter()
+    done = 0
+    while done < generations:
+        length = min(eval_every, generations - done)
+        if length not in chunks:
+            chunks[length] = make_chunk(step, length, seeds=len(seed_list) if batched else None)
+        carry, metrics = chunks[length](carry, run_keys)
+        metrics = jax.tree_util.tree_map(np.asarray, metrics)
+        history.append(metrics)
+        env_steps += int(np.sum(metrics.env_steps, dtype=np.int64))
+        done += length
+        returns = np.asarray(score(carry, run_keys))
+        evaluation = {"generation": done, "mean": returns.mean(axis=-1), "std": returns.std(axis=-1)}
+        evaluations.append(evaluation)
+        if callback is not None:
+            callback({"generation": done, "metrics": metrics, "evaluation": evaluation})
+    axis = 1 if batched else 0
+    merged = {field: np.concatenate([getattr(m, field) for m in history], axis=axis)
+              for field in GenerationMetrics._fields}
+    best_params, best_fitness = (jax.vmap(solver.best) if batched else solver.best)(carry.solver_state)
+    center = (jax.vmap(solver.center) if batched else solver.center)(carry.solver_state)
+    return Result(history=merged, evaluations=evaluations, carry=carry, center=center,
+                  best_params=best_params, best_fitness=best_fitness, obs_stats=carry.obs_stats,
+                  env_steps=env_steps, wall_seconds=time.perf_counter() - began)

@@ -1,0 +1,157 @@
+"""The compiled generation: solving tasks, reproducibility, seeds, devices, memory and input errors."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from evojax_rl import normalize, policies, solvers, tasks
+from evojax_rl.evolve import evolve, make_chunk, make_generation
+
+
+@pytest.fixture(scope="module")
+def cartpole():
+    return tasks.make("cartpole")
+
+
+def small_policy():
+    return policies.mlp(hidden_sizes=(16,), head=policies.argmax())
+
+
+@pytest.mark.parametrize("solver", [solvers.openai_es(64, sigma=0.2, learning_rate=0.1),
+                                    solvers.cma_es(64, sigma=0.5)], ids=["openai_es", "cma_es"])
+def test_solves_cartpole(cartpole, solver):
+    """CartPole-v1 balance: mean return >= 475 over 100 fresh episodes of the deployed centre."""
+    result = evolve(cartpole, small_policy(), solver, generations=40, seed=0, eval_every=20, eval_episodes=100)
+    final = result.evaluations[-1]
+    assert float(final["mean"]) >= 475, [float(e["mean"]) for e in result.evaluations]
+    assert result.history["max_return"].shape == (40,)
+    assert np.all(np.diff(result.history["best_fitness"]) >= 0)
+    assert result.env_steps == int(result.history["env_steps"].sum())
+
+
+def test_same_seed_is_bitwise_identical_and_seeds_vmap(cartpole):
+    solver = solvers.openai_es(16, sigma=0.1)
+    runs = [evolve(cartpole, small_policy(), solver, generations=4, seed=s) for s in (3, 3, 4)]
+    for field in ("max_return", "mean_return", "best_fitness", "env_steps"):
+        np.testing.assert_array_equal(runs[0].history[field], runs[1].history[field])
+    assert not np.array_equal(runs[0].history["mean_return"], runs[2].history["mean_return"])
+    swept = evolve(cartpole, small_policy(), solver, generations=4, seeds=[3, 4])
+    assert swept.history["mean_return"].shape == (2, 4)
+    # vmapped seeds equal the separate runs (up to float reassociation in the batched program)
+    np.testing.assert_allclose(swept.history["mean_return"][0], runs[0].history["mean_return"], rtol=1e-4)
+    np.testing.assert_allclose(swept.history["mean_return"][1], runs[2].history["mean_return"], rtol=1e-4)
+
+
+def test_chunks_continue_exactly(cartpole):
+    """Two chunks of 3 generations give the metrics of one chunk of 6 (keys come from the generation index)."""
+    init, step = make_generation(cartpole, small_policy(), solvers.cma_es(16, sigma=0.5))
+    key = jax.random.PRNGKey(0)
+    carry = init(key)
+    _, whole = make_chunk(step, 6)(carry, key)
+    first_carry, first = make_chunk(step, 3)(carry, key)
+    _, second = make_chunk(step, 3)(first_carry, key)
+    np.testing.assert_array_equal(np.concatenate([first.mean_return, second.mean_return]), whole.mean_return)
+
+
+def test_observation_statistics_are_merged_over_every_alive_step(cartpole):
+    init, step = make_generation(cartpole, small_policy(), solvers.openai_es(8, sigma=0.1))
+    key = jax.random.PRNGKey(1)
+    carry, metrics = jax.jit(step)(init(key), key)
+    assert float(carry.obs_stats.count) == float(metrics.env_steps)
+    carry2, metrics2 = jax.jit(step)(carry, jax.random.fold_in(key, 1))
+    assert float(carry2.obs_stats.count) == float(metrics.env_steps + metrics2.env_steps)
+    frozen_init, frozen_step = make_generation(cartpole, small_policy(), solvers.openai_es(8, sigma=0.1),
+                                               normalize_obs=False)
+    carry3, _ = jax.jit(frozen_step)(frozen_init(key), key)
+    assert float(carry3.obs_stats.count) == 0
+
+
+def test_early_exit_skips_dead_steps(cartpole):
+    """A random-ish first generation on CartPole ends within tens of steps: early exit computes far fewer."""
+    solver = solvers.openai_es(32, sigma=0.1)
+    early = evolve(cartpole, small_policy(), solver, generations=1, seed=0)
+    fixed = evolve(cartpole, small_policy(), solver, generations=1, seed=0, early_exit=False)
+    np.testing.assert_array_equal(early.history["mean_return"], fixed.history["mean_return"])
+    assert float(fixed.history["steps_simulated"][0]) == 32 * 500
+    assert float(early.history["steps_simulated"][0]) * 4 < float(fixed.history["steps_simulated"][0])
+
+
+def test_generation_memory_does_not_grow_with_episode_length(cartpole):
+    def temp_bytes(length):
+        init, step = make_generation(cartpole, small_policy(), solvers.openai_es(16, sigma=0.1),
+                                     episode_length=length, early_exit=False)
+        carry = init(jax.random.PRNGKey(0))
+        analysis = jax.jit(step).lower(carry, jax.random.PRNGKey(0)).compile().memory_analysis()
+        return analysis.temp_size_in_bytes
+
+    assert temp_bytes(1000) == temp_bytes(100)
+
+
+def test_episodes_per_candidate_and_common_random_numbers(cartpole):
+    init, step = make_generation(cartpole, small_policy(), solvers.openai_es(8, sigma=0.1),
+                                 episodes_per_candidate=3, common_random_numbers=True)
+    key = jax.random.PRNGKey(2)
+    carry, metrics = jax.jit(step)(init(key), key)
+    assert float(metrics.steps_simulated) % (8 * 3) == 0
+    assert 0 < int(metrics.env_steps) <= 8 * 3 * 500
+
+
+def test_bad_input_fails_before_compilation(cartpole):
+    with pytest.raises(ValueError, match="pop_size 6 must be divisible by the number of devices"):
+        fake = type("FakeMesh", (), {"size": 4})()
+        make_generation(cartpole, small_policy(), solvers.openai_es(6), mesh=fake)
+    with pytest.raises(ValueError, match="fitness must be one of"):
+        make_generation(cartpole, small_policy(), solvers.openai_es(8), fitness="rewards")
+    with pytest.raises(ValueError, match="episodes_per_candidate must be an int >= 1, got 0"):
+        make_generation(cartpole, small_policy(), solvers.openai_es(8), episodes_per_candidate=0)
+    with pytest.raises(TypeError, match="policy must be an evojax_rl Policy"):
+        make_generation(cartpole, "mlp", solvers.openai_es(8))
+    with pytest.raises(ValueError, match=r"task 'cartpole' takes a discrete action .* but policy 'mlp' returns "
+                                         r"float32\[2\]; use a discrete head"):
+        make_generation(cartpole, policies.mlp(hidden_sizes=(4,)), solvers.openai_es(8))
+    with pytest.raises(ValueError, match=r"task 'pendulum' takes a float action of shape \(1,\), but policy"):
+        make_generation(tasks.make("pendulum"), small_policy(), solvers.openai_es(8))
+    with pytest.raises(ValueError, match="unknown brax environment 'antt'.*did you mean 'ant'"):
+        tasks.brax("antt")
+    with pytest.raises(ValueError, match=r"backend must be one of \('mjx', 'spring', 'positional', "
+                                         r"'generalized'\), got 'mjxx'; did you mean 'mjx'"):
+        tasks.brax("ant", backend="mjxx")
+    with pytest.raises(ValueError, match="unknown task 'cartpol'.*did you mean 'cartpole'"):
+        tasks.make("cartpol")
+
+
+SHARDED = textwrap.dedent("""
+    import os, json, sys
+    os.environ["XLA_FLAGS"] = "--xla_force_host_platform_device_count=4"
+    import jax, numpy as np
+    from evojax_rl import policies, solvers, tasks
+    from evojax_rl.evolve import device_mesh, evolve
+    assert len(jax.devices()) == 4
+    task = tasks.make("cartpole")
+    policy = policies.mlp(hidden_sizes=(16,), head=policies.argmax())
+    out = {}
+    for name, solver in [("openai_es", solvers.openai_es(16, sigma=0.1)), ("cma_es", solvers.cma_es(16, sigma=0.5))]:
+        result = evolve(task, policy, solver, generations=3, seed=0)
+        out[name] = {k: np.asarray(v).tolist() for k, v in result.history.items()}
+    print(json.dumps(out))
+""")
+
+
+def test_four_device_sharded_run_matches_one_device(cartpole, tmp_path):
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4")
+    done = subprocess.run([sys.executable, "-c", SHARDED], capture_output=True, text=True, env=env, timeout=600)
+    assert done.returncode == 0, done.stderr[-3000:]
+    sharded = json.loads(done.stdout.strip().splitlines()[-1])
+    for name, solver in [("openai_es", solvers.openai_es(16, sigma=0.1)), ("cma_es", solvers.cma_es(16, sigma=0.5))]:
+        single = evolve(cartpole, small_policy(), solver, generations=3, seed=0)
+        for field in ("mean_return", "max_return", "best_fitness"):
+            np.testing.assert_allclose(sharded[name][field], single.history[field], rtol=1e-4, err_msg=field)
