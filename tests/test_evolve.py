@@ -155,3 +155,14 @@ def test_four_device_sharded_run_matches_one_device(cartpole, tmp_path):
         single = evolve(cartpole, small_policy(), solver, generations=3, seed=0)
         for field in ("mean_return", "max_return", "best_fitness"):
             np.testing.assert_allclose(sharded[name][field], single.history[field], rtol=1e-4, err_msg=field)
+
+
+def test_benchmark_function_runs_through_the_same_machinery():
+    """A one-step function task with the constant policy: evolve() optimises 5-D sphere like optimize()."""
+    task = tasks.make("function:sphere", dimension=5)
+    solver = solvers.cma_es(dimension=5, sigma=1.0)
+    result = evolve(task, policies.constant(init_value=2.0), solver, generations=150, seed=0,
+                    normalize_obs=False)
+    assert -float(result.history["best_fitness"][-1]) < 1e-8
+    np.testing.assert_allclose(result.center["action"], np.zeros(5), atol=1e-4)
+    assert result.env_steps == 150 * solver.pop_size

@@ -1,0 +1,50 @@
+"""Policies as pure functions over their parameters (see :class:`evojax_rl.policies.base.Policy`).
+
+Each factory takes keyword hyperparameters and an output head, validates them in Python, and returns a
+``Policy(name, init, initial_carry, apply)``::
+
+    policy = evojax_rl.policies.mlp(hidden_sizes=(64, 64), head=heads.argmax())
+    params = policy.init(key, obs_size, action_size)
+    carry = policy.initial_carry(params)
+    action, carry = policy.apply(params, obs, carry, key)   # one observation; vmap for populations
+
+Factories: :func:`linear` (ARS), :func:`mlp`, :func:`gru`, :func:`lstm`, :func:`constant` (the parameters
+are the action: benchmark functions as tasks), and :func:`from_flax` for any flax module. Heads (:mod:`evojax_rl.policies.heads`): :func:`continuous`, :func:`argmax`,
+:func:`softmax_sample`, :func:`single_value`.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable
+
+from evojax_rl.policies import _common, heads
+from evojax_rl.policies.base import Policy
+from evojax_rl.policies.constant import constant
+from evojax_rl.policies.flax_adapter import from_flax
+from evojax_rl.policies.heads import Head, argmax, continuous, single_value, softmax_sample
+from evojax_rl.policies.linear import linear
+from evojax_rl.policies.mlp import mlp
+from evojax_rl.policies.recurrent import gru, lstm
+
+POLICIES: dict[str, Callable[..., Policy]] = {
+    "linear": linear, "mlp": mlp, "gru": gru, "lstm": lstm, "constant": constant}
+NAMES = tuple(POLICIES)
+
+
+def make(name: str, **kwargs: Any) -> Policy:
+    """Builds the policy registered under ``name`` (see :data:`POLICIES`) with the factory's keyword arguments.
+
+    E.g. ``make("mlp", hidden_sizes=(32,), head="argmax")``. Raises ValueError for an unknown name, listing
+    the names and suggesting the closest.
+    """
+    if not isinstance(name, str) or name not in POLICIES:
+        hint = _common.closest_hint(name, NAMES)
+        raise ValueError(f"unknown policy {name!r}: choose one of {', '.join(NAMES)}{hint}")
+    return POLICIES[name](**kwargs)
+
+
+__all__ = [
+    "Policy", "Head", "heads", "POLICIES", "NAMES", "make",
+    "linear", "mlp", "gru", "lstm", "constant", "from_flax",
+    "continuous", "argmax", "softmax_sample", "single_value",
+]

@@ -1,0 +1,108 @@
+"""Shared validation and building blocks for the policy factories (private).
+
+Every check here runs in plain Python on static values (ints, names, array *shapes*), so a mistake raises a
+ValueError naming the argument before anything is traced, and the shape checks still work inside ``jit`` and
+``vmap`` where shapes are static.
+"""
+
+from __future__ import annotations
+
+import difflib
+import numbers
+from typing import TYPE_CHECKING, Any, Callable
+
+import jax
+import jax.numpy as jnp
+
+if TYPE_CHECKING:  # heads imports this module for its checks; the Head type is needed for annotations only
+    from evojax_rl.policies import heads as heads_lib
+
+# Hidden-layer nonlinearities by name. ``gelu`` is jax's default, the tanh approximation of Hendrycks & Gimpel.
+ACTIVATIONS: dict[str, Callable[[jax.Array], jax.Array]] = {
+    "tanh": jnp.tanh,
+    "relu": jax.nn.relu,
+    "elu": jax.nn.elu,
+    "gelu": jax.nn.gelu,
+    "sigmoid": jax.nn.sigmoid,
+    "identity": lambda x: x,
+}
+
+# flax.linen.initializers.lecun_normal is this very jax initializer: truncated normal, variance 1 / fan_in.
+lecun_normal = jax.nn.initializers.lecun_normal()
+orthogonal = jax.nn.initializers.orthogonal()
+
+
+def positive_int(value: Any, name: str, *, owner: str) -> int:
+    """``value`` as a Python int if it is a positive integer (bools rejected), else ValueError naming ``name``."""
+    # bool is an int subclass, but action_size=True is a bug, not 1.
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or int(value) < 1:
+        raise ValueError(f"{owner}: {name} must be a positive int, got {value!r}")
+    return int(value)
+
+
+def finite_nonnegative(value: Any, name: str, *, owner: str) -> float:
+    """``value`` as a float if it is a finite number >= 0, else ValueError naming ``name``."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise ValueError(f"{owner}: {name} must be a finite number >= 0, got {value!r}")
+    value = float(value)
+    if not (value >= 0.0 and value != float("inf")):
+        raise ValueError(f"{owner}: {name} must be a finite number >= 0, got {value!r}")
+    return value
+
+
+def closest_hint(value: Any, allowed) -> str:
+    close = difflib.get_close_matches(str(value), [str(a) for a in allowed], n=1)
+    return f"; did you mean {close[0]!r}?" if close else ""
+
+
+def activation(value: str | Callable, *, owner: str) -> Callable[[jax.Array], jax.Array]:
+    """The nonlinearity named ``value`` (see :data:`ACTIVATIONS`), or ``value`` itself if it is a callable."""
+    if callable(value):
+        return value
+    if isinstance(value, str) and value in ACTIVATIONS:
+        return ACTIVATIONS[value]
+    raise ValueError(
+        f"{owner}: unknown activation {value!r}: choose one of {', '.join(ACTIVATIONS)}"
+        f"{closest_hint(value, ACTIVATIONS)}"
+    )
+
+
+def check_obs(obs: Any, obs_size: int, *, owner: str) -> jax.Array:
+    """``obs`` as float32 if its shape is ``(obs_size,)``, else ValueError naming ``obs`` and the shape.
+
+    ``apply`` handles a single observation; batches come from ``vmap``, inside which ``obs.shape`` is the
+    per-example shape, so the check is exact under ``jit`` and ``vmap`` alike.
+    """
+    obs = jnp.asarray(obs)
+    if obs.shape != (obs_size,):
+        raise ValueError(
+            f"{owner}: obs must have shape ({obs_size},), one observation (vmap apply for batches), "
+            f"got shape {tuple(obs.shape)}"
+        )
+    return obs.astype(jnp.float32)
+
+
+def check_carry_shape(value: Any, expected: tuple[int, ...], name: str, *, owner: str) -> jax.Array:
+    """``value`` as float32 if its shape is ``expected``, else ValueError naming it."""
+    value = jnp.asarray(value)
+    if value.shape != expected:
+        raise ValueError(
+            f"{owner}: {name} must have shape {expected} (start from policy.initial_carry(params)), "
+            f"got shape {tuple(value.shape)}"
+        )
+    return value.astype(jnp.float32)
+
+
+def dense_params(key: jax.Array, fan_in: int, fan_out: int) -> dict[str, jax.Array]:
+    """One affine layer ``{"w": [fan_in, fan_out], "b": [fan_out]}``: LeCun-normal weights, zero bias."""
+    return {
+        "w": lecun_normal(key, (fan_in, fan_out), jnp.float32),
+        "b": jnp.zeros((fan_out,), jnp.float32),
+    }
+
+
+def head_act(head: "heads_lib.Head", raw: jax.Array, key: jax.Array | None, *, owner: str) -> jax.Array:
+    """Maps the raw outputs to the action; a stochastic head without a key is a ValueError, not a trace error."""
+    if head.needs_key and key is None:
+        raise ValueError(f"{owner}: head {head.name!r} samples its action and needs a PRNG key, got key=None")
+    return head.act(raw, key)

@@ -1,0 +1,77 @@
+"""Multi-layer perceptron policy: affine layers with a hidden nonlinearity, then the head.
+
+``h_0 = obs``, ``h_{k+1} = activation(h_k @ w_k + b_k)`` for each hidden layer, ``raw = h_L @ w_L + b_L``
+(no nonlinearity on the last layer: the head squashes or selects), ``action = head.act(raw, key)``.
+
+Parameters: ``{"layers": [{"w": [in, out], "b": [out]}, ...]}``, float32, one entry per hidden layer plus the
+output layer (``out = head.units(action_size)``). Weights start LeCun-normal (truncated normal with variance
+``1 / fan_in``, the same initializer as flax's ``nn.Dense`` default), biases at zero.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable, Sequence
+
+import jax
+import jax.numpy as jnp
+
+from evojax_rl.policies import _common
+from evojax_rl.policies import heads as heads_lib
+from evojax_rl.policies.base import Policy
+
+
+def _check_hidden_sizes(hidden_sizes: Any, *, owner: str) -> tuple[int, ...]:
+    if isinstance(hidden_sizes, (str, bytes)) or not isinstance(hidden_sizes, Sequence):
+        raise ValueError(
+            f"{owner}: hidden_sizes must be a sequence of positive ints such as (64, 64), got {hidden_sizes!r}"
+        )
+    return tuple(_common.positive_int(size, f"hidden_sizes[{i}]", owner=owner) for i, size in enumerate(hidden_sizes))
+
+
+def mlp(
+    hidden_sizes: Sequence[int] = (64, 64),
+    activation: str | Callable[[jax.Array], jax.Array] = "tanh",
+    head: heads_lib.Head | str = heads_lib.continuous(),
+) -> Policy:
+    """Builds an MLP policy.
+
+    Args:
+      hidden_sizes: widths of the hidden layers, positive ints. Default ``(64, 64)``. ``()`` gives a single
+        affine layer (a linear policy with LeCun-normal init).
+      activation: hidden nonlinearity, one of ``"tanh"``, ``"relu"``, ``"elu"``, ``"gelu"`` (tanh
+        approximation), ``"sigmoid"``, ``"identity"``, or any elementwise jnp callable. Default ``"tanh"``.
+      head: output head (a :class:`~evojax_rl.policies.heads.Head` or a name). Default
+        :func:`~evojax_rl.policies.heads.continuous`.
+
+    Returns:
+      ``Policy("mlp", init, initial_carry, apply)``:
+      ``init(key, obs_size, action_size) -> {"layers": [{"w": [in, out], "b": [out]}, ...]}``;
+      ``initial_carry(params) -> ()``; ``apply(params, obs [obs_size], carry, key) -> (action, carry)``.
+      With ``obs_size = d``, hidden sizes ``h_1..h_L`` and ``u`` output units the parameter count is
+      ``sum_k (n_k + 1) n_{k+1}`` over ``n = (d, h_1, ..., h_L, u)``.
+    """
+    owner = "mlp"
+    hidden_sizes = _check_hidden_sizes(hidden_sizes, owner=owner)
+    act_fn = _common.activation(activation, owner=owner)
+    head = heads_lib.get(head, owner=owner)
+
+    def init(key: jax.Array, obs_size: int, action_size: int) -> dict[str, list[dict[str, jax.Array]]]:
+        obs_size = _common.positive_int(obs_size, "obs_size", owner=owner)
+        _common.positive_int(action_size, "action_size", owner=owner)
+        sizes = (obs_size, *hidden_sizes, head.units(action_size))
+        keys = jax.random.split(key, len(sizes) - 1)
+        return {"layers": [_common.dense_params(k, n_in, n_out) for k, n_in, n_out in zip(keys, sizes[:-1], sizes[1:])]}
+
+    def initial_carry(params: Any) -> tuple:
+        del params  # feed-forward: no state
+        return ()
+
+    def apply(params: dict[str, list[dict[str, jax.Array]]], obs: jax.Array, carry: Any, key: jax.Array | None):
+        layers = params["layers"]
+        h = _common.check_obs(obs, layers[0]["w"].shape[0], owner=owner)
+        for layer in layers[:-1]:
+            h = act_fn(h @ layer["w"] + layer["b"])
+        raw = h @ layers[-1]["w"] + layers[-1]["b"]
+        return _common.head_act(head, raw, key, owner=owner), carry
+
+    return Policy("mlp", init, initial_carry, apply)
