@@ -96,7 +96,8 @@ def test_action_shape_dtype_range(policy_name, head_name):
 
 
 def test_policy_names_and_registry():
-    assert {name: f().name for name, f in P.POLICIES.items()} == {n: n for n in ("linear", "mlp", "gru", "lstm")}
+    assert {name: f().name for name, f in P.POLICIES.items()} == {
+        n: n for n in ("linear", "mlp", "gru", "lstm", "constant")}
     policy = P.make("mlp", hidden_sizes=(4,), head="argmax")
     params = _shapes(policy, OBS, ACT)
     assert [layer["w"].shape for layer in params["layers"]] == [(OBS, 4), (4, ACT)]
@@ -559,8 +560,20 @@ def test_head_errors():
 
 
 def test_make_errors():
-    with pytest.raises(ValueError, match=r"unknown policy 'mpl': choose one of linear, mlp, gru, lstm; "
+    with pytest.raises(ValueError, match=r"unknown policy 'mpl': choose one of linear, mlp, gru, lstm, constant; "
                                          r"did you mean 'mlp'\?"):
         P.make("mpl")
     with pytest.raises(ValueError, match=r"unknown policy 'transformer': choose one of linear, mlp, gru, lstm$"):
         P.make("transformer")
+
+
+def test_constant_policy_returns_its_parameters():
+    policy = P.constant(init_value=1.5)
+    params = policy.init(jax.random.PRNGKey(0), 3, 4)
+    np.testing.assert_array_equal(params["action"], np.full(4, 1.5, np.float32))
+    action, carry = policy.apply({"action": jnp.arange(4.0)}, jnp.ones(3), policy.initial_carry(params),
+                                 jax.random.PRNGKey(1))
+    np.testing.assert_array_equal(action, np.arange(4.0))
+    assert carry == ()
+    with pytest.raises(ValueError, match="constant: action_size must be a positive int, got 0"):
+        policy.init(jax.random.PRNGKey(0), 3, 0)
