@@ -86,3 +86,48 @@ def standardize(stats: RunningStats, value: jax.Array, *, min_std: float = 1e-4,
     if clip is not None:
         normalized = jnp.clip(normalized, -clip, clip)
     return normalized
+
+
+class ShiftedSums(NamedTuple):
+    """Per-episode sums of ``x - shift`` and its square: the rollout's cheap per-step accumulator.
+
+    Two adds and a multiply per step instead of Welford's division; with ``shift`` the frozen running mean
+    the sums stay well conditioned (no large mean to cancel), and every episode shares the shift, so the
+    batch's statistics follow from plain sums (:func:`from_shifted_sums`).
+    """
+
+    count: jax.Array     # [N]
+    total: jax.Array     # [N, ...] sum of (x - shift)
+    squares: jax.Array   # [N, ...] sum of (x - shift)^2
+
+
+def init_sums(batch: int, shape: tuple[int, ...] = (), dtype=jnp.float32) -> ShiftedSums:
+    return ShiftedSums(jnp.zeros(batch, dtype), jnp.zeros((batch, *shape), dtype), jnp.zeros((batch, *shape), dtype))
+
+
+def accumulate(sums: ShiftedSums, sample: jax.Array, include: jax.Array, shift: jax.Array) -> ShiftedSums:
+    """Adds ``sample [N, ...]`` where ``include [N]``; a select keeps NaN in excluded samples out."""
+    mask = include.reshape(include.shape + (1,) * (sample.ndim - 1))
+    deviation = jnp.where(mask, sample - shift, 0.0)
+    return ShiftedSums(sums.count + include.astype(sums.count.dtype), sums.total + deviation,
+                       sums.squares + deviation**2)
+
+
+def from_shifted_sums(sums: ShiftedSums, shift: jax.Array) -> RunningStats:
+    """The :class:`RunningStats` of every sample accumulated in ``sums`` (all episodes together)."""
+    count = jnp.sum(sums.count)
+    total = jnp.sum(sums.total, axis=0)
+    safe = jnp.maximum(count, 1.0)
+    mean = shift + total / safe
+    m2 = jnp.maximum(jnp.sum(sums.squares, axis=0) - total**2 / safe, 0.0)
+    return RunningStats(count, jnp.where(count > 0, mean, jnp.zeros_like(mean)), jnp.where(count > 0, m2, 0.0))
+
+
+def standardizer(stats: RunningStats, *, min_std: float = 1e-4) -> tuple[jax.Array, jax.Array]:
+    """``(shift, scale)`` such that ``(x - shift) * scale`` is :func:`standardize`'s result before clipping.
+
+    Computed once per rollout, outside the step loop.
+    """
+    ready = stats.count >= 2
+    std = jnp.sqrt(jnp.maximum(variance(stats), min_std**2))
+    return jnp.where(ready, stats.mean, 0.0), jnp.where(ready, 1.0 / std, 1.0)

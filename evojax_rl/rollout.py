@@ -53,8 +53,8 @@ class _Accumulators(NamedTuple):
     discounted: jax.Array
     weighted: jax.Array         # sum_t (t + 1) r_t, for reward-to-go
     length: jax.Array
-    obs_stats: normalize.RunningStats   # per episode: leading axis N
-    reward_stats: normalize.RunningStats
+    obs_sums: normalize.ShiftedSums     # per episode, shifted by the frozen observation mean
+    reward_sums: normalize.ShiftedSums  # per episode, shifted by the frozen reward mean
 
 
 def check_fitness_variant(fitness: str) -> str:
@@ -113,15 +113,21 @@ def make_rollout(
         zeros = jnp.zeros(batch, jnp.float32)
         accumulators = _Accumulators(
             total_return=zeros, discounted=zeros, weighted=zeros, length=jnp.zeros(batch, jnp.int32),
-            obs_stats=jax.vmap(lambda _: normalize.init((task.obs_size,)))(zeros),
-            reward_stats=jax.vmap(lambda _: normalize.init(()))(zeros),
+            obs_sums=normalize.init_sums(batch, (task.obs_size,)), reward_sums=normalize.init_sums(batch),
         )
+        # Loop invariants, computed once: the frozen statistics as a shift and a scale.
+        obs_shift, obs_scale = normalize.standardizer(obs_norm)
+        reward_shift = jnp.where(reward_norm.count > 0, reward_norm.mean, 0.0)
 
         def one_step(loop, _):
             env_states, carries, done, acc, t = loop
             alive = ~done & (t < episode_length)
             obs = env_states.obs
-            policy_obs = normalize.standardize(obs_norm, obs, clip=obs_clip) if normalize_obs else obs
+            if normalize_obs:
+                policy_obs = (obs - obs_shift) * obs_scale
+                policy_obs = policy_obs if obs_clip is None else jnp.clip(policy_obs, -obs_clip, obs_clip)
+            else:
+                policy_obs = obs
             step_keys = jax.vmap(jax.random.fold_in, in_axes=(0, None))(policy_keys, t)
             actions, carries = jax.vmap(policy.apply)(params, policy_obs, carries, step_keys)
             env_states = jax.vmap(task.step)(env_states, actions)
@@ -132,8 +138,8 @@ def make_rollout(
                 discounted=acc.discounted + discount**time * reward,
                 weighted=acc.weighted + (time + 1) * reward,
                 length=acc.length + alive.astype(jnp.int32),
-                obs_stats=jax.vmap(normalize.update)(acc.obs_stats, obs, alive),
-                reward_stats=jax.vmap(normalize.update)(acc.reward_stats, reward, alive),
+                obs_sums=normalize.accumulate(acc.obs_sums, obs, alive, obs_shift),
+                reward_sums=normalize.accumulate(acc.reward_sums, reward, alive, reward_shift),
             )
             done = done | (alive & env_states.done.astype(bool)) | (t + 1 >= episode_length)
             return (env_states, carries, done, acc, t + 1), None
@@ -167,8 +173,8 @@ def make_rollout(
             total_return=acc.total_return,
             fitness=value,
             length=acc.length,
-            obs_stats=normalize.merge_batch(acc.obs_stats),
-            reward_stats=normalize.merge_batch(acc.reward_stats),
+            obs_stats=normalize.from_shifted_sums(acc.obs_sums, obs_shift),
+            reward_stats=normalize.from_shifted_sums(acc.reward_sums, reward_shift),
             steps_simulated=(steps_run * batch).astype(jnp.float32),
         )
 

@@ -56,3 +56,22 @@ def test_standardize_floor_clip_and_warm_up():
     np.testing.assert_allclose(normalize.standardize(stats, jnp.array([30.0, 5.0]), clip=10.0), [10.0, 0.0])
     one = accumulate(np.array([[7.0, 7.0]], np.float32))
     np.testing.assert_array_equal(normalize.standardize(one, jnp.array([1.0, 2.0])), [1.0, 2.0])
+
+
+def test_shifted_sums_give_the_pooled_statistics():
+    rng = np.random.default_rng(2)
+    samples = rng.normal(100.0, 0.5, size=(30, 3, 2)).astype(np.float32)   # [steps, episodes, features]
+    include = rng.random((30, 3)) < 0.7
+    shift = jnp.array([99.8, 100.1])
+    sums = normalize.init_sums(3, (2,))
+    for step, mask in zip(samples, include):
+        poisoned = np.where(mask[:, None], step, np.nan)                       # excluded samples are NaN
+        sums = normalize.accumulate(sums, jnp.asarray(poisoned), jnp.asarray(mask), shift)
+    stats = normalize.from_shifted_sums(sums, shift)
+    kept = samples[include]
+    assert float(stats.count) == len(kept)
+    np.testing.assert_allclose(stats.mean, kept.mean(axis=0), rtol=1e-6)
+    np.testing.assert_allclose(normalize.variance(stats), kept.var(axis=0), rtol=2e-3)
+    shift_, scale = normalize.standardizer(stats)
+    np.testing.assert_allclose((kept[0] - shift_) * scale, normalize.standardize(stats, jnp.asarray(kept[0])),
+                               rtol=1e-5)
