@@ -3,7 +3,8 @@
 - classic control in pure JAX (:mod:`evojax_rl.tasks.classic`): ``cartpole``, ``cartpole_swingup``,
   ``pendulum``, ``acrobot``, ``mountain_car_continuous``;
 - every brax environment on every backend (:func:`evojax_rl.tasks.brax`);
-- benchmark functions as one-step tasks (:func:`evojax_rl.tasks.function_task`).
+- benchmark functions as one-step tasks (:func:`evojax_rl.tasks.function_task`);
+- gymnax environments, when gymnax is installed (:func:`evojax_rl.tasks.gymnax`).
 
 ``make(name, **kwargs)`` resolves a classic name, ``"brax:<env>"`` or a bare brax name (``"ant"``), or
 ``"function:<name>"``.
@@ -17,6 +18,7 @@ from evojax_rl.tasks import classic
 from evojax_rl.tasks.base import Task, TaskState
 from evojax_rl.tasks.brax import BACKENDS, ENVIRONMENTS as BRAX_ENVIRONMENTS, brax
 from evojax_rl.tasks.function import function_task
+from evojax_rl.tasks.gymnax_adapter import gymnax
 
 from evojax_rl import functions as _functions
 
@@ -46,5 +48,5 @@ def make(name: str, **kwargs) -> Task:
     raise ValueError(f"unknown task {name!r}: choose one of {', '.join(names())}{hint}")
 
 
-__all__ = ["Task", "TaskState", "make", "names", "brax", "function_task", "classic", "BACKENDS",
+__all__ = ["Task", "TaskState", "make", "names", "brax", "function_task", "gymnax", "classic", "BACKENDS",
            "BRAX_ENVIRONMENTS"]
