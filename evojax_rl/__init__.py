@@ -1,14 +1,18 @@
-"""evojax_rl: neuroevolution in JAX — pure-function solvers over pytrees, compiled generations.
+"""evojax_rl: neuroevolution in JAX — pure-function solvers over pytrees, compiled generations on physics.
 
 Subpackages and modules:
   - :mod:`evojax_rl.solvers`: OpenAI-ES, PEPG, CMA-ES, sep-CMA-ES, simple GA, ARS, (1+1)-ES, SNES.
   - :mod:`evojax_rl.shaping`: fitness shaping transforms (centered ranks, z-score, ...), composable.
   - :mod:`evojax_rl.functions`: benchmark objectives (sphere, rastrigin, ...), shifted and rotated.
+  - :mod:`evojax_rl.tasks`, :mod:`evojax_rl.policies`: environments and networks as pure functions.
+  - :func:`evojax_rl.evolve`: the compiled ask -> rollouts -> tell generation, seeds and devices.
 """
 
-from evojax_rl import functions, shaping, solvers
+from evojax_rl import functions, policies, shaping, solvers, tasks
+from evojax_rl.evolve import Result, evolve, make_generation
 from evojax_rl.solvers import Solver
 
 __version__ = "0.1.0"
 
-__all__ = ["functions", "shaping", "solvers", "Solver", "__version__"]
+__all__ = ["functions", "policies", "shaping", "solvers", "tasks", "evolve", "make_generation", "Result",
+           "Solver", "__version__"]

@@ -21,3 +21,5 @@ def test_readme_examples_run():
     # The solver example optimises 10-D Rosenbrock: after 600 generations CMA-ES is at its optimum.
     assert float(namespace["best_fitness"]) > -1e-6
     assert abs(float(namespace["deployed"][0]) - 1.0) < 1e-2
+    # The physics example balances CartPole: its deployed centre scores the maximum 500 on fresh episodes.
+    assert float(namespace["result"].evaluations[-1]["mean"]) >= 475
