@@ -77,14 +77,14 @@ the host).
 
 Notes from the runs on the 2-core development CPU (jax 0.10.2, load average about 3 from other users):
 
-* ``--quick`` takes about 45 s; the moderate ``--dimensions 10,100 --functions sphere`` about 3.5 min; the
+* ``--quick`` takes about 45 s; the moderate ``--dimensions 10,100 --functions sphere`` about 2 min; the
   full default run about 10 min, of which the two d = 1000 cma_es cells take about 85 s each (20 s of
   timing, then the 60 s time cap of the target runs, reached after 350 generations).
-* Throughput, ours vs evosax: within about +-15 % everywhere, which is the run-to-run noise at d = 10 (one
-  generation there takes about 100 us). Ours compiles 10-19 more kernels per generation than evosax (e.g.
+* Throughput, ours vs evosax: 0.8-1.3x, which is the run-to-run noise at d = 10 (one generation there takes
+  about 100 us), and 0.9-1.1x from d = 100 on. Ours compiles 10-19 more kernels per generation than evosax (e.g.
   ARS 54 vs 41 in the scan body): ``base.shape_fitness`` runs ``finite_fitness`` (isfinite, any, min, max,
   select) before and after shaping, and best-so-far tracking is NaN-aware. That costs a few microseconds a
-  generation, visible only at d = 10 (ARS was 0.8-0.9x there in most repeated measurements).
+  generation, visible only at d = 10 (ARS was 0.8-0.9x there in 5 of 8 measurements, 1.0x in the others).
 * Ours vs pycma: 4-12x at d <= 100 (pycma's Python generation loop), 2-2.5x at d = 1000 for full CMA-ES,
   where the O(d^3) eigendecomposition dominates every implementation.
 * Evaluations to target agree within seed noise where the algorithm is the same; evosax's Sep_CMA_ES needs
