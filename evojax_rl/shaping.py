@@ -40,14 +40,21 @@ def finite_fitness(fitness: jax.Array) -> jax.Array:
     signal.
     """
     finite = jnp.isfinite(fitness)
-    any_finite = jnp.any(finite)
     low = jnp.min(jnp.where(finite, fitness, jnp.inf))
     high = jnp.max(jnp.where(finite, fitness, -jnp.inf))
+    any_finite = low < jnp.inf           # derived from the reduction above instead of a third one
     margin = jnp.maximum(high - low, 1.0)
     floor = jnp.where(any_finite, low - margin, 0.0)
     ceiling = jnp.where(any_finite, high + margin, 0.0)
     replaced = jnp.where(fitness == jnp.inf, ceiling, floor)
     return jnp.where(finite, fitness, replaced).astype(fitness.dtype)
+
+
+def _preserves_finite(shape: Shaping) -> Shaping:
+    """Marks a built-in transform whose output is finite whenever its input is, so that solvers can skip
+    re-checking it (a user's own transform gets the check)."""
+    shape.preserves_finite = True
+    return shape
 
 
 def _check_fitness_vector(fitness) -> jax.Array:
@@ -80,7 +87,7 @@ def identity() -> Shaping:
     def shape(fitness, population=None):
         return _check_fitness_vector(fitness)
 
-    return shape
+    return _preserves_finite(shape)
 
 
 def centered_rank() -> Shaping:
@@ -97,7 +104,7 @@ def centered_rank() -> Shaping:
         positions = jnp.arange(pop_size, dtype=fitness.dtype) / max(pop_size - 1, 1) - 0.5
         return _tie_averaged(fitness, positions)
 
-    return shape
+    return _preserves_finite(shape)
 
 
 def z_score(epsilon: float = 1e-8) -> Shaping:
@@ -107,7 +114,7 @@ def z_score(epsilon: float = 1e-8) -> Shaping:
         fitness = _check_fitness_vector(fitness)
         return (fitness - jnp.mean(fitness)) / (jnp.std(fitness) + epsilon)
 
-    return shape
+    return _preserves_finite(shape)
 
 
 def min_max(epsilon: float = 1e-8) -> Shaping:
@@ -118,7 +125,7 @@ def min_max(epsilon: float = 1e-8) -> Shaping:
         low, high = jnp.min(fitness), jnp.max(fitness)
         return (fitness - low) / (high - low + epsilon)
 
-    return shape
+    return _preserves_finite(shape)
 
 
 def weight_decay(coefficient: float) -> Shaping:
@@ -143,7 +150,7 @@ def weight_decay(coefficient: float) -> Shaping:
             )
         return fitness - coefficient * jnp.mean(flat**2, axis=1).astype(fitness.dtype)
 
-    return shape
+    return _preserves_finite(shape)
 
 
 def nes_utilities() -> Shaping:
@@ -161,7 +168,7 @@ def nes_utilities() -> Shaping:
         utilities_from_best = raw / jnp.sum(raw) - 1.0 / pop_size
         return _tie_averaged(fitness, utilities_from_best[::-1])
 
-    return shape
+    return _preserves_finite(shape)
 
 
 def chain(*transforms: Shaping) -> Shaping:
@@ -176,4 +183,6 @@ def chain(*transforms: Shaping) -> Shaping:
             fitness = transform(fitness, population)
         return fitness
 
+    if all(getattr(t, "preserves_finite", False) for t in transforms):
+        _preserves_finite(shape)
     return shape

@@ -102,3 +102,26 @@ def test_shaping_errors_name_the_problem():
         shaping.weight_decay(0.1)(jnp.ones(3), None)
     with pytest.raises(TypeError, match="chain: transform 1 must be callable"):
         shaping.chain(shaping.identity(), 3)
+
+
+def test_builtin_transforms_are_marked_finite_preserving_and_user_ones_are_rechecked():
+    import optax  # noqa: F401  (the solvers below use optax)
+    from evojax_rl import solvers
+    from evojax_rl.solvers.base import shape_fitness
+
+    for transform in (shaping.identity(), shaping.centered_rank(), shaping.z_score(), shaping.min_max(),
+                      shaping.weight_decay(0.1), shaping.nes_utilities(),
+                      shaping.chain(shaping.centered_rank(), shaping.weight_decay(0.1))):
+        assert getattr(transform, "preserves_finite", False)
+    assert not getattr(shaping.chain(lambda f, p: f), "preserves_finite", False)
+
+    def broken(fitness, population):        # a user's transform that produces NaN
+        return fitness * jnp.nan
+
+    out = shape_fitness(broken, jnp.array([1.0, 2.0]), jnp.zeros((2, 1)))
+    np.testing.assert_array_equal(out, [0.0, 0.0])
+    solver = solvers.openai_es(4, shaping=broken)
+    state = solver.init(jax.random.PRNGKey(0), jnp.ones(3))
+    population, state = solver.ask(jax.random.PRNGKey(1), state)
+    state = solver.tell(state, population, jnp.arange(4.0))
+    assert np.all(np.isfinite(np.asarray(state.mean)))

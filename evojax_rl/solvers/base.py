@@ -177,6 +177,8 @@ def check_population(population, template, pop_size: int, *, solver: str) -> Non
 def shape_fitness(shaping: Shaping, fitness: jax.Array, population: PyTree) -> jax.Array:
     """Applies a shaping transform to finite fitness values; the result is finite too."""
     shaped = shaping(finite_fitness(fitness), population)
+    if getattr(shaping, "preserves_finite", False):
+        return shaped
     return finite_fitness(shaped)
 
 
