@@ -1,7 +1,8 @@
 """Command line: ``evojax-rl`` (or ``python -m evojax_rl``).
 
-Today the main job optimises benchmark functions with every solver and prints a results table; the physics
-tasks take this place once the rollout layer lands.
+- ``evojax-rl`` / ``evojax-rl train``: evolve a policy on a task (default: brax inverted_pendulum on MJX with
+  CMA-ES, a couple of minutes on a 2-core CPU) and print progress and the deployed policy's evaluation;
+- ``evojax-rl functions``: optimise benchmark functions with every solver and print a results table.
 """
 
 from __future__ import annotations
@@ -57,9 +58,37 @@ def _names(text: str, allowed: tuple[str, ...], what: str) -> list[str]:
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="evojax-rl",
-        description="Optimise benchmark functions with every evojax_rl solver and print a results table. "
-                    "Each (solver, function) run is one jit-compiled lax.scan over generations.",
+        description="Neuroevolution on JAX physics. Without a subcommand, runs `train` with its defaults.",
     )
+    commands = parser.add_subparsers(dest="command")
+    train = commands.add_parser("train", help="evolve a policy on a task (default: brax inverted_pendulum)",
+                                description="Evolve a policy on a task; every generation is one compiled "
+                                            "ask -> rollouts -> tell step.")
+    train.add_argument("--task", default="inverted_pendulum",
+                       help="task name: classic control, a brax environment or function:<name> "
+                            "(default: inverted_pendulum); `evojax-rl train --task list` lists them")
+    train.add_argument("--backend", default="mjx", help="brax backend: mjx, spring, positional, generalized "
+                                                        "(default: mjx; ignored by non-brax tasks)")
+    train.add_argument("--episode-length", type=int, default=None, help="steps per episode (default: the task's)")
+    train.add_argument("--solver", default="cma_es", help=f"one of {', '.join(solvers.NAMES)} (default: cma_es)")
+    train.add_argument("--pop-size", type=int, default=32, help="population size (default: 32)")
+    train.add_argument("--sigma", type=float, default=0.5, help="initial noise scale (default: 0.5)")
+    train.add_argument("--hidden", default="16", help="comma-separated hidden sizes of the MLP (default: 16)")
+    train.add_argument("--generations", type=int, default=20, help="generations (default: 20)")
+    train.add_argument("--episodes-per-candidate", type=int, default=1, help="episodes averaged per candidate")
+    train.add_argument("--eval-every", type=int, default=5, help="evaluate the deployed centre every N generations")
+    train.add_argument("--eval-episodes", type=int, default=20, help="fresh episodes per evaluation (default: 20)")
+    train.add_argument("--no-normalize-obs", action="store_true", help="turn observation normalisation off")
+    train.add_argument("--seed", type=int, default=0, help="PRNG seed (default: 0)")
+    functions_parser = commands.add_parser(
+        "functions", help="optimise benchmark functions with every solver and print a table",
+        description="Optimise benchmark functions with every evojax_rl solver and print a results table. "
+                    "Each (solver, function) run is one jit-compiled lax.scan over generations.")
+    _add_function_arguments(functions_parser)
+    return parser
+
+
+def _add_function_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--solvers", default=",".join(solvers.NAMES),
                         help=f"comma-separated solver names (default: all): {', '.join(solvers.NAMES)}")
     parser.add_argument("--functions", default=",".join(DEFAULT_FUNCTIONS),
@@ -71,11 +100,79 @@ def build_parser() -> argparse.ArgumentParser:
                         help="place every function's optimum at this value in each coordinate (default: none)")
     parser.add_argument("--rotate", action="store_true", help="rotate each function by a random orthogonal matrix")
     parser.add_argument("--seed", type=int, default=0, help="PRNG seed (default: 0)")
-    return parser
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if not argv or argv[0] not in ("train", "functions", "-h", "--help"):
+        argv = ["train", *argv]
     args = build_parser().parse_args(argv)
+    if args.command == "functions":
+        return run_functions(args)
+    return run_train(args)
+
+
+def _fail(message: str):
+    raise SystemExit(f"evojax-rl: error: {message}")
+
+
+def run_train(args) -> int:
+    """Builds task, policy and solver from the flags (every check before anything compiles) and evolves."""
+    from evojax_rl import policies, tasks
+    from evojax_rl.evolve import evolve
+
+    if args.task == "list":
+        print("\n".join(tasks.names()))
+        return 0
+    if args.solver not in solvers.NAMES:
+        close = difflib.get_close_matches(args.solver, solvers.NAMES, n=1)
+        _fail(f"unknown solver {args.solver!r}: choose from {', '.join(solvers.NAMES)}"
+              + (f"; did you mean {close[0]!r}?" if close else ""))
+    for flag, value, low in (("--pop-size", args.pop_size, 2), ("--generations", args.generations, 1),
+                             ("--eval-every", args.eval_every, 1), ("--eval-episodes", args.eval_episodes, 1),
+                             ("--episodes-per-candidate", args.episodes_per_candidate, 1)):
+        if value < low:
+            _fail(f"{flag} must be >= {low}, got {value}")
+    try:
+        hidden = tuple(int(h) for h in args.hidden.split(",") if h.strip())
+    except ValueError:
+        _fail(f"--hidden must be comma-separated positive ints, got {args.hidden!r}")
+    task_kwargs = {} if args.episode_length is None else {"episode_length": args.episode_length}
+    try:
+        if args.task in tasks.BRAX_ENVIRONMENTS or args.task.startswith("brax:"):
+            task = tasks.make(args.task, backend=args.backend, **task_kwargs)
+        else:
+            task = tasks.make(args.task, **task_kwargs)
+        head = policies.argmax() if task.discrete else policies.continuous()
+        policy = policies.mlp(hidden_sizes=hidden, head=head)
+        solver = solvers.get(args.solver)(pop_size=args.pop_size, sigma=args.sigma)
+    except (ValueError, TypeError) as error:
+        _fail(str(error))
+
+    device = jax.devices()[0]
+    print(f"evojax_rl train: {task.name} ({args.backend if task.name in tasks.BRAX_ENVIRONMENTS else 'jax'}), "
+          f"{args.solver} pop {solver.pop_size}, MLP {hidden}, {args.generations} generations, seed {args.seed}, "
+          f"on {device.platform} ({device.device_kind})", flush=True)
+    began = time.perf_counter()
+
+    def progress(report):
+        metrics, evaluation = report["metrics"], report["evaluation"]
+        seconds = time.perf_counter() - began
+        print(f"generation {report['generation']:>5}: max return {float(metrics.max_return[-1]):9.1f}, "
+              f"mean {float(metrics.mean_return[-1]):9.1f}, centre on {args.eval_episodes} fresh episodes "
+              f"{float(evaluation['mean']):9.1f} ± {float(evaluation['std']):.1f}   [{seconds:.0f} s]", flush=True)
+
+    result = evolve(task, policy, solver, generations=args.generations, seed=args.seed,
+                    episodes_per_candidate=args.episodes_per_candidate, normalize_obs=not args.no_normalize_obs,
+                    eval_every=args.eval_every, eval_episodes=args.eval_episodes, callback=progress)
+    final = result.evaluations[-1]
+    print(f"evaluation: mean return {float(final['mean']):.1f} ± {float(final['std']):.1f} over "
+          f"{args.eval_episodes} fresh episodes after {args.generations} generations; "
+          f"{result.env_steps:,} env steps in {result.wall_seconds:.0f} s (compilation included)")
+    return 0
+
+
+def run_functions(args) -> int:
     solver_names = _names(args.solvers, solvers.NAMES, "solver")
     function_names = _names(args.functions, functions.NAMES, "function")
     if args.dimension < 1:

@@ -11,8 +11,8 @@ from evojax_rl.cli import main
 
 
 def test_prints_one_row_per_solver_and_function(capsys):
-    assert main(["--solvers", "cma_es,openai_es", "--functions", "sphere,rastrigin", "--dimension", "3",
-                 "--generations", "40"]) == 0
+    assert main(["functions", "--solvers", "cma_es,openai_es", "--functions", "sphere,rastrigin",
+                 "--dimension", "3", "--generations", "40"]) == 0
     out = capsys.readouterr().out
     rows = [line for line in out.splitlines() if line.startswith("| ") and "---" not in line]
     assert rows[0].startswith("| solver | function | pop |")
@@ -26,19 +26,44 @@ def test_prints_one_row_per_solver_and_function(capsys):
 
 def test_unknown_solver_suggests_the_closest(capsys):
     with pytest.raises(SystemExit, match="unknown solver 'cmaes': choose from .*; did you mean 'cma_es'"):
-        main(["--solvers", "cmaes"])
+        main(["functions", "--solvers", "cmaes"])
     with pytest.raises(SystemExit, match="unknown function 'rastrigen'.*did you mean 'rastrigin'"):
-        main(["--functions", "rastrigen"])
+        main(["functions", "--functions", "rastrigen"])
     with pytest.raises(SystemExit, match="--generations must be >= 1, got 0"):
-        main(["--generations", "0"])
+        main(["functions", "--generations", "0"])
     with pytest.raises(SystemExit, match="dimension must be >= 2 for rosenbrock, got 1"):
-        main(["--functions", "rosenbrock", "--dimension", "1"])
+        main(["functions", "--functions", "rosenbrock", "--dimension", "1"])
     assert "| solver |" not in capsys.readouterr().out   # refused before any run started
 
 
 def test_module_entry_point_help():
-    result = subprocess.run([sys.executable, "-m", "evojax_rl", "--help"], capture_output=True, text=True,
-                            check=True)
-    assert "usage: evojax-rl" in result.stdout
+    result = subprocess.run([sys.executable, "-m", "evojax_rl", "functions", "--help"], capture_output=True,
+                            text=True, check=True)
+    assert "usage: evojax-rl functions" in result.stdout
     for flag in ("--solvers", "--functions", "--dimension", "--generations", "--shift", "--rotate", "--seed"):
         assert flag in result.stdout
+    result = subprocess.run([sys.executable, "-m", "evojax_rl", "train", "--help"], capture_output=True,
+                            text=True, check=True)
+    for flag in ("--task", "--backend", "--solver", "--pop-size", "--generations", "--eval-episodes"):
+        assert flag in result.stdout
+
+
+def test_train_prints_progress_and_the_evaluation(capsys):
+    assert main(["train", "--task", "cartpole", "--solver", "cma_es", "--pop-size", "16", "--generations", "4",
+                 "--eval-every", "2", "--eval-episodes", "5", "--hidden", "8"]) == 0
+    out = capsys.readouterr().out
+    assert out.count("generation ") == 2
+    assert "evaluation: mean return" in out and "over 5 fresh episodes after 4 generations" in out
+
+
+def test_train_errors_before_compiling():
+    with pytest.raises(SystemExit, match="unknown task 'cartpol'.*did you mean 'cartpole'"):
+        main(["train", "--task", "cartpol"])
+    with pytest.raises(SystemExit, match="unknown solver 'cma': choose from .*did you mean 'cma_es'"):
+        main(["train", "--solver", "cma"])
+    with pytest.raises(SystemExit, match="--pop-size must be >= 2, got 1"):
+        main(["train", "--pop-size", "1"])
+    with pytest.raises(SystemExit, match="backend must be one of"):
+        main(["train", "--backend", "mjxx"])
+    with pytest.raises(SystemExit, match="pop_size must be even with antithetic"):
+        main(["train", "--solver", "openai_es", "--pop-size", "7"])
