@@ -104,7 +104,9 @@ def make_rollout(
         raise ValueError(f"discount must lie in (0, 1], got {discount}")
     if isinstance(chunk_size, bool) or not isinstance(chunk_size, int) or chunk_size < 1:
         raise ValueError(f"chunk_size must be a positive int, got {chunk_size!r}")
-    chunk_size = min(chunk_size, episode_length)
+    # The largest chunk no longer than asked that divides the episode: the last chunk then ends exactly at the
+    # time limit instead of simulating up to chunk_size - 1 steps past it.
+    chunk_size = max(d for d in range(1, min(chunk_size, episode_length) + 1) if episode_length % d == 0)
 
     def rollout(params, reset_keys, policy_keys, obs_norm, reward_norm) -> EpisodeResult:
         batch = reset_keys.shape[0]

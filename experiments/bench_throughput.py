@@ -123,6 +123,7 @@ def early_exit_run(env: str, backend: str, pop: int, steps: int, gens: int) -> l
                             "mean_length": round(float(metrics.mean_length[0]), 1),
                             "max_return": round(float(metrics.max_return[0]), 1)})
         rows.append({"early_exit": early, "compile_s": round(compile_s, 2), "generations": per_gen,
+                     "episode_length": task.episode_length,
                      "device": str(jax.devices()[0].device_kind), "total_seconds":
                      round(float(np.sum([g["seconds"] for g in per_gen])), 2)})
     return rows
@@ -189,7 +190,8 @@ def main() -> int:
             with open(args.json, "w") as f:
                 json.dump(rows, f, indent=1)
         early, fixed = rows
-        print(f"\n{args.early_exit} ({backend}), pop {pop}, {args.steps}-step limit, {args.gens} generations; "
+        where = backend if args.early_exit != "cartpole" else "pure JAX"
+        print(f"\n{args.early_exit} ({where}), pop {pop}, {early['episode_length']}-step limit, {args.gens} generations; "
               f"compile early {early['compile_s']} s, fixed {fixed['compile_s']} s\n")
         print("| gen | mean length | steps simulated (early) | steps simulated (fixed) | s/gen early | s/gen fixed | speed-up |")
         print("| ---: | ---: | ---: | ---: | ---: | ---: | ---: |")

@@ -128,6 +128,9 @@ def test_early_exit_simulates_fewer_steps_with_identical_results(batch):
             np.testing.assert_allclose(a, b, rtol=1e-6)
     assert float(fixed.steps_simulated) == 6 * HORIZON
     assert float(early.steps_simulated) == 6 * (2 * int(np.ceil(limits.max() / 2)))
+    # chunk_size 5 does not divide HORIZON = 12: the rollout uses 4, so no step past the limit is simulated
+    capped = run(batch, normalize_obs=False, early_exit=True, chunk_size=5, episode_length=HORIZON)
+    assert float(capped.steps_simulated) == 6 * (4 * int(np.ceil(limits.max() / 4)))
 
 
 def test_memory_does_not_grow_with_episode_length(batch):
