@@ -272,6 +272,7 @@ def evolve(
     early_exit: bool = True,
     discount: float = 0.99,
     callback: Callable[[dict], None] | None = None,
+    carry: GenerationCarry | None = None,
 ) -> Result:
     """Evolves ``policy`` on ``task`` with ``solver`` for ``generations`` generations.
 
@@ -282,7 +283,11 @@ def evolve(
       eval_every: every this many generations (and after the last), score ``solver.center`` on
         ``eval_episodes`` fresh episodes (plain return, frozen observation statistics). Also the number of
         generations per compiled chunk. Default: one chunk, evaluated once at the end.
-      callback: called after each chunk with ``{"generation", "metrics", "evaluation"}`` (host values).
+      callback: called after each chunk with ``{"generation", "metrics", "evaluation", "carry"}`` (host
+        values, and the carry to checkpoint).
+      carry: resume from this carry (e.g. loaded with :mod:`evojax_rl.checkpoint`); the run continues at its
+        generation counter up to ``generations`` in total and draws exactly the numbers of an uninterrupted
+        run. Default: a fresh start.
       Other arguments: see :func:`make_generation`.
 
     Returns:
@@ -306,7 +311,8 @@ def evolve(
     run_keys = jnp.stack([jax.random.PRNGKey(s) for s in seed_list])
     if not batched:
         run_keys = run_keys[0]
-    carry = jax.jit(jax.vmap(init) if batched else init)(run_keys)
+    if carry is None:
+        carry = jax.jit(jax.vmap(init) if batched else init)(run_keys)
     evaluate = make_evaluation(task, policy, episodes=eval_episodes, episode_length=episode_length,
                                normalize_obs=normalize_obs)
 
@@ -322,7 +328,9 @@ def evolve(
     evaluations: list[dict] = []
     env_steps = 0
     began = time.perf_counter()
-    done = 0
+    done = int(np.max(np.asarray(carry.generation)))
+    if done >= generations:
+        raise ValueError(f"the carry has already completed {done} generations; ask for more than that")
     while done < generations:
         length = min(eval_every, generations - done)
         if length not in chunks:
@@ -336,7 +344,7 @@ def evolve(
         evaluation = {"generation": done, "mean": returns.mean(axis=-1), "std": returns.std(axis=-1)}
         evaluations.append(evaluation)
         if callback is not None:
-            callback({"generation": done, "metrics": metrics, "evaluation": evaluation})
+            callback({"generation": done, "metrics": metrics, "evaluation": evaluation, "carry": carry})
     axis = 1 if batched else 0
     merged = {field: np.concatenate([getattr(m, field) for m in history], axis=axis)
               for field in GenerationMetrics._fields}
