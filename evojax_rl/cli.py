@@ -9,10 +9,12 @@ from __future__ import annotations
 
 import argparse
 import difflib
+import os
 import sys
 import time
 
 import jax
+import numpy as np
 
 from evojax_rl import functions, solvers
 from evojax_rl.optimize import optimize
@@ -80,6 +82,12 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--eval-episodes", type=int, default=20, help="fresh episodes per evaluation (default: 20)")
     train.add_argument("--no-normalize-obs", action="store_true", help="turn observation normalisation off")
     train.add_argument("--seed", type=int, default=0, help="PRNG seed (default: 0)")
+    train.add_argument("--out", default=None, metavar="RUN_DIR",
+                       help="write config.json, metrics.jsonl and a checkpoint after every --eval-every "
+                            "generations here; SIGINT/SIGTERM stop after the next checkpoint")
+    train.add_argument("--resume", default=None, metavar="RUN_DIR",
+                       help="continue the run in RUN_DIR from its checkpoint (its config.json is used); "
+                            "the metrics equal those of an uninterrupted run")
     functions_parser = commands.add_parser(
         "functions", help="optimise benchmark functions with every solver and print a table",
         description="Optimise benchmark functions with every evojax_rl solver and print a results table. "
@@ -117,59 +125,60 @@ def _fail(message: str):
 
 
 def run_train(args) -> int:
-    """Builds task, policy and solver from the flags (every check before anything compiles) and evolves."""
-    from evojax_rl import policies, tasks
-    from evojax_rl.evolve import evolve
+    """Resolves the flags into a config (every check before anything compiles) and runs it."""
+    from evojax_rl import runner, tasks
 
     if args.task == "list":
         print("\n".join(tasks.names()))
         return 0
-    if args.solver not in solvers.NAMES:
-        close = difflib.get_close_matches(args.solver, solvers.NAMES, n=1)
-        _fail(f"unknown solver {args.solver!r}: choose from {', '.join(solvers.NAMES)}"
-              + (f"; did you mean {close[0]!r}?" if close else ""))
-    for flag, value, low in (("--pop-size", args.pop_size, 2), ("--generations", args.generations, 1),
-                             ("--eval-every", args.eval_every, 1), ("--eval-episodes", args.eval_episodes, 1),
-                             ("--episodes-per-candidate", args.episodes_per_candidate, 1)):
-        if value < low:
-            _fail(f"{flag} must be >= {low}, got {value}")
-    try:
-        hidden = tuple(int(h) for h in args.hidden.split(",") if h.strip())
-    except ValueError:
-        _fail(f"--hidden must be comma-separated positive ints, got {args.hidden!r}")
-    task_kwargs = {} if args.episode_length is None else {"episode_length": args.episode_length}
-    try:
-        if args.task in tasks.BRAX_ENVIRONMENTS or args.task.startswith("brax:"):
-            task = tasks.make(args.task, backend=args.backend, **task_kwargs)
-        else:
-            task = tasks.make(args.task, **task_kwargs)
-        head = policies.argmax() if task.discrete else policies.continuous()
-        policy = policies.mlp(hidden_sizes=hidden, head=head)
-        solver = solvers.get(args.solver)(pop_size=args.pop_size, sigma=args.sigma)
-    except (ValueError, TypeError) as error:
-        _fail(str(error))
+    if args.resume is None:
+        try:
+            hidden = [int(h) for h in args.hidden.split(",") if h.strip()]
+        except ValueError:
+            _fail(f"--hidden must be comma-separated positive ints, got {args.hidden!r}")
+        config = {"task": args.task, "backend": args.backend, "episode_length": args.episode_length,
+                  "solver": args.solver, "pop_size": args.pop_size, "sigma": args.sigma, "hidden": hidden,
+                  "generations": args.generations, "episodes_per_candidate": args.episodes_per_candidate,
+                  "normalize_obs": not args.no_normalize_obs, "eval_every": args.eval_every,
+                  "eval_episodes": args.eval_episodes, "seed": args.seed}
+        try:
+            config = runner.resolve(config)
+            runner.build(config)       # builds nothing heavy: a bad task, backend or size fails here
+        except (ValueError, TypeError) as error:
+            _fail(str(error).replace("pop_size must be an int >= 2", "--pop-size must be >= 2")
+                  .replace("generations must be an int >= 1", "--generations must be >= 1"))
+        run_dir = args.out
+    else:
+        config, run_dir = None, args.resume
+        if not os.path.isdir(run_dir):
+            _fail(f"--resume {run_dir}: no such run directory")
 
     device = jax.devices()[0]
-    print(f"evojax_rl train: {task.name} ({args.backend if task.name in tasks.BRAX_ENVIRONMENTS else 'jax'}), "
-          f"{args.solver} pop {solver.pop_size}, MLP {hidden}, {args.generations} generations, seed {args.seed}, "
-          f"on {device.platform} ({device.device_kind})", flush=True)
-    began = time.perf_counter()
-
-    def progress(report):
-        metrics, evaluation = report["metrics"], report["evaluation"]
-        seconds = time.perf_counter() - began
-        print(f"generation {report['generation']:>5}: max return {float(metrics.max_return[-1]):9.1f}, "
-              f"mean {float(metrics.mean_return[-1]):9.1f}, centre on {args.eval_episodes} fresh episodes "
-              f"{float(evaluation['mean']):9.1f} ± {float(evaluation['std']):.1f}   [{seconds:.0f} s]", flush=True)
-
-    result = evolve(task, policy, solver, generations=args.generations, seed=args.seed,
-                    episodes_per_candidate=args.episodes_per_candidate, normalize_obs=not args.no_normalize_obs,
-                    eval_every=args.eval_every, eval_episodes=args.eval_episodes, callback=progress)
+    if config is not None:
+        print(f"evojax_rl train: {config['task']}, {config['solver']} pop {config['pop_size']}, MLP "
+              f"{tuple(config['hidden'])}, {config['generations']} generations, seed {config['seed']}, on "
+              f"{device.platform} ({device.device_kind})" + (f", run directory {run_dir}" if run_dir else ""),
+              flush=True)
+    try:
+        result = runner.train(config, run_dir, resume=args.resume is not None,
+                              log=lambda line: print(line, flush=True))
+    except runner.Interrupted as stopped:
+        print(f"evojax-rl: {stopped}; checkpoint written, continue with: evojax-rl train --resume {run_dir}",
+              flush=True)
+        return 130
+    except checkpoint_errors() as error:
+        _fail(str(error))
     final = result.evaluations[-1]
-    print(f"evaluation: mean return {float(final['mean']):.1f} ± {float(final['std']):.1f} over "
-          f"{args.eval_episodes} fresh episodes after {args.generations} generations; "
-          f"{result.env_steps:,} env steps in {result.wall_seconds:.0f} s (compilation included)")
+    print(f"evaluation: mean return {float(np.mean(final['mean'])):.1f} ± {float(np.mean(final['std'])):.1f} "
+          f"over {args.eval_episodes if config is None else config['eval_episodes']} fresh episodes after "
+          f"{final['generation']} generations; {result.env_steps:,} env steps in {result.wall_seconds:.0f} s "
+          f"(compilation included)")
     return 0
+
+
+def checkpoint_errors():
+    from evojax_rl.checkpoint import CheckpointError
+    return CheckpointError
 
 
 def run_functions(args) -> int:

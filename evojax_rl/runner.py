@@ -1,0 +1,189 @@
+"""A training run with a run directory: resolved config, per-generation metrics, checkpoints, exact resume.
+
+``RUN_DIR/config.json``   the resolved configuration plus library versions, device and command line;
+``RUN_DIR/metrics.jsonl`` one JSON line per generation (fitness statistics, env steps, wall time, and the
+                          evaluation of the deployed centre on the generations where it is due);
+``RUN_DIR/checkpoint.msgpack`` the generation carry after the last completed chunk (see
+                          :mod:`evojax_rl.checkpoint`), written atomically.
+
+A checkpoint is written after every chunk of ``eval_every`` generations; SIGINT and SIGTERM stop the run at
+the end of the running chunk, after its checkpoint. :func:`train` with ``resume=True`` reloads the
+checkpoint, drops metric lines written after it, and continues: every key derives from the seed and the
+generation index, so the metrics equal those of an uninterrupted run (wall times aside).
+"""
+
+from __future__ import annotations
+
+import difflib
+import json
+import os
+import signal
+import sys
+import time
+from typing import Any, Callable
+
+import jax
+import numpy as np
+
+from evojax_rl import checkpoint, policies, solvers, tasks
+from evojax_rl.evolve import GenerationMetrics, Result, evolve, make_generation
+
+DEFAULTS: dict[str, Any] = {
+    "task": "inverted_pendulum", "backend": "mjx", "episode_length": None, "solver": "cma_es", "pop_size": 32,
+    "sigma": 0.5, "hidden": [16], "generations": 20, "episodes_per_candidate": 1, "normalize_obs": True,
+    "eval_every": 5, "eval_episodes": 20, "seed": 0,
+}
+CHECKPOINT = "checkpoint.msgpack"
+METRICS = "metrics.jsonl"
+CONFIG = "config.json"
+
+
+class Interrupted(Exception):
+    """Raised inside the run when SIGINT or SIGTERM arrived; the checkpoint of the last chunk is on disk."""
+
+
+def resolve(config: dict) -> dict:
+    """Fills defaults and checks every key and value, naming the key and the allowed values."""
+    unknown = sorted(set(config) - set(DEFAULTS))
+    if unknown:
+        key = unknown[0]
+        close = difflib.get_close_matches(key, list(DEFAULTS), n=1, cutoff=0.5)
+        raise ValueError(f"unknown config key {key!r}: allowed keys are {', '.join(DEFAULTS)}"
+                         + (f"; did you mean {close[0]!r}?" if close else ""))
+    resolved = {**DEFAULTS, **config}
+    if resolved["solver"] not in solvers.NAMES:
+        close = difflib.get_close_matches(str(resolved["solver"]), solvers.NAMES, n=1)
+        raise ValueError(f"unknown solver {resolved['solver']!r}: choose from {', '.join(solvers.NAMES)}"
+                         + (f"; did you mean {close[0]!r}?" if close else ""))
+    for key, low in (("pop_size", 2), ("generations", 1), ("eval_every", 1), ("eval_episodes", 1),
+                     ("episodes_per_candidate", 1)):
+        value = resolved[key]
+        if isinstance(value, bool) or not isinstance(value, int) or value < low:
+            raise ValueError(f"{key} must be an int >= {low}, got {value!r}")
+    hidden = resolved["hidden"]
+    if isinstance(hidden, int):
+        hidden = [hidden]
+    if not isinstance(hidden, (list, tuple)) or not all(isinstance(h, int) and h > 0 for h in hidden):
+        raise ValueError(f"hidden must be a list of positive ints, got {resolved['hidden']!r}")
+    resolved["hidden"] = list(hidden)
+    return resolved
+
+
+def build(config: dict):
+    """``(task, policy, solver)`` for a resolved config; errors are ValueError/TypeError naming the value."""
+    task_kwargs = {} if config["episode_length"] is None else {"episode_length": config["episode_length"]}
+    name = config["task"]
+    if name in tasks.BRAX_ENVIRONMENTS or name.startswith("brax:"):
+        task = tasks.make(name, backend=config["backend"], **task_kwargs)
+    else:
+        task = tasks.make(name, **task_kwargs)
+    head = policies.argmax() if task.discrete else policies.continuous()
+    policy = policies.mlp(hidden_sizes=tuple(config["hidden"]), head=head)
+    solver = solvers.get(config["solver"])(pop_size=config["pop_size"], sigma=config["sigma"])
+    return task, policy, solver
+
+
+def _versions() -> dict:
+    import importlib.metadata as metadata
+    out = {}
+    for package in ("evojax_rl", "jax", "jaxlib", "brax", "mujoco", "mujoco-mjx", "optax", "numpy"):
+        try:
+            out[package] = metadata.version(package)
+        except metadata.PackageNotFoundError:
+            out[package] = "not installed"
+    return out
+
+
+def _metric_lines(metrics: GenerationMetrics, evaluation: dict, wall_seconds: float) -> list[dict]:
+    lines = []
+    count = len(np.atleast_1d(metrics.generation))
+    for index in range(count):
+        line = {field: np.atleast_1d(getattr(metrics, field))[index].item() for field in GenerationMetrics._fields}
+        line["wall_seconds"] = round(wall_seconds, 3)
+        if index == count - 1:
+            line["eval_mean"] = float(evaluation["mean"])
+            line["eval_std"] = float(evaluation["std"])
+        lines.append(line)
+    return lines
+
+
+def _write_atomically(path: str, text: str) -> None:
+    temporary = path + ".tmp"
+    with open(temporary, "w") as file:
+        file.write(text)
+        file.flush()
+        os.fsync(file.fileno())
+    os.replace(temporary, path)
+
+
+def train(config: dict, run_dir: str | None = None, *, resume: bool = False,
+          log: Callable[[str], None] = print) -> Result:
+    """Runs (or, with ``resume``, continues) a training run, writing ``run_dir`` when given.
+
+    Raises :class:`Interrupted` after SIGINT/SIGTERM, once the running chunk's checkpoint is written.
+    """
+    if resume:
+        if run_dir is None:
+            raise ValueError("resume needs the run directory")
+        with open(os.path.join(run_dir, CONFIG)) as file:
+            config = json.load(file)["config"]
+    config = resolve(config)
+    task, policy, solver = build(config)
+    init, _ = make_generation(task, policy, solver, episodes_per_candidate=config["episodes_per_candidate"],
+                              normalize_obs=config["normalize_obs"])
+    carry = None
+    if run_dir is not None:
+        os.makedirs(run_dir, exist_ok=True)
+        metrics_path = os.path.join(run_dir, METRICS)
+        checkpoint_path = os.path.join(run_dir, CHECKPOINT)
+        if resume:
+            template = jax.eval_shape(init, jax.random.PRNGKey(0))
+            carry, meta = checkpoint.load(checkpoint_path, template, config=config)
+            kept = []
+            if os.path.exists(metrics_path):
+                with open(metrics_path) as file:
+                    kept = [line for line in file if line.strip()
+                            and json.loads(line)["generation"] < meta["generation"]]
+            _write_atomically(metrics_path, "".join(kept))
+            log(f"resuming {run_dir} at generation {meta['generation']}")
+        else:
+            if os.path.exists(checkpoint_path):
+                raise ValueError(f"{run_dir} already holds a run; resume it with --resume {run_dir} "
+                                 "or choose another --out")
+            device = jax.devices()[0]
+            _write_atomically(os.path.join(run_dir, CONFIG), json.dumps({
+                "config": config, "versions": _versions(), "device": f"{device.platform} ({device.device_kind})",
+                "command": " ".join(sys.argv)}, indent=1))
+            _write_atomically(metrics_path, "")
+
+    stop = {"signal": None}
+
+    def on_signal(number, frame):
+        stop["signal"] = number
+
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    began = time.perf_counter()
+
+    def after_chunk(report):
+        seconds = time.perf_counter() - began
+        metrics, evaluation = report["metrics"], report["evaluation"]
+        if run_dir is not None:
+            checkpoint.save(checkpoint_path, report["carry"], generation=report["generation"], config=config,
+                            extra={"wall_seconds": seconds})
+            with open(metrics_path, "a") as file:
+                for line in _metric_lines(metrics, evaluation, seconds):
+                    file.write(json.dumps(line) + "\n")
+        log(f"generation {report['generation']:>5}: max return {float(np.atleast_1d(metrics.max_return)[-1]):9.1f}, "
+            f"mean {float(np.atleast_1d(metrics.mean_return)[-1]):9.1f}, centre on {config['eval_episodes']} "
+            f"fresh episodes {float(evaluation['mean']):9.1f} ± {float(evaluation['std']):.1f}   [{seconds:.0f} s]")
+        if stop["signal"] is not None and report["generation"] < config["generations"]:
+            raise Interrupted(f"stopped by signal {stop['signal']} after generation {report['generation']}")
+
+    try:
+        return evolve(task, policy, solver, generations=config["generations"], seed=config["seed"],
+                      episodes_per_candidate=config["episodes_per_candidate"],
+                      normalize_obs=config["normalize_obs"], eval_every=config["eval_every"],
+                      eval_episodes=config["eval_episodes"], callback=after_chunk, carry=carry)
+    finally:
+        for number, handler in previous.items():
+            signal.signal(number, handler)

@@ -1,0 +1,87 @@
+"""A run directory: files written, a real SIGINT stops after a checkpoint, and resume is bitwise identical."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from evojax_rl import runner
+
+ARGS = ["--task", "cartpole", "--solver", "cma_es", "--pop-size", "16", "--hidden", "8", "--generations", "12",
+        "--eval-every", "2", "--eval-episodes", "4", "--seed", "3"]
+
+
+def cli(*args, **kwargs):
+    return subprocess.Popen([sys.executable, "-m", "evojax_rl", "train", *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, **kwargs)
+
+
+def metrics(run_dir):
+    with open(os.path.join(run_dir, "metrics.jsonl")) as file:
+        lines = [json.loads(line) for line in file if line.strip()]
+    for line in lines:
+        line.pop("wall_seconds")          # the only field that depends on the machine's speed
+    return lines
+
+
+@pytest.fixture(scope="module")
+def uninterrupted(tmp_path_factory):
+    run_dir = str(tmp_path_factory.mktemp("whole") / "run")
+    done = cli(*ARGS, "--out", run_dir)
+    out, _ = done.communicate(timeout=600)
+    assert done.returncode == 0, out
+    return run_dir, out
+
+
+def test_run_directory_files(uninterrupted):
+    run_dir, out = uninterrupted
+    assert sorted(os.listdir(run_dir)) == ["checkpoint.msgpack", "config.json", "metrics.jsonl"]
+    with open(os.path.join(run_dir, "config.json")) as file:
+        written = json.load(file)
+    assert written["config"]["pop_size"] == 16 and written["config"]["task"] == "cartpole"
+    assert {"jax", "brax", "evojax_rl"} <= set(written["versions"]) and written["device"]
+    lines = metrics(run_dir)
+    assert [line["generation"] for line in lines] == list(range(12))
+    assert all("eval_mean" in line for line in lines if line["generation"] % 2 == 1)
+    assert "evaluation: mean return" in out
+
+
+def test_sigint_then_resume_gives_the_uninterrupted_metrics(uninterrupted, tmp_path):
+    reference, _ = uninterrupted
+    run_dir = str(tmp_path / "run")
+    process = cli(*ARGS, "--out", run_dir)
+    checkpoint = os.path.join(run_dir, "checkpoint.msgpack")
+    deadline = time.time() + 300
+    while not os.path.exists(checkpoint) and time.time() < deadline and process.poll() is None:
+        time.sleep(0.05)
+    assert os.path.exists(checkpoint), "no checkpoint appeared"
+    process.send_signal(signal.SIGINT)
+    out, _ = process.communicate(timeout=300)
+    if process.returncode == 0:
+        pytest.skip("the run finished before the signal arrived")   # a very fast machine; nothing to resume
+    assert process.returncode == 130, out
+    assert "checkpoint written, continue with: evojax-rl train --resume" in out
+    stopped_at = len(metrics(run_dir))
+    assert 0 < stopped_at < 12
+    resumed = cli("--resume", run_dir)
+    out, _ = resumed.communicate(timeout=600)
+    assert resumed.returncode == 0, out
+    assert f"resuming {run_dir} at generation {stopped_at}" in out
+    assert metrics(run_dir) == metrics(reference)
+
+
+def test_refuses_to_overwrite_and_reports_bad_config(uninterrupted, tmp_path):
+    run_dir, _ = uninterrupted
+    with pytest.raises(ValueError, match="already holds a run; resume it with --resume"):
+        runner.train(runner.resolve({"task": "cartpole", "pop_size": 16, "hidden": [8], "generations": 2}),
+                     run_dir)
+    with pytest.raises(ValueError, match="unknown config key 'pop'.*did you mean 'pop_size'"):
+        runner.resolve({"pop": 8})
+    with pytest.raises(ValueError, match="unknown solver 'cmaes'.*did you mean 'cma_es'"):
+        runner.resolve({"solver": "cmaes"})
