@@ -17,6 +17,7 @@ import jax
 import numpy as np
 
 from evojax_rl import functions, solvers
+from evojax_rl.checkpoint import CheckpointError
 from evojax_rl.optimize import optimize
 
 DEFAULT_FUNCTIONS = ("sphere", "rosenbrock", "rastrigin")
@@ -66,28 +67,42 @@ def build_parser() -> argparse.ArgumentParser:
     train = commands.add_parser("train", help="evolve a policy on a task (default: brax inverted_pendulum)",
                                 description="Evolve a policy on a task; every generation is one compiled "
                                             "ask -> rollouts -> tell step.")
-    train.add_argument("--task", default="inverted_pendulum",
-                       help="task name: classic control, a brax environment or function:<name> "
-                            "(default: inverted_pendulum); `evojax-rl train --task list` lists them")
-    train.add_argument("--backend", default="mjx", help="brax backend: mjx, spring, positional, generalized "
-                                                        "(default: mjx; ignored by non-brax tasks)")
-    train.add_argument("--episode-length", type=int, default=None, help="steps per episode (default: the task's)")
-    train.add_argument("--solver", default="cma_es", help=f"one of {', '.join(solvers.NAMES)} (default: cma_es)")
-    train.add_argument("--pop-size", type=int, default=32, help="population size (default: 32)")
-    train.add_argument("--sigma", type=float, default=0.5, help="initial noise scale (default: 0.5)")
-    train.add_argument("--hidden", default="16", help="comma-separated hidden sizes of the MLP (default: 16)")
-    train.add_argument("--generations", type=int, default=20, help="generations (default: 20)")
-    train.add_argument("--episodes-per-candidate", type=int, default=1, help="episodes averaged per candidate")
-    train.add_argument("--eval-every", type=int, default=5, help="evaluate the deployed centre every N generations")
-    train.add_argument("--eval-episodes", type=int, default=20, help="fresh episodes per evaluation (default: 20)")
-    train.add_argument("--no-normalize-obs", action="store_true", help="turn observation normalisation off")
-    train.add_argument("--seed", type=int, default=0, help="PRNG seed (default: 0)")
+    # Defaults are None so that a flag given on the command line can be told from one left out: given flags
+    # override the --config file, which overrides evojax_rl.runner.DEFAULTS.
+    train.add_argument("--config", default=None, metavar="FILE",
+                       help="TOML (or YAML, with pyyaml installed) file of config keys: "
+                            + ", ".join(runner_defaults()))
+    train.add_argument("--task", help="task name: classic control, a brax environment or function:<name> "
+                                      "(default: inverted_pendulum); `evojax-rl list` lists them")
+    train.add_argument("--backend", help="brax backend: mjx, spring, positional, generalized "
+                                         "(default: mjx; ignored by non-brax tasks)")
+    train.add_argument("--episode-length", type=int, help="steps per episode (default: the task's)")
+    train.add_argument("--solver", help=f"one of {', '.join(solvers.NAMES)} (default: cma_es)")
+    train.add_argument("--pop-size", type=int, help="population size (default: 32)")
+    train.add_argument("--sigma", type=float, help="initial noise scale (default: 0.5)")
+    train.add_argument("--hidden", help="comma-separated hidden sizes of the MLP (default: 16)")
+    train.add_argument("--generations", type=int, help="generations (default: 20)")
+    train.add_argument("--episodes-per-candidate", type=int, help="episodes averaged per candidate (default: 1)")
+    train.add_argument("--eval-every", type=int,
+                       help="evaluate the deployed centre (and checkpoint) every N generations (default: 5)")
+    train.add_argument("--eval-episodes", type=int, help="fresh episodes per evaluation (default: 20)")
+    train.add_argument("--no-normalize-obs", action="store_const", const=False, dest="normalize_obs",
+                       help="turn observation normalisation off")
+    train.add_argument("--seed", type=int, help="PRNG seed (default: 0)")
     train.add_argument("--out", default=None, metavar="RUN_DIR",
                        help="write config.json, metrics.jsonl and a checkpoint after every --eval-every "
                             "generations here; SIGINT/SIGTERM stop after the next checkpoint")
     train.add_argument("--resume", default=None, metavar="RUN_DIR",
                        help="continue the run in RUN_DIR from its checkpoint (its config.json is used); "
                             "the metrics equal those of an uninterrupted run")
+    evaluate = commands.add_parser("eval", help="score a run's deployed parameters on fresh episodes",
+                                   description="Score the centre (or, with --best, the best candidate) of the "
+                                               "run's last checkpoint on fresh episodes; writes RUN_DIR/eval.json.")
+    evaluate.add_argument("run_dir", metavar="RUN_DIR")
+    evaluate.add_argument("--episodes", type=int, default=100, help="fresh episodes (default: 100)")
+    evaluate.add_argument("--best", action="store_true", help="score the best candidate instead of the centre")
+    evaluate.add_argument("--seed", type=int, default=12345, help="seed of the evaluation episodes")
+    commands.add_parser("list", help="list solvers, tasks, policies and fitness variants")
     functions_parser = commands.add_parser(
         "functions", help="optimise benchmark functions with every solver and print a table",
         description="Optimise benchmark functions with every evojax_rl solver and print a results table. "
@@ -112,12 +127,90 @@ def _add_function_arguments(parser: argparse.ArgumentParser) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
-    if not argv or argv[0] not in ("train", "functions", "-h", "--help"):
+    if not argv or argv[0] not in ("train", "functions", "eval", "list", "-h", "--help"):
         argv = ["train", *argv]
     args = build_parser().parse_args(argv)
     if args.command == "functions":
         return run_functions(args)
+    if args.command == "eval":
+        return run_eval(args)
+    if args.command == "list":
+        return run_list()
     return run_train(args)
+
+
+def runner_defaults():
+    from evojax_rl.runner import DEFAULTS
+    return DEFAULTS
+
+
+def read_config_file(path: str) -> dict:
+    """A TOML or YAML config file as a dict (unknown keys are reported by runner.resolve)."""
+    if not os.path.exists(path):
+        _fail(f"--config {path}: no such file")
+    if path.endswith((".yaml", ".yml")):
+        try:
+            import yaml
+        except ImportError:
+            _fail("YAML configs need pyyaml (pip install pyyaml); or write the config as TOML")
+        with open(path) as file:
+            loaded = yaml.safe_load(file) or {}
+    else:
+        import tomllib
+        try:
+            with open(path, "rb") as file:
+                loaded = tomllib.load(file)
+        except tomllib.TOMLDecodeError as error:
+            _fail(f"--config {path}: not valid TOML ({error})")
+    if not isinstance(loaded, dict):
+        _fail(f"--config {path}: expected a table of keys, got {type(loaded).__name__}")
+    return loaded
+
+
+def run_list() -> int:
+    from evojax_rl import policies, tasks
+    from evojax_rl.rollout import FITNESS_VARIANTS
+
+    print("solvers:  " + ", ".join(solvers.NAMES))
+    print("tasks:    " + ", ".join(tasks.names()))
+    print("backends: " + ", ".join(tasks.BACKENDS) + " (brax tasks)")
+    print("policies: " + ", ".join(policies.NAMES))
+    print("fitness:  " + ", ".join(FITNESS_VARIANTS))
+    return 0
+
+
+def run_eval(args) -> int:
+    import json
+
+    from evojax_rl import checkpoint, runner
+    from evojax_rl.evolve import make_evaluation, make_generation
+
+    if args.episodes < 1:
+        _fail(f"--episodes must be >= 1, got {args.episodes}")
+    config_path = os.path.join(args.run_dir, runner.CONFIG)
+    if not os.path.exists(config_path):
+        _fail(f"{args.run_dir}: no {runner.CONFIG}; is it a run directory written by evojax-rl train --out?")
+    with open(config_path) as file:
+        config = runner.resolve(json.load(file)["config"])
+    task, policy, solver = runner.build(config)
+    init, _ = make_generation(task, policy, solver, episodes_per_candidate=config["episodes_per_candidate"],
+                              normalize_obs=config["normalize_obs"])
+    try:
+        carry, meta = checkpoint.load(os.path.join(args.run_dir, runner.CHECKPOINT),
+                                      jax.eval_shape(init, jax.random.PRNGKey(0)), config=config)
+    except checkpoint.CheckpointError as error:
+        _fail(str(error))
+    params = solver.best(carry.solver_state)[0] if args.best else solver.center(carry.solver_state)
+    evaluate = jax.jit(make_evaluation(task, policy, episodes=args.episodes, normalize_obs=config["normalize_obs"]))
+    returns = np.asarray(evaluate(params, carry.obs_stats, jax.random.PRNGKey(args.seed)))
+    report = {"generation": meta["generation"], "parameters": "best" if args.best else "center",
+              "episodes": args.episodes, "mean": float(returns.mean()), "std": float(returns.std()),
+              "seed": args.seed}
+    with open(os.path.join(args.run_dir, "eval.json"), "w") as file:
+        json.dump(report, file, indent=1)
+    print(f"{args.run_dir}: {report['parameters']} after generation {meta['generation']}: mean return "
+          f"{report['mean']:.1f} ± {report['std']:.1f} over {args.episodes} fresh episodes (eval.json)")
+    return 0
 
 
 def _fail(message: str):
@@ -126,21 +219,21 @@ def _fail(message: str):
 
 def run_train(args) -> int:
     """Resolves the flags into a config (every check before anything compiles) and runs it."""
-    from evojax_rl import runner, tasks
+    from evojax_rl import runner
 
-    if args.task == "list":
-        print("\n".join(tasks.names()))
-        return 0
     if args.resume is None:
-        try:
-            hidden = [int(h) for h in args.hidden.split(",") if h.strip()]
-        except ValueError:
-            _fail(f"--hidden must be comma-separated positive ints, got {args.hidden!r}")
-        config = {"task": args.task, "backend": args.backend, "episode_length": args.episode_length,
-                  "solver": args.solver, "pop_size": args.pop_size, "sigma": args.sigma, "hidden": hidden,
-                  "generations": args.generations, "episodes_per_candidate": args.episodes_per_candidate,
-                  "normalize_obs": not args.no_normalize_obs, "eval_every": args.eval_every,
-                  "eval_episodes": args.eval_episodes, "seed": args.seed}
+        config = read_config_file(args.config) if args.config else {}
+        flags = {"task": args.task, "backend": args.backend, "episode_length": args.episode_length,
+                 "solver": args.solver, "pop_size": args.pop_size, "sigma": args.sigma,
+                 "generations": args.generations, "episodes_per_candidate": args.episodes_per_candidate,
+                 "normalize_obs": args.normalize_obs, "eval_every": args.eval_every,
+                 "eval_episodes": args.eval_episodes, "seed": args.seed}
+        if args.hidden is not None:
+            try:
+                flags["hidden"] = [int(h) for h in args.hidden.split(",") if h.strip()]
+            except ValueError:
+                _fail(f"--hidden must be comma-separated positive ints, got {args.hidden!r}")
+        config.update({key: value for key, value in flags.items() if value is not None})
         try:
             config = runner.resolve(config)
             runner.build(config)       # builds nothing heavy: a bad task, backend or size fails here
@@ -160,25 +253,14 @@ def run_train(args) -> int:
               f"{device.platform} ({device.device_kind})" + (f", run directory {run_dir}" if run_dir else ""),
               flush=True)
     try:
-        result = runner.train(config, run_dir, resume=args.resume is not None,
-                              log=lambda line: print(line, flush=True))
+        runner.train(config, run_dir, resume=args.resume is not None, log=lambda line: print(line, flush=True))
     except runner.Interrupted as stopped:
         print(f"evojax-rl: {stopped}; checkpoint written, continue with: evojax-rl train --resume {run_dir}",
               flush=True)
         return 130
-    except checkpoint_errors() as error:
+    except CheckpointError as error:
         _fail(str(error))
-    final = result.evaluations[-1]
-    print(f"evaluation: mean return {float(np.mean(final['mean'])):.1f} ± {float(np.mean(final['std'])):.1f} "
-          f"over {args.eval_episodes if config is None else config['eval_episodes']} fresh episodes after "
-          f"{final['generation']} generations; {result.env_steps:,} env steps in {result.wall_seconds:.0f} s "
-          f"(compilation included)")
     return 0
-
-
-def checkpoint_errors():
-    from evojax_rl.checkpoint import CheckpointError
-    return CheckpointError
 
 
 def run_functions(args) -> int:

@@ -180,10 +180,16 @@ def train(config: dict, run_dir: str | None = None, *, resume: bool = False,
             raise Interrupted(f"stopped by signal {stop['signal']} after generation {report['generation']}")
 
     try:
-        return evolve(task, policy, solver, generations=config["generations"], seed=config["seed"],
-                      episodes_per_candidate=config["episodes_per_candidate"],
-                      normalize_obs=config["normalize_obs"], eval_every=config["eval_every"],
-                      eval_episodes=config["eval_episodes"], callback=after_chunk, carry=carry)
+        result = evolve(task, policy, solver, generations=config["generations"], seed=config["seed"],
+                        episodes_per_candidate=config["episodes_per_candidate"],
+                        normalize_obs=config["normalize_obs"], eval_every=config["eval_every"],
+                        eval_episodes=config["eval_episodes"], callback=after_chunk, carry=carry)
+        final = result.evaluations[-1]
+        log(f"evaluation: mean return {float(final['mean']):.1f} ± {float(final['std']):.1f} over "
+            f"{config['eval_episodes']} fresh episodes after {final['generation']} generations; "
+            f"{result.env_steps:,} env steps in {result.wall_seconds:.0f} s (compilation included)"
+            + (f"; run directory {run_dir}, evaluate with: evojax-rl eval {run_dir}" if run_dir else ""))
+        return result
     finally:
         for number, handler in previous.items():
             signal.signal(number, handler)

@@ -85,3 +85,50 @@ def test_refuses_to_overwrite_and_reports_bad_config(uninterrupted, tmp_path):
         runner.resolve({"pop": 8})
     with pytest.raises(ValueError, match="unknown solver 'cmaes'.*did you mean 'cma_es'"):
         runner.resolve({"solver": "cmaes"})
+
+
+def test_config_file_flags_override_and_eval(tmp_path, capsys):
+    from evojax_rl.cli import main
+
+    config = tmp_path / "cartpole.toml"
+    config.write_text('task = "cartpole"\nsolver = "openai_es"\npop_size = 64\nsigma = 0.2\nhidden = [8]\n'
+                      'generations = 50\neval_every = 2\neval_episodes = 4\n')
+    run_dir = str(tmp_path / "run")
+    assert main(["train", "--config", str(config), "--generations", "4", "--solver", "cma_es", "--pop-size", "16",
+                 "--out", run_dir]) == 0
+    with open(os.path.join(run_dir, "config.json")) as file:
+        written = json.load(file)["config"]
+    assert (written["generations"], written["solver"], written["pop_size"], written["hidden"]) == (4, "cma_es", 16, [8])
+    assert main(["eval", run_dir, "--episodes", "10"]) == 0
+    with open(os.path.join(run_dir, "eval.json")) as file:
+        report = json.load(file)
+    assert report["episodes"] == 10 and report["generation"] == 4 and report["parameters"] == "center"
+    assert "mean return" in capsys.readouterr().out
+    bad = tmp_path / "bad.toml"
+    bad.write_text('task = "cartpole"\npop = 8\n')
+    with pytest.raises(SystemExit, match="unknown config key 'pop'.*did you mean 'pop_size'"):
+        main(["train", "--config", str(bad)])
+    with pytest.raises(SystemExit, match="no config.json"):
+        main(["eval", str(tmp_path)])
+
+
+def test_list_names_everything(capsys):
+    from evojax_rl.cli import main
+
+    assert main(["list"]) == 0
+    out = capsys.readouterr().out
+    for word in ("cma_es", "cartpole", "ant", "mjx", "mlp", "reward_to_go"):
+        assert word in out
+
+
+def test_every_example_config_resolves_and_builds():
+    import glob
+    import tomllib
+
+    paths = sorted(glob.glob(os.path.join(os.path.dirname(__file__), "..", "experiments", "configs", "*.toml")))
+    assert paths
+    for path in paths:
+        with open(path, "rb") as file:
+            config = runner.resolve(tomllib.load(file))
+        task, policy, solver = runner.build(config)
+        assert solver.pop_size == config["pop_size"], path
