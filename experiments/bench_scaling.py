@@ -27,6 +27,8 @@ import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
+sys.path.insert(0, HERE)
+from bench_throughput import timed_generations  # noqa: E402  (the same timing loop for both benchmarks)
 
 
 def worker(env: str, backend: str, pop: int, steps: int, gens: int, devices: int) -> dict:
@@ -42,20 +44,9 @@ def worker(env: str, backend: str, pop: int, steps: int, gens: int, devices: int
     solver = solvers.openai_es(pop, sigma=0.05, learning_rate=0.01)
     init, step = make_generation(task, policies.mlp(hidden_sizes=(64, 64)), solver, early_exit=False,
                                  mesh=device_mesh(jax.devices()[:devices]))
-    chunk = make_chunk(step, 1)
     key = jax.random.PRNGKey(0)
-    carry = jax.jit(init)(key)
-    began = time.perf_counter()
-    carry, metrics = chunk(carry, key)
-    jax.block_until_ready(metrics)
-    compile_s = time.perf_counter() - began
-    times, returns = [], [float(metrics.mean_return[0])]
-    for _ in range(gens):
-        began = time.perf_counter()
-        carry, metrics = chunk(carry, key)
-        jax.block_until_ready(metrics)
-        times.append(time.perf_counter() - began)
-        returns.append(float(metrics.mean_return[0]))
+    compile_s, times, per_generation = timed_generations(make_chunk(step, 1), jax.jit(init)(key), key, gens)
+    returns = [float(m.mean_return) for m in per_generation]
     median = float(np.median(times))
     return {"env": env, "backend": backend, "pop": pop, "steps": steps, "devices": devices,
             "device": str(jax.devices()[0].device_kind), "compile_s": round(compile_s, 2),

@@ -36,6 +36,7 @@ import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
+sys.path.insert(0, ROOT)  # benchmark this checkout, installed or not
 
 
 def default_baseline() -> str:
@@ -52,6 +53,27 @@ def peak_gib():
     return round(stats["peak_bytes_in_use"] / 2**30, 2) if "peak_bytes_in_use" in stats else None
 
 
+def timed_generations(chunk, carry, key, gens: int):
+    """Compiles ``chunk`` (one generation) on its first call, then times ``gens`` calls one by one.
+
+    Returns ``(compile_s, seconds [gens], metrics [gens])``; the first call's generation is not timed.
+    """
+    import jax
+
+    began = time.perf_counter()
+    carry, metrics = chunk(carry, key)
+    jax.block_until_ready(metrics)
+    compile_s = time.perf_counter() - began
+    seconds, per_generation = [], []
+    for _ in range(gens):
+        began = time.perf_counter()
+        carry, metrics = chunk(carry, key)
+        jax.block_until_ready(metrics)
+        seconds.append(time.perf_counter() - began)
+        per_generation.append(jax.tree_util.tree_map(lambda leaf: leaf[0], metrics))
+    return compile_s, seconds, per_generation
+
+
 def worker(env: str, backend: str, pop: int, steps: int, gens: int, early_exit: bool) -> dict:
     """One configuration of ours, in this process: compile once, time ``gens`` generations."""
     import jax
@@ -66,20 +88,10 @@ def worker(env: str, backend: str, pop: int, steps: int, gens: int, early_exit: 
     init, step = make_generation(task, policy, solver, early_exit=early_exit)
     chunk = make_chunk(step, 1)
     key = jax.random.PRNGKey(0)
-    carry = jax.jit(init)(key)
-    began = time.perf_counter()
-    carry, metrics = chunk(carry, key)
-    jax.block_until_ready(metrics)
-    compile_s = time.perf_counter() - began
-    times, simulated, alive, best = [], [], [], []
-    for _ in range(gens):
-        began = time.perf_counter()
-        carry, metrics = chunk(carry, key)
-        jax.block_until_ready(metrics)
-        times.append(time.perf_counter() - began)
-        simulated.append(float(metrics.steps_simulated[0]))
-        alive.append(int(metrics.env_steps[0]))
-        best.append(float(metrics.max_return[0]))
+    compile_s, times, per_generation = timed_generations(chunk, jax.jit(init)(key), key, gens)
+    simulated = [float(m.steps_simulated) for m in per_generation]
+    alive = [int(m.env_steps) for m in per_generation]
+    best = [float(m.max_return) for m in per_generation]
     median = float(np.median(times))
     return {"mode": "ours", "env": env, "backend": backend, "pop": pop, "steps": steps,
             "device": str(jax.devices()[0].device_kind), "compile_s": round(compile_s, 2),
@@ -108,20 +120,10 @@ def early_exit_run(env: str, backend: str, pop: int, steps: int, gens: int) -> l
         init, step = make_generation(task, policy, solver, early_exit=early)
         chunk = make_chunk(step, 1)
         key = jax.random.PRNGKey(0)
-        carry = jax.jit(init)(key)
-        began = time.perf_counter()
-        jax.block_until_ready(chunk(carry, key))         # compile (the result is discarded)
-        compile_s = time.perf_counter() - began
-        per_gen = []
-        for _ in range(gens):
-            began = time.perf_counter()
-            carry, metrics = chunk(carry, key)
-            jax.block_until_ready(metrics)
-            per_gen.append({"seconds": round(time.perf_counter() - began, 4),
-                            "simulated": float(metrics.steps_simulated[0]),
-                            "alive": int(metrics.env_steps[0]),
-                            "mean_length": round(float(metrics.mean_length[0]), 1),
-                            "max_return": round(float(metrics.max_return[0]), 1)})
+        compile_s, times, per_generation = timed_generations(chunk, jax.jit(init)(key), key, gens)
+        per_gen = [{"seconds": round(t, 4), "simulated": float(m.steps_simulated), "alive": int(m.env_steps),
+                    "mean_length": round(float(m.mean_length), 1), "max_return": round(float(m.max_return), 1)}
+                   for t, m in zip(times, per_generation)]
         rows.append({"early_exit": early, "compile_s": round(compile_s, 2), "generations": per_gen,
                      "episode_length": task.episode_length,
                      "device": str(jax.devices()[0].device_kind), "total_seconds":
