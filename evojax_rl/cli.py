@@ -103,6 +103,13 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--best", action="store_true", help="score the best candidate instead of the centre")
     evaluate.add_argument("--seed", type=int, default=12345, help="seed of the evaluation episodes")
     commands.add_parser("list", help="list solvers, tasks, policies and fitness variants")
+    report = commands.add_parser("report", help="markdown table and PNG learning curves over run directories",
+                                 description="Group run directories by task and solver (each one a seed) and "
+                                             "write report.md and PNG learning curves to --out.")
+    report.add_argument("run_dirs", nargs="+", metavar="RUN_DIR")
+    report.add_argument("--out", required=True, metavar="DIR", help="where report.md and the PNGs go")
+    report.add_argument("--threshold", type=float, default=None,
+                        help="evaluation return whose first crossing gives env steps and wall time to threshold")
     functions_parser = commands.add_parser(
         "functions", help="optimise benchmark functions with every solver and print a table",
         description="Optimise benchmark functions with every evojax_rl solver and print a results table. "
@@ -127,7 +134,7 @@ def _add_function_arguments(parser: argparse.ArgumentParser) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
-    if not argv or argv[0] not in ("train", "functions", "eval", "list", "-h", "--help"):
+    if not argv or argv[0] not in ("train", "functions", "eval", "list", "report", "-h", "--help"):
         argv = ["train", *argv]
     args = build_parser().parse_args(argv)
     if args.command == "functions":
@@ -136,6 +143,8 @@ def main(argv: list[str] | None = None) -> int:
         return run_eval(args)
     if args.command == "list":
         return run_list()
+    if args.command == "report":
+        return run_report(args)
     return run_train(args)
 
 
@@ -165,6 +174,22 @@ def read_config_file(path: str) -> dict:
     if not isinstance(loaded, dict):
         _fail(f"--config {path}: expected a table of keys, got {type(loaded).__name__}")
     return loaded
+
+
+def run_report(args) -> int:
+    from evojax_rl.report import write_report
+
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError:
+        _fail("evojax-rl report draws with matplotlib: pip install matplotlib (or the test extra)")
+    try:
+        text = write_report(args.run_dirs, args.out, threshold=args.threshold)
+    except ValueError as error:
+        _fail(str(error))
+    print(text)
+    print(f"report written to {os.path.join(args.out, 'report.md')}")
+    return 0
 
 
 def run_list() -> int:

@@ -132,6 +132,7 @@ def train(config: dict, run_dir: str | None = None, *, resume: bool = False,
     init, _ = make_generation(task, policy, solver, episodes_per_candidate=config["episodes_per_candidate"],
                               normalize_obs=config["normalize_obs"])
     carry = None
+    elapsed_before = 0.0          # wall time of the run before this process (resumed runs continue the clock)
     if run_dir is not None:
         os.makedirs(run_dir, exist_ok=True)
         metrics_path = os.path.join(run_dir, METRICS)
@@ -145,6 +146,7 @@ def train(config: dict, run_dir: str | None = None, *, resume: bool = False,
                     kept = [line for line in file if line.strip()
                             and json.loads(line)["generation"] < meta["generation"]]
             _write_atomically(metrics_path, "".join(kept))
+            elapsed_before = float(meta["extra"].get("wall_seconds", 0.0))
             log(f"resuming {run_dir} at generation {meta['generation']}")
         else:
             if os.path.exists(checkpoint_path):
@@ -162,7 +164,7 @@ def train(config: dict, run_dir: str | None = None, *, resume: bool = False,
         stop["signal"] = number
 
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    began = time.perf_counter()
+    began = time.perf_counter() - elapsed_before
 
     def after_chunk(report):
         seconds = time.perf_counter() - began

@@ -1,0 +1,102 @@
+"""Reports over run directories: a markdown table and PNG learning curves across seeds.
+
+Runs are grouped by (task, backend, solver): each run directory written by ``evojax-rl train --out`` is one
+seed. The table gives, per group, the final evaluation of the deployed centre (mean ± std across seeds of the
+per-seed means), the median env steps and wall time at which the evaluation first reached ``--threshold``
+(when given), the total env steps and the device. The curves show the evaluation's mean across seeds with a
+95 % interval (mean ± 1.96 standard errors; the band is omitted for a single seed) against env steps and
+against wall time.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from collections import defaultdict
+
+import numpy as np
+
+from evojax_rl.runner import CONFIG, METRICS
+
+
+def read_run(run_dir: str) -> dict:
+    """One run: its config, device and the per-generation lines with cumulative env steps."""
+    config_path, metrics_path = os.path.join(run_dir, CONFIG), os.path.join(run_dir, METRICS)
+    if not (os.path.exists(config_path) and os.path.exists(metrics_path)):
+        raise ValueError(f"{run_dir} is not a run directory: it needs {CONFIG} and {METRICS} "
+                         "(written by evojax-rl train --out)")
+    with open(config_path) as file:
+        written = json.load(file)
+    with open(metrics_path) as file:
+        lines = [json.loads(line) for line in file if line.strip()]
+    if not lines:
+        raise ValueError(f"{run_dir} has no metrics yet")
+    steps = np.cumsum([line["env_steps"] for line in lines])
+    evaluations = [(int(s), float(line["wall_seconds"]), float(line["eval_mean"]))
+                   for s, line in zip(steps, lines) if "eval_mean" in line]
+    return {"dir": run_dir, "config": written["config"], "device": written.get("device", "?"),
+            "evaluations": evaluations, "env_steps": int(steps[-1])}
+
+
+def _group_key(run: dict) -> tuple[str, str, str]:
+    config = run["config"]
+    backend = config["backend"] if config["task"] not in ("cartpole", "cartpole_swingup", "pendulum", "acrobot",
+                                                          "mountain_car_continuous") else "jax"
+    return config["task"], backend, config["solver"]
+
+
+def write_report(run_dirs: list[str], out_dir: str, *, threshold: float | None = None) -> str:
+    """Writes ``report.md`` and one PNG per group into ``out_dir``; returns the markdown text."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    runs = [read_run(d) for d in run_dirs]
+    groups: dict[tuple, list[dict]] = defaultdict(list)
+    for run in runs:
+        groups[_group_key(run)].append(run)
+    os.makedirs(out_dir, exist_ok=True)
+    images = []
+    rows = ["| task | backend | solver | seeds | final evaluation (mean ± std over seeds) | "
+            f"median env steps to {threshold} | median wall s to {threshold} | total env steps | device |",
+            "| --- | --- | --- | ---: | ---: | ---: | ---: | ---: | --- |"]
+    for (task, backend, solver), members in sorted(groups.items()):
+        finals = np.array([run["evaluations"][-1][2] for run in members])
+        reach_steps, reach_seconds = [], []
+        if threshold is not None:
+            for run in members:
+                hit = next(((s, t) for s, t, value in run["evaluations"] if value >= threshold), None)
+                if hit:
+                    reach_steps.append(hit[0])
+                    reach_seconds.append(hit[1])
+        reached = f"{int(np.median(reach_steps)):,} ({len(reach_steps)}/{len(members)})" if reach_steps else "—"
+        seconds = f"{np.median(reach_seconds):.0f}" if reach_seconds else "—"
+        rows.append(f"| {task} | {backend} | {solver} | {len(members)} | {finals.mean():.1f} ± {finals.std():.1f} | "
+                    f"{reached} | {seconds} | {sum(r['env_steps'] for r in members):,} | {members[0]['device']} |")
+
+        figure, axes = plt.subplots(1, 2, figsize=(11, 4), constrained_layout=True)
+        lengths = min(len(run["evaluations"]) for run in members)
+        values = np.array([[e[2] for e in run["evaluations"][:lengths]] for run in members])
+        for axis, column, label in ((axes[0], 0, "env steps"), (axes[1], 1, "wall time [s]")):
+            x = np.mean([[e[column] for e in run["evaluations"][:lengths]] for run in members], axis=0)
+            mean = values.mean(axis=0)
+            axis.plot(x, mean, marker="o", label=f"mean of {len(members)} seed(s)")
+            if len(members) > 1:
+                half = 1.96 * values.std(axis=0, ddof=1) / math.sqrt(len(members))
+                axis.fill_between(x, mean - half, mean + half, alpha=0.25, label="95 % interval")
+            if threshold is not None:
+                axis.axhline(threshold, color="grey", linestyle="--", linewidth=1, label=f"threshold {threshold}")
+            axis.set_xlabel(label)
+            axis.set_ylabel("evaluation return (deployed centre)")
+            axis.grid(alpha=0.3)
+            axis.legend(loc="lower right")
+        figure.suptitle(f"{task} ({backend}) — {solver}")
+        name = f"{task}_{backend}_{solver}.png".replace("/", "_").replace(":", "_")
+        figure.savefig(os.path.join(out_dir, name), dpi=110)
+        plt.close(figure)
+        images.append(f"![{task} ({backend}), {solver}]({name})")
+    text = "# evojax_rl report\n\n" + "\n".join(rows) + "\n\n" + "\n\n".join(images) + "\n"
+    with open(os.path.join(out_dir, "report.md"), "w") as file:
+        file.write(text)
+    return text
