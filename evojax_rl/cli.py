@@ -103,6 +103,12 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--best", action="store_true", help="score the best candidate instead of the centre")
     evaluate.add_argument("--seed", type=int, default=12345, help="seed of the evaluation episodes")
     commands.add_parser("list", help="list solvers, tasks, policies and fitness variants")
+    render = commands.add_parser("render", help="replay the deployed policy: HTML for brax, GIF for classic control",
+                                 description="Run one fresh episode of the run's deployed parameters and write "
+                                             "RUN_DIR/replay.html (brax) or RUN_DIR/replay.gif (classic control).")
+    render.add_argument("run_dir", metavar="RUN_DIR")
+    render.add_argument("--best", action="store_true", help="replay the best candidate instead of the centre")
+    render.add_argument("--seed", type=int, default=0, help="seed of the replayed episode")
     report = commands.add_parser("report", help="markdown table and PNG learning curves over run directories",
                                  description="Group run directories by task and solver (each one a seed) and "
                                              "write report.md and PNG learning curves to --out.")
@@ -134,7 +140,7 @@ def _add_function_arguments(parser: argparse.ArgumentParser) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
-    if not argv or argv[0] not in ("train", "functions", "eval", "list", "report", "-h", "--help"):
+    if not argv or argv[0] not in ("train", "functions", "eval", "list", "report", "render", "-h", "--help"):
         argv = ["train", *argv]
     args = build_parser().parse_args(argv)
     if args.command == "functions":
@@ -145,6 +151,8 @@ def main(argv: list[str] | None = None) -> int:
         return run_list()
     if args.command == "report":
         return run_report(args)
+    if args.command == "render":
+        return run_render(args)
     return run_train(args)
 
 
@@ -204,27 +212,57 @@ def run_list() -> int:
     return 0
 
 
-def run_eval(args) -> int:
+def load_run(run_dir: str):
+    """(config, task, policy, solver, carry, metadata) of a run directory's last checkpoint."""
     import json
 
     from evojax_rl import checkpoint, runner
-    from evojax_rl.evolve import make_evaluation, make_generation
+    from evojax_rl.evolve import make_generation
 
-    if args.episodes < 1:
-        _fail(f"--episodes must be >= 1, got {args.episodes}")
-    config_path = os.path.join(args.run_dir, runner.CONFIG)
+    config_path = os.path.join(run_dir, runner.CONFIG)
     if not os.path.exists(config_path):
-        _fail(f"{args.run_dir}: no {runner.CONFIG}; is it a run directory written by evojax-rl train --out?")
+        _fail(f"{run_dir}: no {runner.CONFIG}; is it a run directory written by evojax-rl train --out?")
     with open(config_path) as file:
         config = runner.resolve(json.load(file)["config"])
     task, policy, solver = runner.build(config)
     init, _ = make_generation(task, policy, solver, episodes_per_candidate=config["episodes_per_candidate"],
                               normalize_obs=config["normalize_obs"])
     try:
-        carry, meta = checkpoint.load(os.path.join(args.run_dir, runner.CHECKPOINT),
+        carry, meta = checkpoint.load(os.path.join(run_dir, runner.CHECKPOINT),
                                       jax.eval_shape(init, jax.random.PRNGKey(0)), config=config)
     except checkpoint.CheckpointError as error:
         _fail(str(error))
+    return config, task, policy, solver, carry, meta
+
+
+def run_render(args) -> int:
+    from evojax_rl import render
+
+    config, task, policy, solver, carry, meta = load_run(args.run_dir)
+    params = solver.best(carry.solver_state)[0] if args.best else solver.center(carry.solver_state)
+    states, steps, total = render.record_episode(task, policy, params, carry.obs_stats,
+                                                 jax.random.PRNGKey(args.seed), normalize_obs=config["normalize_obs"])
+    if task.name in render.CLASSIC_DRAWN:
+        path = os.path.join(args.run_dir, "replay.gif")
+        render.classic_gif(task.name, states, steps, path)
+    elif hasattr(states.env, "pipeline_state"):
+        path = os.path.join(args.run_dir, "replay.html")
+        with open(path, "w") as file:
+            file.write(render.brax_html(config["task"].split(":")[-1], config["backend"], states))
+    else:
+        _fail(f"no replay for task {task.name!r}: brax and classic-control tasks can be rendered")
+    print(f"{args.run_dir}: replayed one episode of {steps} steps, return {total:.1f}; wrote {path}")
+    return 0
+
+
+def run_eval(args) -> int:
+    import json
+
+    from evojax_rl.evolve import make_evaluation
+
+    if args.episodes < 1:
+        _fail(f"--episodes must be >= 1, got {args.episodes}")
+    config, task, policy, solver, carry, meta = load_run(args.run_dir)
     params = solver.best(carry.solver_state)[0] if args.best else solver.center(carry.solver_state)
     evaluate = jax.jit(make_evaluation(task, policy, episodes=args.episodes, normalize_obs=config["normalize_obs"]))
     returns = np.asarray(evaluate(params, carry.obs_stats, jax.random.PRNGKey(args.seed)))
