@@ -89,6 +89,8 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--no-normalize-obs", action="store_const", const=False, dest="normalize_obs",
                        help="turn observation normalisation off")
     train.add_argument("--seed", type=int, help="PRNG seed (default: 0)")
+    train.add_argument("--seeds", help="a seed sweep, e.g. 0-9 or 0,3,5: the seeds run vmapped in one compiled "
+                                       "program; --out gets one seed_<k>/ run directory per seed and summary.json")
     train.add_argument("--out", default=None, metavar="RUN_DIR",
                        help="write config.json, metrics.jsonl and a checkpoint after every --eval-every "
                             "generations here; SIGINT/SIGTERM stop after the next checkpoint")
@@ -227,9 +229,13 @@ def load_run(run_dir: str):
     task, policy, solver = runner.build(config)
     init, _ = make_generation(task, policy, solver, episodes_per_candidate=config["episodes_per_candidate"],
                               normalize_obs=config["normalize_obs"])
+    if config["seeds"] is not None:   # a sweep's checkpoint holds every seed's carry
+        keys = jax.numpy.stack([jax.random.PRNGKey(k) for k in config["seeds"]])
+        template = jax.eval_shape(jax.vmap(init), keys)
+    else:
+        template = jax.eval_shape(init, jax.random.PRNGKey(0))
     try:
-        carry, meta = checkpoint.load(os.path.join(run_dir, runner.CHECKPOINT),
-                                      jax.eval_shape(init, jax.random.PRNGKey(0)), config=config)
+        carry, meta = checkpoint.load(os.path.join(run_dir, runner.CHECKPOINT), template, config=config)
     except checkpoint.CheckpointError as error:
         _fail(str(error))
     return config, task, policy, solver, carry, meta
@@ -239,6 +245,8 @@ def run_render(args) -> int:
     from evojax_rl import render
 
     config, task, policy, solver, carry, meta = load_run(args.run_dir)
+    if config["seeds"] is not None:   # a sweep: replay its first seed
+        carry = jax.tree_util.tree_map(lambda leaf: leaf[0], carry)
     params = solver.best(carry.solver_state)[0] if args.best else solver.center(carry.solver_state)
     states, steps, total = render.record_episode(task, policy, params, carry.obs_stats,
                                                  jax.random.PRNGKey(args.seed), normalize_obs=config["normalize_obs"])
@@ -263,12 +271,22 @@ def run_eval(args) -> int:
     if args.episodes < 1:
         _fail(f"--episodes must be >= 1, got {args.episodes}")
     config, task, policy, solver, carry, meta = load_run(args.run_dir)
-    params = solver.best(carry.solver_state)[0] if args.best else solver.center(carry.solver_state)
-    evaluate = jax.jit(make_evaluation(task, policy, episodes=args.episodes, normalize_obs=config["normalize_obs"]))
-    returns = np.asarray(evaluate(params, carry.obs_stats, jax.random.PRNGKey(args.seed)))
+    pick = solver.best if args.best else solver.center
+    evaluate = make_evaluation(task, policy, episodes=args.episodes, normalize_obs=config["normalize_obs"])
+    key = jax.random.PRNGKey(args.seed)
+    if config["seeds"] is None:
+        params = pick(carry.solver_state)
+        params = params[0] if args.best else params
+        returns = np.asarray(jax.jit(evaluate)(params, carry.obs_stats, key))[None]
+    else:                             # every seed of a sweep, on the same fresh episodes
+        chosen = jax.vmap(pick)(carry.solver_state)
+        chosen = chosen[0] if args.best else chosen
+        returns = np.asarray(jax.jit(jax.vmap(evaluate, in_axes=(0, 0, None)))(chosen, carry.obs_stats, key))
     report = {"generation": meta["generation"], "parameters": "best" if args.best else "center",
-              "episodes": args.episodes, "mean": float(returns.mean()), "std": float(returns.std()),
-              "seed": args.seed}
+              "episodes": args.episodes, "mean": float(returns.mean(axis=1).mean()),
+              "std": float(returns.std(axis=1).mean()), "seed": args.seed}
+    if config["seeds"] is not None:
+        report["per_seed_mean"] = dict(zip(map(str, config["seeds"]), returns.mean(axis=1).tolist()))
     with open(os.path.join(args.run_dir, "eval.json"), "w") as file:
         json.dump(report, file, indent=1)
     print(f"{args.run_dir}: {report['parameters']} after generation {meta['generation']}: mean return "
@@ -296,6 +314,11 @@ def run_train(args) -> int:
                 flags["hidden"] = [int(h) for h in args.hidden.split(",") if h.strip()]
             except ValueError:
                 _fail(f"--hidden must be comma-separated positive ints, got {args.hidden!r}")
+        if args.seeds is not None:
+            try:
+                flags["seeds"] = runner.parse_seeds(args.seeds)
+            except ValueError as error:
+                _fail(f"--{error}")
         config.update({key: value for key, value in flags.items() if value is not None})
         try:
             config = runner.resolve(config)

@@ -31,7 +31,7 @@ from evojax_rl.evolve import GenerationMetrics, Result, evolve, make_generation
 DEFAULTS: dict[str, Any] = {
     "task": "inverted_pendulum", "backend": "mjx", "episode_length": None, "solver": "cma_es", "pop_size": 32,
     "sigma": 0.5, "hidden": [16], "generations": 20, "episodes_per_candidate": 1, "normalize_obs": True,
-    "eval_every": 5, "eval_episodes": 20, "seed": 0,
+    "eval_every": 5, "eval_episodes": 20, "seed": 0, "seeds": None,
 }
 CHECKPOINT = "checkpoint.msgpack"
 METRICS = "metrics.jsonl"
@@ -66,7 +66,31 @@ def resolve(config: dict) -> dict:
     if not isinstance(hidden, (list, tuple)) or not all(isinstance(h, int) and h > 0 for h in hidden):
         raise ValueError(f"hidden must be a list of positive ints, got {resolved['hidden']!r}")
     resolved["hidden"] = list(hidden)
+    seeds = resolved["seeds"]
+    if seeds is not None:
+        if not isinstance(seeds, (list, tuple)) or not seeds or not all(
+                isinstance(k, int) and not isinstance(k, bool) and k >= 0 for k in seeds) or len(set(seeds)) != len(seeds):
+            raise ValueError(f"seeds must be a non-empty list of distinct ints >= 0, got {seeds!r}")
+        resolved["seeds"] = list(seeds)
     return resolved
+
+
+def parse_seeds(text: str) -> list[int]:
+    """``"0-9"``, ``"0,3,5"`` or ``"0-3,8"`` -> a list of seeds."""
+    seeds = []
+    for part in text.split(","):
+        part = part.strip()
+        try:
+            if "-" in part:
+                low, high = (int(x) for x in part.split("-", 1))
+                if high < low:
+                    raise ValueError
+                seeds.extend(range(low, high + 1))
+            elif part:
+                seeds.append(int(part))
+        except ValueError:
+            raise ValueError(f"seeds must look like 0-9 or 0,3,5, got {text!r}") from None
+    return seeds
 
 
 def build(config: dict):
@@ -131,21 +155,28 @@ def train(config: dict, run_dir: str | None = None, *, resume: bool = False,
     task, policy, solver = build(config)
     init, _ = make_generation(task, policy, solver, episodes_per_candidate=config["episodes_per_candidate"],
                               normalize_obs=config["normalize_obs"])
+    sweep = config["seeds"] is not None
     carry = None
     elapsed_before = 0.0          # wall time of the run before this process (resumed runs continue the clock)
+    # One metrics file per seed: a sweep keeps RUN_DIR/seed_<k>/ (each a run directory of its own, for the
+    # report), and its checkpoint holds every seed's carry in one file at RUN_DIR.
+    seed_dirs = []
     if run_dir is not None:
-        os.makedirs(run_dir, exist_ok=True)
-        metrics_path = os.path.join(run_dir, METRICS)
+        seed_dirs = ([(k, os.path.join(run_dir, f"seed_{k}")) for k in config["seeds"]] if sweep
+                     else [(config["seed"], run_dir)])
         checkpoint_path = os.path.join(run_dir, CHECKPOINT)
         if resume:
-            template = jax.eval_shape(init, jax.random.PRNGKey(0))
+            keys = jax.numpy.stack([jax.random.PRNGKey(k) for k in config["seeds"]]) if sweep else jax.random.PRNGKey(0)
+            template = jax.eval_shape(jax.vmap(init) if sweep else init, keys)
             carry, meta = checkpoint.load(checkpoint_path, template, config=config)
-            kept = []
-            if os.path.exists(metrics_path):
-                with open(metrics_path) as file:
-                    kept = [line for line in file if line.strip()
-                            and json.loads(line)["generation"] < meta["generation"]]
-            _write_atomically(metrics_path, "".join(kept))
+            for _, directory in seed_dirs:
+                path = os.path.join(directory, METRICS)
+                kept = []
+                if os.path.exists(path):
+                    with open(path) as file:
+                        kept = [line for line in file if line.strip()
+                                and json.loads(line)["generation"] < meta["generation"]]
+                _write_atomically(path, "".join(kept))
             elapsed_before = float(meta["extra"].get("wall_seconds", 0.0))
             log(f"resuming {run_dir} at generation {meta['generation']}")
         else:
@@ -153,10 +184,17 @@ def train(config: dict, run_dir: str | None = None, *, resume: bool = False,
                 raise ValueError(f"{run_dir} already holds a run; resume it with --resume {run_dir} "
                                  "or choose another --out")
             device = jax.devices()[0]
-            _write_atomically(os.path.join(run_dir, CONFIG), json.dumps({
-                "config": config, "versions": _versions(), "device": f"{device.platform} ({device.device_kind})",
-                "command": " ".join(sys.argv)}, indent=1))
-            _write_atomically(metrics_path, "")
+            header = {"versions": _versions(), "device": f"{device.platform} ({device.device_kind})",
+                      "command": " ".join(sys.argv)}
+            os.makedirs(run_dir, exist_ok=True)
+            _write_atomically(os.path.join(run_dir, CONFIG), json.dumps({"config": config, **header}, indent=1))
+            for seed, directory in seed_dirs:
+                os.makedirs(directory, exist_ok=True)
+                if sweep:
+                    single = {**config, "seed": seed, "seeds": None}
+                    _write_atomically(os.path.join(directory, CONFIG),
+                                      json.dumps({"config": single, "sweep": run_dir, **header}, indent=1))
+                _write_atomically(os.path.join(directory, METRICS), "")
 
     stop = {"signal": None}
 
@@ -172,25 +210,42 @@ def train(config: dict, run_dir: str | None = None, *, resume: bool = False,
         if run_dir is not None:
             checkpoint.save(checkpoint_path, report["carry"], generation=report["generation"], config=config,
                             extra={"wall_seconds": seconds})
-            with open(metrics_path, "a") as file:
-                for line in _metric_lines(metrics, evaluation, seconds):
-                    file.write(json.dumps(line) + "\n")
-        log(f"generation {report['generation']:>5}: max return {float(np.atleast_1d(metrics.max_return)[-1]):9.1f}, "
-            f"mean {float(np.atleast_1d(metrics.mean_return)[-1]):9.1f}, centre on {config['eval_episodes']} "
-            f"fresh episodes {float(evaluation['mean']):9.1f} ± {float(evaluation['std']):.1f}   [{seconds:.0f} s]")
+            for index, (_, directory) in enumerate(seed_dirs):
+                pick = (lambda leaf: leaf[index]) if sweep else (lambda leaf: leaf)
+                lines = _metric_lines(jax.tree_util.tree_map(pick, metrics),
+                                      {k: pick(np.asarray(v)) for k, v in evaluation.items() if k != "generation"},
+                                      seconds)
+                with open(os.path.join(directory, METRICS), "a") as file:
+                    for line in lines:
+                        file.write(json.dumps(line) + "\n")
+        last = lambda values: float(np.mean(np.asarray(values)[..., -1]))  # noqa: E731 (mean over seeds)
+        log(f"generation {report['generation']:>5}: max return {last(metrics.max_return):9.1f}, "
+            f"mean {last(metrics.mean_return):9.1f}, centre on {config['eval_episodes']} fresh episodes "
+            f"{float(np.mean(evaluation['mean'])):9.1f} ± {float(np.mean(evaluation['std'])):.1f}"
+            + (f" (mean of {len(config['seeds'])} seeds)" if sweep else "") + f"   [{seconds:.0f} s]")
         if stop["signal"] is not None and report["generation"] < config["generations"]:
             raise Interrupted(f"stopped by signal {stop['signal']} after generation {report['generation']}")
 
     try:
         result = evolve(task, policy, solver, generations=config["generations"], seed=config["seed"],
+                        seeds=config["seeds"],
                         episodes_per_candidate=config["episodes_per_candidate"],
                         normalize_obs=config["normalize_obs"], eval_every=config["eval_every"],
                         eval_episodes=config["eval_episodes"], callback=after_chunk, carry=carry)
         final = result.evaluations[-1]
-        log(f"evaluation: mean return {float(final['mean']):.1f} ± {float(final['std']):.1f} over "
+        if sweep:
+            per_seed = np.asarray(final["mean"])
+            log("per seed: " + ", ".join(f"{k}: {v:.1f}" for k, v in zip(config["seeds"], per_seed)))
+            if run_dir is not None:
+                _write_atomically(os.path.join(run_dir, "summary.json"), json.dumps({
+                    "generation": final["generation"], "seeds": config["seeds"],
+                    "eval_mean": per_seed.tolist(), "eval_std": np.asarray(final["std"]).tolist(),
+                    "mean_over_seeds": float(per_seed.mean()), "std_over_seeds": float(per_seed.std())}, indent=1))
+        log(f"evaluation: mean return {float(np.mean(final['mean'])):.1f} ± {float(np.mean(final['std'])):.1f} over "
             f"{config['eval_episodes']} fresh episodes after {final['generation']} generations; "
             f"{result.env_steps:,} env steps in {result.wall_seconds:.0f} s (compilation included)"
-            + (f"; run directory {run_dir}, evaluate with: evojax-rl eval {run_dir}" if run_dir else ""))
+            + (f"; run directory {run_dir}, evaluate with: evojax-rl eval {run_dir}" if run_dir else "")
+            + (f" (or report: evojax-rl report {run_dir}/seed_* --out REPORT_DIR)" if run_dir and sweep else ""))
         return result
     finally:
         for number, handler in previous.items():

@@ -132,3 +132,33 @@ def test_every_example_config_resolves_and_builds():
             config = runner.resolve(tomllib.load(file))
         task, policy, solver = runner.build(config)
         assert solver.pop_size == config["pop_size"], path
+
+
+def test_seed_sweep_writes_one_run_per_seed_and_resumes_exactly(tmp_path):
+    from evojax_rl.cli import main
+
+    config = {"task": "cartpole", "solver": "cma_es", "pop_size": 16, "hidden": [8], "generations": 4,
+              "eval_every": 2, "eval_episodes": 4, "seeds": [0, 5]}
+    whole = str(tmp_path / "whole")
+    runner.train(config, whole, log=lambda line: None)
+    assert sorted(os.listdir(whole)) == ["checkpoint.msgpack", "config.json", "seed_0", "seed_5", "summary.json"]
+    with open(os.path.join(whole, "seed_5", "config.json")) as file:
+        assert json.load(file)["config"]["seed"] == 5
+
+    def interrupt_after_first_chunk(line):
+        if line.startswith("generation     2"):
+            signal.raise_signal(signal.SIGINT)     # a real SIGINT, delivered to this process
+
+    stopped = str(tmp_path / "stopped")
+    with pytest.raises(runner.Interrupted):
+        runner.train(config, stopped, log=interrupt_after_first_chunk)
+    assert len(metrics(os.path.join(stopped, "seed_0"))) == 2
+    runner.train(None, stopped, resume=True, log=lambda line: None)
+    for seed in ("seed_0", "seed_5"):
+        assert metrics(os.path.join(stopped, seed)) == metrics(os.path.join(whole, seed))
+    assert main(["eval", whole, "--episodes", "3"]) == 0
+    with open(os.path.join(whole, "eval.json")) as file:
+        assert set(json.load(file)["per_seed_mean"]) == {"0", "5"}
+    assert runner.parse_seeds("0-3,8") == [0, 1, 2, 3, 8]
+    with pytest.raises(ValueError, match="seeds must look like 0-9 or 0,3,5"):
+        runner.parse_seeds("3-1")
