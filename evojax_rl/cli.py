@@ -338,8 +338,24 @@ def run_train(args) -> int:
               f"{tuple(config['hidden'])}, {config['generations']} generations, seed {config['seed']}, on "
               f"{device.platform} ({device.device_kind})" + (f", run directory {run_dir}" if run_dir else ""),
               flush=True)
+    eval_episodes = (config or {}).get("eval_episodes", 0)
+
+    def bar(status):
+        """On a terminal: one line redrawn in place, with a bar; elsewhere plain lines."""
+        if not sys.stdout.isatty():
+            print(runner.progress_line(status, eval_episodes), flush=True)
+            return
+        done = status["generation"] / status["generations"]
+        filled = int(30 * done)
+        print(f"\r[{'#' * filled}{'.' * (30 - filled)}] {status['generation']}/{status['generations']} "
+              f"best {status['max_return']:.1f} mean {status['mean_return']:.1f} centre {status['eval_mean']:.1f} "
+              f"| {status['steps_per_s']:,.0f} steps/s | ETA {status['eta_s']:.0f} s ", end="", flush=True)
+        if status["generation"] >= status["generations"]:
+            print()
+
     try:
-        runner.train(config, run_dir, resume=args.resume is not None, log=lambda line: print(line, flush=True))
+        runner.train(config, run_dir, resume=args.resume is not None, log=lambda line: print(line, flush=True),
+                     progress=bar)
     except runner.Interrupted as stopped:
         print(f"evojax-rl: {stopped}; checkpoint written, continue with: evojax-rl train --resume {run_dir}",
               flush=True)

@@ -4,7 +4,8 @@
 ``RUN_DIR/metrics.jsonl`` one JSON line per generation (fitness statistics, env steps, wall time, and the
                           evaluation of the deployed centre on the generations where it is due);
 ``RUN_DIR/checkpoint.msgpack`` the generation carry after the last completed chunk (see
-                          :mod:`evojax_rl.checkpoint`), written atomically.
+                          :mod:`evojax_rl.checkpoint`), written atomically;
+``RUN_DIR/events.out.tfevents.*`` the same metrics for TensorBoard, when tensorboardX is installed.
 
 A checkpoint is written after every chunk of ``eval_every`` generations; SIGINT and SIGTERM stop the run at
 the end of the running chunk, after its checkpoint. :func:`train` with ``resume=True`` reloads the
@@ -140,11 +141,22 @@ def _write_atomically(path: str, text: str) -> None:
     os.replace(temporary, path)
 
 
+def progress_line(status: dict, eval_episodes: int) -> str:
+    """One plain progress line (for logs and non-terminal output)."""
+    seeds = f" (mean of {status['seeds']} seeds)" if status["seeds"] > 1 else ""
+    return (f"generation {status['generation']:>5}/{status['generations']}: max return {status['max_return']:9.1f}, "
+            f"mean {status['mean_return']:9.1f}, centre on {eval_episodes} fresh episodes "
+            f"{status['eval_mean']:9.1f} ± {status['eval_std']:.1f}{seeds}, {status['steps_per_s']:,.0f} steps/s, "
+            f"ETA {status['eta_s']:.0f} s   [{status['seconds']:.0f} s]")
+
+
 def train(config: dict, run_dir: str | None = None, *, resume: bool = False,
-          log: Callable[[str], None] = print) -> Result:
+          log: Callable[[str], None] = print, progress: Callable[[dict], None] | None = None) -> Result:
     """Runs (or, with ``resume``, continues) a training run, writing ``run_dir`` when given.
 
-    Raises :class:`Interrupted` after SIGINT/SIGTERM, once the running chunk's checkpoint is written.
+    ``progress`` receives a status dict after every chunk (generation, returns, evaluation, env steps per
+    second, ETA); without it a plain :func:`progress_line` goes to ``log``. Raises :class:`Interrupted` after
+    SIGINT/SIGTERM, once the running chunk's checkpoint is written.
     """
     if resume:
         if run_dir is None:
@@ -196,6 +208,13 @@ def train(config: dict, run_dir: str | None = None, *, resume: bool = False,
                                       json.dumps({"config": single, "sweep": run_dir, **header}, indent=1))
                 _write_atomically(os.path.join(directory, METRICS), "")
 
+    writers = []
+    if run_dir is not None:
+        try:  # TensorBoard event files beside metrics.jsonl, when tensorboardX is installed
+            from tensorboardX import SummaryWriter
+            writers = [SummaryWriter(logdir=directory) for _, directory in seed_dirs]
+        except ImportError:
+            pass
     stop = {"signal": None}
 
     def on_signal(number, frame):
@@ -203,6 +222,7 @@ def train(config: dict, run_dir: str | None = None, *, resume: bool = False,
 
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     began = time.perf_counter() - elapsed_before
+    clock = {"previous": elapsed_before, "generation": int(np.max(np.asarray(carry.generation))) if carry else 0}
 
     def after_chunk(report):
         seconds = time.perf_counter() - began
@@ -218,11 +238,28 @@ def train(config: dict, run_dir: str | None = None, *, resume: bool = False,
                 with open(os.path.join(directory, METRICS), "a") as file:
                     for line in lines:
                         file.write(json.dumps(line) + "\n")
+                if writers:
+                    for line in lines:
+                        for key, value in line.items():
+                            if key != "generation":
+                                writers[index].add_scalar(key, value, line["generation"])
+                    writers[index].flush()
         last = lambda values: float(np.mean(np.asarray(values)[..., -1]))  # noqa: E731 (mean over seeds)
-        log(f"generation {report['generation']:>5}: max return {last(metrics.max_return):9.1f}, "
-            f"mean {last(metrics.mean_return):9.1f}, centre on {config['eval_episodes']} fresh episodes "
-            f"{float(np.mean(evaluation['mean'])):9.1f} ± {float(np.mean(evaluation['std'])):.1f}"
-            + (f" (mean of {len(config['seeds'])} seeds)" if sweep else "") + f"   [{seconds:.0f} s]")
+        chunk_seconds = max(seconds - clock["previous"], 1e-9)
+        chunk_generations = report["generation"] - clock["generation"]
+        clock.update(previous=seconds, generation=report["generation"])
+        status = {
+            "generation": report["generation"], "generations": config["generations"],
+            "max_return": last(metrics.max_return), "mean_return": last(metrics.mean_return),
+            "eval_mean": float(np.mean(evaluation["mean"])), "eval_std": float(np.mean(evaluation["std"])),
+            "steps_per_s": float(np.sum(metrics.env_steps)) / chunk_seconds,
+            "eta_s": (config["generations"] - report["generation"]) * chunk_seconds / max(chunk_generations, 1),
+            "seconds": seconds, "seeds": len(config["seeds"]) if sweep else 1,
+        }
+        if progress is not None:
+            progress(status)
+        else:
+            log(progress_line(status, config["eval_episodes"]))
         if stop["signal"] is not None and report["generation"] < config["generations"]:
             raise Interrupted(f"stopped by signal {stop['signal']} after generation {report['generation']}")
 
@@ -250,3 +287,5 @@ def train(config: dict, run_dir: str | None = None, *, resume: bool = False,
     finally:
         for number, handler in previous.items():
             signal.signal(number, handler)
+        for writer in writers:
+            writer.close()

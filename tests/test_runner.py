@@ -41,7 +41,11 @@ def uninterrupted(tmp_path_factory):
 
 def test_run_directory_files(uninterrupted):
     run_dir, out = uninterrupted
-    assert sorted(os.listdir(run_dir)) == ["checkpoint.msgpack", "config.json", "metrics.jsonl"]
+    files = sorted(os.listdir(run_dir))
+    assert [f for f in files if not f.startswith("events.out.tfevents")] == [
+        "checkpoint.msgpack", "config.json", "metrics.jsonl"]
+    events = [f for f in files if f.startswith("events.out.tfevents")]
+    assert len(events) == 1 and os.path.getsize(os.path.join(run_dir, events[0])) > 100   # TensorBoard scalars
     with open(os.path.join(run_dir, "config.json")) as file:
         written = json.load(file)
     assert written["config"]["pop_size"] == 16 and written["config"]["task"] == "cartpole"
@@ -142,6 +146,7 @@ def test_seed_sweep_writes_one_run_per_seed_and_resumes_exactly(tmp_path):
     whole = str(tmp_path / "whole")
     runner.train(config, whole, log=lambda line: None)
     assert sorted(os.listdir(whole)) == ["checkpoint.msgpack", "config.json", "seed_0", "seed_5", "summary.json"]
+    assert any(f.startswith("events.out.tfevents") for f in os.listdir(os.path.join(whole, "seed_5")))
     with open(os.path.join(whole, "seed_5", "config.json")) as file:
         assert json.load(file)["config"]["seed"] == 5
 
