@@ -33,6 +33,8 @@ DEFAULTS: dict[str, Any] = {
     "task": "inverted_pendulum", "backend": "mjx", "episode_length": None, "solver": "cma_es", "pop_size": 32,
     "sigma": 0.5, "hidden": [16], "generations": 20, "episodes_per_candidate": 1, "normalize_obs": True,
     "eval_every": 5, "eval_episodes": 20, "seed": 0, "seeds": None,
+    # Further keyword arguments of the solver's factory, e.g. {"learning_rate": 0.05} for openai_es.
+    "solver_options": {},
 }
 CHECKPOINT = "checkpoint.msgpack"
 METRICS = "metrics.jsonl"
@@ -67,6 +69,9 @@ def resolve(config: dict) -> dict:
     if not isinstance(hidden, (list, tuple)) or not all(isinstance(h, int) and h > 0 for h in hidden):
         raise ValueError(f"hidden must be a list of positive ints, got {resolved['hidden']!r}")
     resolved["hidden"] = list(hidden)
+    if not isinstance(resolved["solver_options"], dict):
+        raise ValueError(f"solver_options must be a table of the solver's keyword arguments, got "
+                         f"{resolved['solver_options']!r}")
     seeds = resolved["seeds"]
     if seeds is not None:
         if not isinstance(seeds, (list, tuple)) or not seeds or not all(
@@ -104,7 +109,16 @@ def build(config: dict):
         task = tasks.make(name, **task_kwargs)
     head = policies.argmax() if task.discrete else policies.continuous()
     policy = policies.mlp(hidden_sizes=tuple(config["hidden"]), head=head)
-    solver = solvers.get(config["solver"])(pop_size=config["pop_size"], sigma=config["sigma"])
+    factory = solvers.get(config["solver"])
+    options = {"pop_size": config["pop_size"], "sigma": config["sigma"], **config["solver_options"]}
+    try:
+        solver = factory(**options)
+    except TypeError as error:
+        if "unexpected keyword" not in str(error):
+            raise
+        import inspect
+        allowed = [p for p in inspect.signature(factory).parameters if p not in ("pop_size", "sigma")]
+        raise ValueError(f"solver_options for {config['solver']}: {error}; allowed: {', '.join(allowed)}") from None
     return task, policy, solver
 
 

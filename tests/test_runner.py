@@ -167,3 +167,13 @@ def test_seed_sweep_writes_one_run_per_seed_and_resumes_exactly(tmp_path):
     assert runner.parse_seeds("0-3,8") == [0, 1, 2, 3, 8]
     with pytest.raises(ValueError, match="seeds must look like 0-9 or 0,3,5"):
         runner.parse_seeds("3-1")
+
+
+def test_solver_options_reach_the_factory_and_bad_ones_are_named():
+    config = runner.resolve({"task": "cartpole", "solver": "openai_es", "pop_size": 8,
+                             "solver_options": {"learning_rate": 0.05, "antithetic": False}})
+    _, _, solver = runner.build(config)
+    assert solver.name == "openai_es" and solver.pop_size == 8
+    with pytest.raises(ValueError, match="solver_options for openai_es: .*'learning_rat'.*allowed: .*learning_rate"):
+        runner.build(runner.resolve({"task": "cartpole", "solver": "openai_es", "pop_size": 8,
+                                     "solver_options": {"learning_rat": 0.05}}))
