@@ -8,7 +8,6 @@
 from __future__ import annotations
 
 import argparse
-import difflib
 import os
 import sys
 import time
@@ -19,6 +18,7 @@ import numpy as np
 from evojax_rl import functions, solvers
 from evojax_rl.checkpoint import CheckpointError
 from evojax_rl.optimize import optimize
+from evojax_rl.suggest import closest_hint
 
 DEFAULT_FUNCTIONS = ("sphere", "rosenbrock", "rastrigin")
 
@@ -50,9 +50,8 @@ def _names(text: str, allowed: tuple[str, ...], what: str) -> list[str]:
     names = [item.strip() for item in text.split(",") if item.strip()]
     for item in names:
         if item not in allowed:
-            close = difflib.get_close_matches(item, allowed, n=1)
-            hint = f"; did you mean {close[0]!r}?" if close else ""
-            raise SystemExit(f"evojax-rl: error: unknown {what} {item!r}: choose from {', '.join(allowed)}{hint}")
+            raise SystemExit(f"evojax-rl: error: unknown {what} {item!r}: choose from {', '.join(allowed)}"
+                             f"{closest_hint(item, allowed)}")
     if not names:
         raise SystemExit(f"evojax-rl: error: no {what} given: choose from {', '.join(allowed)}")
     return names

@@ -25,10 +25,12 @@ Fitness variants (the plain return is always reported too — it is the real obj
 
 from __future__ import annotations
 
-from typing import Any, Callable, NamedTuple
+from typing import Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
+
+from evojax_rl.suggest import closest_hint
 
 from evojax_rl import normalize
 from evojax_rl.policies.base import Policy
@@ -59,10 +61,8 @@ class _Accumulators(NamedTuple):
 
 def check_fitness_variant(fitness: str) -> str:
     if fitness not in FITNESS_VARIANTS:
-        import difflib
-        close = difflib.get_close_matches(str(fitness), FITNESS_VARIANTS, n=1)
-        hint = f"; did you mean {close[0]!r}?" if close else ""
-        raise ValueError(f"fitness must be one of {FITNESS_VARIANTS}, got {fitness!r}{hint}")
+        raise ValueError(f"fitness must be one of {FITNESS_VARIANTS}, got {fitness!r}"
+                         f"{closest_hint(fitness, FITNESS_VARIANTS)}")
     return fitness
 
 

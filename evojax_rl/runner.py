@@ -15,7 +15,6 @@ generation index, so the metrics equal those of an uninterrupted run (wall times
 
 from __future__ import annotations
 
-import difflib
 import json
 import os
 import signal
@@ -24,6 +23,8 @@ import time
 from typing import Any, Callable
 
 import jax
+
+from evojax_rl.suggest import closest_hint
 import numpy as np
 
 from evojax_rl import checkpoint, policies, solvers, tasks
@@ -50,14 +51,12 @@ def resolve(config: dict) -> dict:
     unknown = sorted(set(config) - set(DEFAULTS))
     if unknown:
         key = unknown[0]
-        close = difflib.get_close_matches(key, list(DEFAULTS), n=1, cutoff=0.5)
         raise ValueError(f"unknown config key {key!r}: allowed keys are {', '.join(DEFAULTS)}"
-                         + (f"; did you mean {close[0]!r}?" if close else ""))
+                         + closest_hint(key, DEFAULTS, cutoff=0.5))
     resolved = {**DEFAULTS, **config}
     if resolved["solver"] not in solvers.NAMES:
-        close = difflib.get_close_matches(str(resolved["solver"]), solvers.NAMES, n=1)
         raise ValueError(f"unknown solver {resolved['solver']!r}: choose from {', '.join(solvers.NAMES)}"
-                         + (f"; did you mean {close[0]!r}?" if close else ""))
+                         + closest_hint(resolved["solver"], solvers.NAMES))
     for key, low in (("pop_size", 2), ("generations", 1), ("eval_every", 1), ("eval_episodes", 1),
                      ("episodes_per_candidate", 1)):
         value = resolved[key]

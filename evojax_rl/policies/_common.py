@@ -7,12 +7,13 @@ ValueError naming the argument before anything is traced, and the shape checks s
 
 from __future__ import annotations
 
-import difflib
 import numbers
 from typing import TYPE_CHECKING, Any, Callable
 
 import jax
 import jax.numpy as jnp
+
+from evojax_rl.suggest import closest_hint  # noqa: F401 (re-exported for the policy modules)
 
 if TYPE_CHECKING:  # heads imports this module for its checks; the Head type is needed for annotations only
     from evojax_rl.policies import heads as heads_lib
@@ -48,11 +49,6 @@ def finite_nonnegative(value: Any, name: str, *, owner: str) -> float:
     if not (value >= 0.0 and value != float("inf")):
         raise ValueError(f"{owner}: {name} must be a finite number >= 0, got {value!r}")
     return value
-
-
-def closest_hint(value: Any, allowed) -> str:
-    close = difflib.get_close_matches(str(value), [str(a) for a in allowed], n=1)
-    return f"; did you mean {close[0]!r}?" if close else ""
 
 
 def activation(value: str | Callable, *, owner: str) -> Callable[[jax.Array], jax.Array]:

@@ -13,7 +13,6 @@ from __future__ import annotations
 from typing import Any, Callable, Sequence
 
 import jax
-import jax.numpy as jnp
 
 from evojax_rl.policies import _common
 from evojax_rl.policies import heads as heads_lib

@@ -11,7 +11,8 @@ Each factory takes ``pop_size`` first and keyword hyperparameters, validates the
 
 from __future__ import annotations
 
-import difflib
+from evojax_rl.suggest import closest_hint
+
 from typing import Callable
 
 from evojax_rl.solvers.ars import ars
@@ -41,9 +42,7 @@ def get(name: str) -> Callable[..., Solver]:
     """The factory registered under ``name``; a ValueError lists the names and suggests the closest."""
     if name in REGISTRY:
         return REGISTRY[name]
-    close = difflib.get_close_matches(str(name), NAMES, n=1)
-    hint = f"; did you mean {close[0]!r}?" if close else ""
-    raise ValueError(f"unknown solver {name!r}: choose one of {', '.join(NAMES)}{hint}")
+    raise ValueError(f"unknown solver {name!r}: choose one of {', '.join(NAMES)}{closest_hint(name, NAMES)}")
 
 
 __all__ = ["Solver", "BestSoFar", "REGISTRY", "NAMES", "get", *NAMES]

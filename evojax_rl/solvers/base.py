@@ -14,13 +14,14 @@ structure of ``params`` plus a leading axis of length ``pop_size``.
 
 from __future__ import annotations
 
-import difflib
 import math
 import numbers
 from typing import Any, Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
+
+from evojax_rl.suggest import closest_hint
 
 from evojax_rl.shaping import finite_fitness, rankable
 from evojax_rl.tree import flatten, flatten_population, param_count, unflatten_population  # noqa: F401 (re-exported)
@@ -111,9 +112,7 @@ def check_choice(value, name: str, allowed, *, solver: str) -> str:
     """Returns ``value`` if it is one of ``allowed``; otherwise raises, suggesting the closest name."""
     if value in allowed:
         return value
-    close = difflib.get_close_matches(str(value), [str(a) for a in allowed], n=1)
-    hint = f"; did you mean {close[0]!r}?" if close else ""
-    raise ValueError(f"{solver}: {name} must be one of {tuple(allowed)}, got {value!r}{hint}")
+    raise ValueError(f"{solver}: {name} must be one of {tuple(allowed)}, got {value!r}{closest_hint(value, allowed)}")
 
 
 def check_shaping(shaping, *, solver: str) -> Shaping:

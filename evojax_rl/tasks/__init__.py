@@ -12,7 +12,8 @@
 
 from __future__ import annotations
 
-import difflib
+from evojax_rl.suggest import closest_hint
+
 
 from evojax_rl.tasks import classic
 from evojax_rl.tasks.base import Task, TaskState
@@ -43,9 +44,7 @@ def make(name: str, **kwargs) -> Task:
     brax_name = name.split(":", 1)[1] if name.startswith("brax:") else name
     if brax_name in BRAX_ENVIRONMENTS:
         return brax(brax_name, **kwargs)
-    close = difflib.get_close_matches(name, names(), n=1)
-    hint = f"; did you mean {close[0]!r}?" if close else ""
-    raise ValueError(f"unknown task {name!r}: choose one of {', '.join(names())}{hint}")
+    raise ValueError(f"unknown task {name!r}: choose one of {', '.join(names())}{closest_hint(name, names())}")
 
 
 __all__ = ["Task", "TaskState", "make", "names", "brax", "function_task", "gymnax", "classic", "BACKENDS",

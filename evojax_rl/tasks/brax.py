@@ -7,10 +7,11 @@ The environment is used without brax's training wrappers: no auto-reset (the rol
 
 from __future__ import annotations
 
-import difflib
 from typing import Any
 
 import jax.numpy as jnp
+
+from evojax_rl.suggest import closest_hint
 
 from evojax_rl.tasks.base import Task, TaskState
 
@@ -18,11 +19,6 @@ BACKENDS = ("mjx", "spring", "positional", "generalized")
 # The MuJoCo tasks of the ES (Salimans et al. 2017) and ARS (Mania et al. 2018) papers, in brax.
 ENVIRONMENTS = ("ant", "halfcheetah", "hopper", "walker2d", "humanoid", "humanoidstandup", "swimmer",
                 "inverted_pendulum", "inverted_double_pendulum", "reacher", "pusher")
-
-
-def _closest(value: str, allowed) -> str:
-    close = difflib.get_close_matches(str(value), list(allowed), n=1)
-    return f"; did you mean {close[0]!r}?" if close else ""
 
 
 def brax(name_or_env: Any, backend: str = "mjx", episode_length: int = 1000, **env_kwargs) -> Task:
@@ -46,9 +42,9 @@ def brax(name_or_env: Any, backend: str = "mjx", episode_length: int = 1000, **e
         registered = tuple(sorted(envs._envs)) if hasattr(envs, "_envs") else ENVIRONMENTS
         if name_or_env not in registered:
             raise ValueError(f"unknown brax environment {name_or_env!r}: choose one of "
-                             f"{', '.join(registered)}{_closest(name_or_env, registered)}")
+                             f"{', '.join(registered)}{closest_hint(name_or_env, registered)}")
         if backend not in BACKENDS:
-            raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}{_closest(backend, BACKENDS)}")
+            raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}{closest_hint(backend, BACKENDS)}")
         env = envs.get_environment(name_or_env, backend=backend, **env_kwargs)
         name = name_or_env
     elif isinstance(name_or_env, envs.Env):

@@ -31,13 +31,14 @@ rounding, which chaotic systems (Acrobot, long Pendulum swings) amplify over tim
 
 from __future__ import annotations
 
-import difflib
 import math
 import numbers
 from typing import Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
+
+from evojax_rl.suggest import closest_hint
 
 from evojax_rl.tasks.base import Task, TaskState
 
@@ -522,9 +523,7 @@ def make(name: str, **kwargs) -> Task:
     Raises ValueError for an unknown name, listing the names and suggesting the closest one.
     """
     if name not in CLASSIC_TASKS:
-        close = difflib.get_close_matches(str(name), NAMES, n=1)
-        hint = f"; did you mean {close[0]!r}?" if close else ""
-        raise ValueError(f"unknown classic task {name!r}: choose one of {', '.join(NAMES)}{hint}")
+        raise ValueError(f"unknown classic task {name!r}: choose one of {', '.join(NAMES)}{closest_hint(name, NAMES)}")
     return CLASSIC_TASKS[name](**kwargs)
 
 
