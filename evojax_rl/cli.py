@@ -90,6 +90,9 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--seed", type=int, help="PRNG seed (default: 0)")
     train.add_argument("--seeds", help="a seed sweep, e.g. 0-9 or 0,3,5: the seeds run vmapped in one compiled "
                                        "program; --out gets one seed_<k>/ run directory per seed and summary.json")
+    train.add_argument("--seeds-per-call", type=int,
+                       help="seeds vmapped per compiled call of a sweep; the groups run one after the other "
+                            "(default: all seeds when they fit the device's memory, else the largest group that does)")
     train.add_argument("--out", default=None, metavar="RUN_DIR",
                        help="write config.json, metrics.jsonl and a checkpoint after every --eval-every "
                             "generations here; SIGINT/SIGTERM stop after the next checkpoint")
@@ -234,7 +237,8 @@ def load_run(run_dir: str):
     else:
         template = jax.eval_shape(init, jax.random.PRNGKey(0))
     try:
-        carry, meta = checkpoint.load(os.path.join(run_dir, runner.CHECKPOINT), template, config=config)
+        carry, meta = checkpoint.load(os.path.join(run_dir, runner.CHECKPOINT), template,
+                                      config=runner.checkpoint_config(config))
     except checkpoint.CheckpointError as error:
         _fail(str(error))
     return config, task, policy, solver, carry, meta
@@ -307,7 +311,7 @@ def run_train(args) -> int:
                  "solver": args.solver, "pop_size": args.pop_size, "sigma": args.sigma,
                  "generations": args.generations, "episodes_per_candidate": args.episodes_per_candidate,
                  "normalize_obs": args.normalize_obs, "eval_every": args.eval_every,
-                 "eval_episodes": args.eval_episodes, "seed": args.seed}
+                 "eval_episodes": args.eval_episodes, "seed": args.seed, "seeds_per_call": args.seeds_per_call}
         if args.hidden is not None:
             try:
                 flags["hidden"] = [int(h) for h in args.hidden.split(",") if h.strip()]

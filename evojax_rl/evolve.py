@@ -33,7 +33,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from evojax_rl import normalize
+from evojax_rl import memory, normalize
 from evojax_rl.policies.base import Policy
 from evojax_rl.rollout import EpisodeResult, check_fitness_variant, make_rollout
 from evojax_rl.solvers.base import Solver
@@ -252,6 +252,7 @@ class Result:
     obs_stats: normalize.RunningStats
     env_steps: int                      # alive env steps over the whole run (all seeds)
     wall_seconds: float
+    seeds_per_call: int | None = None   # seeds per compiled call of a sweep (all of them unless memory forced groups)
 
 
 def evolve(
@@ -273,6 +274,7 @@ def evolve(
     discount: float = 0.99,
     callback: Callable[[dict], None] | None = None,
     carry: GenerationCarry | None = None,
+    seeds_per_call: int | None = None,
 ) -> Result:
     """Evolves ``policy`` on ``task`` with ``solver`` for ``generations`` generations.
 
@@ -288,6 +290,12 @@ def evolve(
       carry: resume from this carry (e.g. loaded with :mod:`evojax_rl.checkpoint`); the run continues at its
         generation counter up to ``generations`` in total and draws exactly the numbers of an uninterrupted
         run. Default: a fresh start.
+      seeds_per_call: with ``seeds``, how many seeds one compiled call runs vmapped; the seeds run in groups
+        of this size one after the other (the last group padded by repeating its last seed), with results
+        equal to the all-seeds program up to float reassociation. Default ``None``: all seeds at once when
+        XLA's memory analysis of that program fits the device's free memory (see :mod:`evojax_rl.memory`),
+        otherwise the largest group that fits; a run-time out-of-memory error halves the group and retries.
+        The size used is ``Result.seeds_per_call``.
       Other arguments: see :func:`make_generation`.
 
     Returns:
@@ -303,6 +311,9 @@ def evolve(
     seed_list = [seed] if seeds is None else [int(s) for s in seeds]
     if not seed_list:
         raise ValueError("seeds must name at least one seed")
+    if seeds_per_call is not None and (isinstance(seeds_per_call, bool) or not isinstance(seeds_per_call, int)
+                                       or seeds_per_call < 1):
+        raise ValueError(f"seeds_per_call must be None (automatic) or an int >= 1, got {seeds_per_call!r}")
     init, step = make_generation(task, policy, solver, episode_length=episode_length,
                                  episodes_per_candidate=episodes_per_candidate, fitness=fitness,
                                  discount=discount, normalize_obs=normalize_obs,
@@ -323,7 +334,7 @@ def evolve(
 
     score = jax.jit(jax.vmap(score) if batched else score)
 
-    chunks: dict[int, Callable] = {}
+    chunks: dict[Any, Callable] = {}   # by chunk length, and (length, seeds per call) for sweeps
     history: list[GenerationMetrics] = []
     evaluations: list[dict] = []
     env_steps = 0
@@ -331,16 +342,22 @@ def evolve(
     done = int(np.max(np.asarray(carry.generation)))
     if done >= generations:
         raise ValueError(f"the carry has already completed {done} generations; ask for more than that")
+    count = len(seed_list)
+    group = {"size": min(seeds_per_call or count, count), "automatic": seeds_per_call is None}
     while done < generations:
         length = min(eval_every, generations - done)
-        if length not in chunks:
-            chunks[length] = make_chunk(step, length, seeds=len(seed_list) if batched else None)
-        carry, metrics = chunks[length](carry, run_keys)
+        if not batched:
+            if length not in chunks:
+                chunks[length] = make_chunk(step, length)
+            carry, metrics = chunks[length](carry, run_keys)
+            returns = score(carry, run_keys)
+        else:
+            carry, metrics, returns = _grouped_chunk(step, length, chunks, group, score, carry, run_keys)
         metrics = jax.tree_util.tree_map(np.asarray, metrics)
         history.append(metrics)
         env_steps += int(np.sum(metrics.env_steps, dtype=np.int64))
         done += length
-        returns = np.asarray(score(carry, run_keys))
+        returns = np.asarray(returns)
         evaluation = {"generation": done, "mean": returns.mean(axis=-1), "std": returns.std(axis=-1)}
         evaluations.append(evaluation)
         if callback is not None:
@@ -352,4 +369,64 @@ def evolve(
     center = (jax.vmap(solver.center) if batched else solver.center)(carry.solver_state)
     return Result(history=merged, evaluations=evaluations, carry=carry, center=center,
                   best_params=best_params, best_fitness=best_fitness, obs_stats=carry.obs_stats,
-                  env_steps=env_steps, wall_seconds=time.perf_counter() - began)
+                  env_steps=env_steps, wall_seconds=time.perf_counter() - began,
+                  seeds_per_call=group["size"] if batched else None)
+
+
+def _seed_slice(tree, start: int, size: int, count: int):
+    """Seeds ``start .. start+size-1`` of a tree with a leading seed axis; indices past the last seed repeat
+    it, so every group has the same shape and runs the same compiled program."""
+    index = np.minimum(np.arange(start, start + size), count - 1)
+    return jax.tree_util.tree_map(lambda leaf: leaf[index], tree)
+
+
+def _executable_first(executable, jitted):
+    """Calls the already compiled ``executable`` (no second compilation), or ``jitted`` where the arguments'
+    types differ from those it was compiled for (e.g. a carry restored from a checkpoint)."""
+    def call(*args):
+        try:
+            return executable(*args)
+        except TypeError:
+            return jitted(*args)
+
+    return call
+
+
+def _grouped_chunk(step, length, chunks, group, score, carry, run_keys):
+    """One chunk of a seed sweep, all seeds vmapped in one call or, when memory requires, in groups.
+
+    ``group`` (mutable across chunks): ``size`` seeds per call, ``automatic`` whether memory may change it.
+    Returns ``(carry, metrics, evaluation returns)`` with a leading axis over every seed."""
+    count = int(run_keys.shape[0])
+    while True:
+        size = group["size"]
+        if (length, size) not in chunks:
+            compiled = make_chunk(step, length, seeds=size)
+            if group["automatic"]:
+                example = (_seed_slice(carry, 0, size, count), _seed_slice(run_keys, 0, size, count))
+                executable = compiled.lower(*example).compile()
+                need, free = memory.program_bytes(executable), memory.free_bytes()
+                if need is not None and free is not None and size > 1 and need > memory.HEADROOM * free:
+                    # XLA's footprint grows linearly with the seed axis: aim at the largest group that fits.
+                    group["size"] = max(1, min(size - 1, int(size * memory.HEADROOM * free / need)))
+                    continue
+                compiled = _executable_first(executable, compiled)
+            chunks[(length, size)] = compiled
+        try:
+            if size >= count:
+                new_carry, metrics = chunks[(length, size)](carry, run_keys)
+                return new_carry, metrics, score(new_carry, run_keys)
+            parts = []
+            for start in range(0, count, size):
+                keys = _seed_slice(run_keys, start, size, count)
+                new_carry, metrics = chunks[(length, size)](_seed_slice(carry, start, size, count), keys)
+                returns = score(new_carry, keys)
+                keep = min(size, count - start)
+                parts.append(jax.tree_util.tree_map(lambda leaf, keep=keep: np.asarray(leaf[:keep]),
+                                                    (new_carry, metrics, returns)))
+            new_carry, metrics, returns = jax.tree_util.tree_map(lambda *leaves: np.concatenate(leaves), *parts)
+            return jax.tree_util.tree_map(jnp.asarray, new_carry), metrics, returns
+        except jax.errors.JaxRuntimeError as error:
+            if not (group["automatic"] and size > 1 and memory.is_out_of_memory(error)):
+                raise
+            group["size"] = size // 2

@@ -34,6 +34,8 @@ DEFAULTS: dict[str, Any] = {
     "task": "inverted_pendulum", "backend": "mjx", "episode_length": None, "solver": "cma_es", "pop_size": 32,
     "sigma": 0.5, "hidden": [16], "generations": 20, "episodes_per_candidate": 1, "normalize_obs": True,
     "eval_every": 5, "eval_episodes": 20, "seed": 0, "seeds": None,
+    # Seeds per compiled call of a sweep; None: all at once when the program fits the device's memory.
+    "seeds_per_call": None,
     # Further keyword arguments of the solver's factory, e.g. {"learning_rate": 0.05} for openai_es.
     "solver_options": {},
 }
@@ -77,7 +79,16 @@ def resolve(config: dict) -> dict:
                 isinstance(k, int) and not isinstance(k, bool) and k >= 0 for k in seeds) or len(set(seeds)) != len(seeds):
             raise ValueError(f"seeds must be a non-empty list of distinct ints >= 0, got {seeds!r}")
         resolved["seeds"] = list(seeds)
+    per_call = resolved["seeds_per_call"]
+    if per_call is not None and (isinstance(per_call, bool) or not isinstance(per_call, int) or per_call < 1):
+        raise ValueError(f"seeds_per_call must be an int >= 1 (or absent for automatic), got {per_call!r}")
     return resolved
+
+
+def checkpoint_config(config: dict) -> dict:
+    """The part of a config that decides a run's numbers: a checkpoint resumes under another seeds_per_call
+    (a memory setting), never under another task, solver or seed."""
+    return {key: value for key, value in config.items() if key != "seeds_per_call"}
 
 
 def parse_seeds(text: str) -> list[int]:
@@ -193,7 +204,7 @@ def train(config: dict, run_dir: str | None = None, *, resume: bool = False,
         if resume:
             keys = jax.numpy.stack([jax.random.PRNGKey(k) for k in config["seeds"]]) if sweep else jax.random.PRNGKey(0)
             template = jax.eval_shape(jax.vmap(init) if sweep else init, keys)
-            carry, meta = checkpoint.load(checkpoint_path, template, config=config)
+            carry, meta = checkpoint.load(checkpoint_path, template, config=checkpoint_config(config))
             for _, directory in seed_dirs:
                 path = os.path.join(directory, METRICS)
                 kept = []
@@ -241,7 +252,8 @@ def train(config: dict, run_dir: str | None = None, *, resume: bool = False,
         seconds = time.perf_counter() - began
         metrics, evaluation = report["metrics"], report["evaluation"]
         if run_dir is not None:
-            checkpoint.save(checkpoint_path, report["carry"], generation=report["generation"], config=config,
+            checkpoint.save(checkpoint_path, report["carry"], generation=report["generation"],
+                            config=checkpoint_config(config),
                             extra={"wall_seconds": seconds})
             for index, (_, directory) in enumerate(seed_dirs):
                 pick = (lambda leaf: leaf[index]) if sweep else (lambda leaf: leaf)
@@ -281,7 +293,11 @@ def train(config: dict, run_dir: str | None = None, *, resume: bool = False,
                         seeds=config["seeds"],
                         episodes_per_candidate=config["episodes_per_candidate"],
                         normalize_obs=config["normalize_obs"], eval_every=config["eval_every"],
-                        eval_episodes=config["eval_episodes"], callback=after_chunk, carry=carry)
+                        eval_episodes=config["eval_episodes"], callback=after_chunk, carry=carry,
+                        seeds_per_call=config["seeds_per_call"])
+        if sweep and config["seeds_per_call"] is None and result.seeds_per_call < len(config["seeds"]):
+            log(f"the {len(config['seeds'])} seeds ran in groups of {result.seeds_per_call} per compiled call "
+                "(all at once did not fit the device's memory)")
         final = result.evaluations[-1]
         if sweep:
             per_seed = np.asarray(final["mean"])

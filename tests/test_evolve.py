@@ -51,6 +51,81 @@ def test_same_seed_is_bitwise_identical_and_seeds_vmap(cartpole):
     np.testing.assert_allclose(swept.history["mean_return"][1], runs[2].history["mean_return"], rtol=1e-4)
 
 
+@pytest.fixture(scope="module")
+def sweep_all_at_once(cartpole):
+    solver = solvers.openai_es(16, sigma=0.1)
+    return evolve(cartpole, small_policy(), solver, generations=4, seeds=[3, 4, 5], eval_every=2, eval_episodes=4)
+
+
+def test_seed_groups_equal_the_all_seeds_program(cartpole, sweep_all_at_once):
+    """3 seeds in groups of 2 (the last group padded) give the metrics, evaluations and final state of the
+    3-seed program."""
+    grouped = evolve(cartpole, small_policy(), solvers.openai_es(16, sigma=0.1), generations=4, seeds=[3, 4, 5],
+                     eval_every=2, eval_episodes=4, seeds_per_call=2)
+    assert sweep_all_at_once.seeds_per_call == 3 and grouped.seeds_per_call == 2
+    for field in ("mean_return", "max_return", "best_fitness", "env_steps"):
+        assert grouped.history[field].shape == (3, 4)
+        np.testing.assert_allclose(grouped.history[field], sweep_all_at_once.history[field], rtol=1e-5)
+    for a, b in zip(grouped.evaluations, sweep_all_at_once.evaluations):
+        np.testing.assert_allclose(a["mean"], b["mean"], rtol=1e-5)
+    np.testing.assert_allclose(np.asarray(grouped.carry.generation), [4, 4, 4])
+    for a, b in zip(jax.tree_util.tree_leaves(grouped.center), jax.tree_util.tree_leaves(sweep_all_at_once.center)):
+        np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-6)
+
+
+def test_sweep_falls_back_to_groups_when_memory_is_short(cartpole, sweep_all_at_once, monkeypatch):
+    """With less free memory than the 3-seed program needs, the sweep runs in smaller groups by itself."""
+    from evojax_rl import memory
+
+    needs = {}
+    real = memory.program_bytes
+
+    def recording(compiled):
+        needs.setdefault("bytes", real(compiled))
+        return real(compiled)
+
+    monkeypatch.setattr(memory, "program_bytes", recording)
+    monkeypatch.setattr(memory, "free_bytes", lambda device=None: int(needs.get("bytes", 10**12) * 0.6 / memory.HEADROOM))
+    result = evolve(cartpole, small_policy(), solvers.openai_es(16, sigma=0.1), generations=4, seeds=[3, 4, 5],
+                    eval_every=2, eval_episodes=4)
+    assert needs["bytes"] > 0
+    assert result.seeds_per_call == 1    # 60 % of the 3-seed footprint: one seed per call
+    np.testing.assert_allclose(result.history["mean_return"], sweep_all_at_once.history["mean_return"], rtol=1e-5)
+
+
+def test_seed_groups_halve_after_a_runtime_out_of_memory(cartpole, sweep_all_at_once, monkeypatch):
+    evolve_module = sys.modules["evojax_rl.evolve"]   # the package attribute of that name is the function
+
+    real_make_chunk = evolve_module.make_chunk
+
+    def failing_for_three(step, generations, *, seeds=None):
+        chunk = real_make_chunk(step, generations, seeds=seeds)
+        if seeds != 3:
+            return chunk
+
+        class OutOfMemory:
+            def lower(self, *args):
+                return chunk.lower(*args)
+
+            def __call__(self, *args):
+                raise jax.errors.JaxRuntimeError("RESOURCE_EXHAUSTED: Out of memory while trying to allocate")
+
+        return OutOfMemory()
+
+    monkeypatch.setattr(evolve_module, "make_chunk", failing_for_three)
+    monkeypatch.setattr(evolve_module, "_executable_first", lambda executable, jitted: jitted)
+    result = evolve(cartpole, small_policy(), solvers.openai_es(16, sigma=0.1), generations=4, seeds=[3, 4, 5],
+                    eval_every=2, eval_episodes=4)
+    assert result.seeds_per_call == 1     # 3 failed, halved to 1
+    np.testing.assert_allclose(result.history["mean_return"], sweep_all_at_once.history["mean_return"], rtol=1e-5)
+
+
+def test_seeds_per_call_is_checked(cartpole):
+    with pytest.raises(ValueError, match=r"seeds_per_call must be None \(automatic\) or an int >= 1, got 0"):
+        evolve(cartpole, small_policy(), solvers.openai_es(16, sigma=0.1), generations=2, seeds=[1, 2],
+               seeds_per_call=0)
+
+
 def test_chunks_continue_exactly(cartpole):
     """Two chunks of 3 generations give the metrics of one chunk of 6 (keys come from the generation index)."""
     init, step = make_generation(cartpole, small_policy(), solvers.cma_es(16, sigma=0.5))

@@ -125,9 +125,15 @@ def test_list_names_everything(capsys):
         assert word in out
 
 
-def test_every_example_config_resolves_and_builds():
+def test_every_example_config_resolves_and_builds(monkeypatch):
+    import functools
     import glob
     import tomllib
+
+    from evojax_rl import tasks
+
+    # Each environment is built once (a brax system takes seconds to load); solvers and policies per config.
+    monkeypatch.setattr(tasks, "make", functools.lru_cache(maxsize=None)(tasks.make))
 
     paths = sorted(glob.glob(os.path.join(os.path.dirname(__file__), "..", "experiments", "configs", "*.toml")))
     assert paths
@@ -136,6 +142,7 @@ def test_every_example_config_resolves_and_builds():
             config = runner.resolve(tomllib.load(file))
         task, policy, solver = runner.build(config)
         assert solver.pop_size == config["pop_size"], path
+        assert task.name.startswith(config["task"]), path
 
 
 def test_seed_sweep_writes_one_run_per_seed_and_resumes_exactly(tmp_path):
@@ -161,6 +168,18 @@ def test_seed_sweep_writes_one_run_per_seed_and_resumes_exactly(tmp_path):
     runner.train(None, stopped, resume=True, log=lambda line: None)
     for seed in ("seed_0", "seed_5"):
         assert metrics(os.path.join(stopped, seed)) == metrics(os.path.join(whole, seed))
+    grouped = str(tmp_path / "grouped")     # one seed per compiled call: the same runs, one after the other
+    runner.train({**config, "seeds_per_call": 1}, grouped, log=lambda line: None)
+    for seed in ("seed_0", "seed_5"):
+        lines, reference = metrics(os.path.join(grouped, seed)), metrics(os.path.join(whole, seed))
+        assert [line["generation"] for line in lines] == [line["generation"] for line in reference]
+        # The first chunk agrees; later, CMA-ES's eigendecomposition, batched over 2 seeds or not, differs in
+        # the last float bits and CartPole's integer returns amplify that (tests/test_evolve.py compares
+        # whole grouped runs of OpenAI-ES).
+        for a, b in zip(lines[:2], reference[:2]):
+            assert a == pytest.approx(b, rel=1e-5)
+    with pytest.raises(ValueError, match=r"seeds_per_call must be an int >= 1 \(or absent for automatic\), got 0"):
+        runner.resolve({**config, "seeds_per_call": 0})
     assert main(["eval", whole, "--episodes", "3"]) == 0
     with open(os.path.join(whole, "eval.json")) as file:
         assert set(json.load(file)["per_seed_mean"]) == {"0", "5"}
