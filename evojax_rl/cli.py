@@ -343,22 +343,23 @@ def run_train(args) -> int:
               flush=True)
     eval_episodes = (config or {}).get("eval_episodes", 0)
 
-    def bar(status):
+    def bar(status, chunk_done=True):
         """On a terminal: one line redrawn in place, with a bar; elsewhere plain lines."""
         if not sys.stdout.isatty():
             print(runner.progress_line(status, eval_episodes), flush=True)
             return
         done = status["generation"] / status["generations"]
         filled = int(30 * done)
+        centre = "—" if status["eval_mean"] != status["eval_mean"] else f"{status['eval_mean']:.1f}"  # NaN: none yet
         print(f"\r[{'#' * filled}{'.' * (30 - filled)}] {status['generation']}/{status['generations']} "
-              f"best {status['max_return']:.1f} mean {status['mean_return']:.1f} centre {status['eval_mean']:.1f} "
+              f"best {status['max_return']:.1f} mean {status['mean_return']:.1f} centre {centre} "
               f"| {status['steps_per_s']:,.0f} steps/s | ETA {status['eta_s']:.0f} s ", end="", flush=True)
-        if status["generation"] >= status["generations"]:
+        if chunk_done and status["generation"] >= status["generations"]:
             print()
 
     try:
         runner.train(config, run_dir, resume=args.resume is not None, log=lambda line: print(line, flush=True),
-                     progress=bar)
+                     progress=bar, live=(lambda status: bar(status, chunk_done=False)) if sys.stdout.isatty() else None)
     except runner.Interrupted as stopped:
         print(f"evojax-rl: {stopped}; checkpoint written, continue with: evojax-rl train --resume {run_dir}",
               flush=True)

@@ -205,16 +205,25 @@ def _check_layers(task, policy, solver) -> None:
             f"returns {action.dtype}{list(action.shape)} for observations of shape ({task.obs_size},)")
 
 
-def make_chunk(step: Callable, generations: int, *, seeds: int | None = None) -> Callable:
+def make_chunk(step: Callable, generations: int, *, seeds: int | None = None,
+               on_generation: Callable[[GenerationMetrics], None] | None = None) -> Callable:
     """``chunk(carry, run_key) -> (carry, metrics [generations])``: ``generations`` steps in one lax.scan,
-    jit-compiled; with ``seeds``, vmapped over carries and run keys with a leading seed axis."""
+    jit-compiled; with ``seeds``, vmapped over carries and run keys with a leading seed axis.
+
+    ``on_generation``: a host function called with each generation's :class:`GenerationMetrics` (numpy
+    scalars; once per seed in a sweep) while the chunk runs, through ``jax.debug.callback`` -- live progress
+    between the chunk's results. Default ``None``: no callback in the program."""
     if isinstance(generations, bool) or not isinstance(generations, int) or generations < 1:
         raise ValueError(f"generations per chunk must be an int >= 1, got {generations!r}")
 
     def chunk(carry, run_key):
         def body(carry, _):
             key = jax.random.fold_in(run_key, carry.generation)
-            return step(carry, key)
+            carry, metrics = step(carry, key)
+            if on_generation is not None:
+                jax.debug.callback(lambda *fields: on_generation(GenerationMetrics(*map(np.asarray, fields))),
+                                   *metrics)
+            return carry, metrics
 
         return jax.lax.scan(body, carry, None, length=generations)
 
@@ -275,6 +284,7 @@ def evolve(
     callback: Callable[[dict], None] | None = None,
     carry: GenerationCarry | None = None,
     seeds_per_call: int | None = None,
+    on_generation: Callable[[GenerationMetrics], None] | None = None,
 ) -> Result:
     """Evolves ``policy`` on ``task`` with ``solver`` for ``generations`` generations.
 
@@ -296,6 +306,8 @@ def evolve(
         XLA's memory analysis of that program fits the device's free memory (see :mod:`evojax_rl.memory`),
         otherwise the largest group that fits; a run-time out-of-memory error halves the group and retries.
         The size used is ``Result.seeds_per_call``.
+      on_generation: host function called with every generation's metrics while a chunk runs (see
+        :func:`make_chunk`); ``callback`` still comes once per chunk.
       Other arguments: see :func:`make_generation`.
 
     Returns:
@@ -348,11 +360,12 @@ def evolve(
         length = min(eval_every, generations - done)
         if not batched:
             if length not in chunks:
-                chunks[length] = make_chunk(step, length)
+                chunks[length] = make_chunk(step, length, on_generation=on_generation)
             carry, metrics = chunks[length](carry, run_keys)
             returns = score(carry, run_keys)
         else:
-            carry, metrics, returns = _grouped_chunk(step, length, chunks, group, score, carry, run_keys)
+            carry, metrics, returns = _grouped_chunk(step, length, chunks, group, score, carry, run_keys,
+                                                     on_generation)
         metrics = jax.tree_util.tree_map(np.asarray, metrics)
         history.append(metrics)
         env_steps += int(np.sum(metrics.env_steps, dtype=np.int64))
@@ -392,7 +405,7 @@ def _executable_first(executable, jitted):
     return call
 
 
-def _grouped_chunk(step, length, chunks, group, score, carry, run_keys):
+def _grouped_chunk(step, length, chunks, group, score, carry, run_keys, on_generation=None):
     """One chunk of a seed sweep, all seeds vmapped in one call or, when memory requires, in groups.
 
     ``group`` (mutable across chunks): ``size`` seeds per call, ``automatic`` whether memory may change it.
@@ -401,7 +414,7 @@ def _grouped_chunk(step, length, chunks, group, score, carry, run_keys):
     while True:
         size = group["size"]
         if (length, size) not in chunks:
-            compiled = make_chunk(step, length, seeds=size)
+            compiled = make_chunk(step, length, seeds=size, on_generation=on_generation)
             if group["automatic"]:
                 example = (_seed_slice(carry, 0, size, count), _seed_slice(run_keys, 0, size, count))
                 executable = compiled.lower(*example).compile()

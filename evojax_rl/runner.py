@@ -175,12 +175,15 @@ def progress_line(status: dict, eval_episodes: int) -> str:
 
 
 def train(config: dict, run_dir: str | None = None, *, resume: bool = False,
-          log: Callable[[str], None] = print, progress: Callable[[dict], None] | None = None) -> Result:
+          log: Callable[[str], None] = print, progress: Callable[[dict], None] | None = None,
+          live: Callable[[dict], None] | None = None) -> Result:
     """Runs (or, with ``resume``, continues) a training run, writing ``run_dir`` when given.
 
     ``progress`` receives a status dict after every chunk (generation, returns, evaluation, env steps per
-    second, ETA); without it a plain :func:`progress_line` goes to ``log``. Raises :class:`Interrupted` after
-    SIGINT/SIGTERM, once the running chunk's checkpoint is written.
+    second, ETA); without it a plain :func:`progress_line` goes to ``log``. ``live``, when given, receives
+    the same dict after every generation while a chunk runs (the evaluation is the last chunk's; in a sweep,
+    once per seed); it adds a host callback to the compiled program, so leave it out for benchmarks.
+    Raises :class:`Interrupted` after SIGINT/SIGTERM, once the running chunk's checkpoint is written.
     """
     if resume:
         if run_dir is None:
@@ -281,6 +284,7 @@ def train(config: dict, run_dir: str | None = None, *, resume: bool = False,
             "eta_s": (config["generations"] - report["generation"]) * chunk_seconds / max(chunk_generations, 1),
             "seconds": seconds, "seeds": len(config["seeds"]) if sweep else 1,
         }
+        latest.update(eval_mean=status["eval_mean"], eval_std=status["eval_std"])
         if progress is not None:
             progress(status)
         else:
@@ -288,13 +292,34 @@ def train(config: dict, run_dir: str | None = None, *, resume: bool = False,
         if stop["signal"] is not None and report["generation"] < config["generations"]:
             raise Interrupted(f"stopped by signal {stop['signal']} after generation {report['generation']}")
 
+    latest = {"eval_mean": float("nan"), "eval_std": float("nan"), "steps": 0, "first": None}
+
+    def on_generation(metrics):
+        """Live status between chunks: this generation's returns, the last evaluation, the rate so far."""
+        seconds = time.perf_counter() - began
+        if latest["first"] is None:   # the rate counts from the first report on, compilation left out
+            latest["first"] = (seconds, latest["steps"])
+        latest["steps"] += int(metrics.env_steps)
+        since, steps_before = latest["first"]
+        generation = int(metrics.generation) + 1
+        running = max(seconds - elapsed_before, 1e-9)
+        live({"generation": generation, "generations": config["generations"],
+              "max_return": float(metrics.max_return), "mean_return": float(metrics.mean_return),
+              "eval_mean": latest["eval_mean"], "eval_std": latest["eval_std"],
+              "steps_per_s": (latest["steps"] - steps_before) / max(seconds - since, 1e-9) if seconds > since
+              else float(metrics.env_steps) / running,
+              "eta_s": (config["generations"] - generation) * running / max(generation - start_generation, 1),
+              "seconds": seconds, "seeds": len(config["seeds"]) if sweep else 1})
+
+    start_generation = clock["generation"]
     try:
         result = evolve(task, policy, solver, generations=config["generations"], seed=config["seed"],
                         seeds=config["seeds"],
                         episodes_per_candidate=config["episodes_per_candidate"],
                         normalize_obs=config["normalize_obs"], eval_every=config["eval_every"],
                         eval_episodes=config["eval_episodes"], callback=after_chunk, carry=carry,
-                        seeds_per_call=config["seeds_per_call"])
+                        seeds_per_call=config["seeds_per_call"],
+                        on_generation=on_generation if live is not None else None)
         if sweep and config["seeds_per_call"] is None and result.seeds_per_call < len(config["seeds"]):
             log(f"the {len(config['seeds'])} seeds ran in groups of {result.seeds_per_call} per compiled call "
                 "(all at once did not fit the device's memory)")

@@ -98,8 +98,8 @@ def test_seed_groups_halve_after_a_runtime_out_of_memory(cartpole, sweep_all_at_
 
     real_make_chunk = evolve_module.make_chunk
 
-    def failing_for_three(step, generations, *, seeds=None):
-        chunk = real_make_chunk(step, generations, seeds=seeds)
+    def failing_for_three(step, generations, *, seeds=None, on_generation=None):
+        chunk = real_make_chunk(step, generations, seeds=seeds, on_generation=on_generation)
         if seeds != 3:
             return chunk
 
@@ -117,6 +117,22 @@ def test_seed_groups_halve_after_a_runtime_out_of_memory(cartpole, sweep_all_at_
     result = evolve(cartpole, small_policy(), solvers.openai_es(16, sigma=0.1), generations=4, seeds=[3, 4, 5],
                     eval_every=2, eval_episodes=4)
     assert result.seeds_per_call == 1     # 3 failed, halved to 1
+    np.testing.assert_allclose(result.history["mean_return"], sweep_all_at_once.history["mean_return"], rtol=1e-5)
+
+
+def test_on_generation_reports_every_generation_while_the_chunk_runs(cartpole, sweep_all_at_once):
+    seen = []
+    result = evolve(cartpole, small_policy(), solvers.openai_es(16, sigma=0.1), generations=4, seeds=[3, 4, 5],
+                    eval_every=2, eval_episodes=4, on_generation=seen.append,
+                    callback=lambda report: seen.append({"chunk": report["generation"]}))
+    chunk_marks = [i for i, item in enumerate(seen) if isinstance(item, dict)]
+    assert [seen[i] for i in chunk_marks] == [{"chunk": 2}, {"chunk": 4}]
+    assert chunk_marks[0] == 6               # 2 generations x 3 seeds reported before the first chunk returned
+    live = [item for item in seen if not isinstance(item, dict)]
+    assert all(isinstance(m.mean_return, np.ndarray) for m in live)
+    assert sorted(int(m.generation) for m in live) == [0, 0, 0, 1, 1, 1, 2, 2, 2, 3, 3, 3]
+    np.testing.assert_allclose(sorted(float(m.mean_return) for m in live),
+                               np.sort(sweep_all_at_once.history["mean_return"].ravel()), rtol=1e-5)
     np.testing.assert_allclose(result.history["mean_return"], sweep_all_at_once.history["mean_return"], rtol=1e-5)
 
 

@@ -188,6 +188,20 @@ def test_seed_sweep_writes_one_run_per_seed_and_resumes_exactly(tmp_path):
         runner.parse_seeds("3-1")
 
 
+def test_live_status_every_generation_between_chunk_reports():
+    events = []
+    runner.train({"task": "cartpole", "solver": "openai_es", "pop_size": 8, "hidden": [4], "generations": 4,
+                  "eval_every": 2, "eval_episodes": 2}, log=lambda line: None,
+                 progress=lambda status: events.append(("chunk", status)),
+                 live=lambda status: events.append(("live", status)))
+    assert [(kind, status["generation"]) for kind, status in events] == [
+        ("live", 1), ("live", 2), ("chunk", 2), ("live", 3), ("live", 4), ("chunk", 4)]
+    first, third = events[0][1], events[3][1]
+    assert first["eval_mean"] != first["eval_mean"]          # NaN: no evaluation before the first chunk
+    assert third["eval_mean"] == events[2][1]["eval_mean"]   # the last chunk's evaluation
+    assert all(status["steps_per_s"] > 0 and status["eta_s"] >= 0 for _, status in events)
+
+
 def test_solver_options_reach_the_factory_and_bad_ones_are_named():
     config = runner.resolve({"task": "cartpole", "solver": "openai_es", "pop_size": 8,
                              "solver_options": {"learning_rate": 0.05, "antithetic": False}})
