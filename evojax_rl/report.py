@@ -75,6 +75,8 @@ def write_report(run_dirs: list[str], out_dir: str, *, threshold: float | None =
         rows.append(f"| {task} | {backend} | {solver} | {len(members)} | {finals.mean():.1f} ± {finals.std():.1f} | "
                     f"{reached} | {seconds} | {sum(r['env_steps'] for r in members):,} | {members[0]['device']} |")
 
+        from matplotlib.ticker import EngFormatter
+
         figure, axes = plt.subplots(1, 2, figsize=(11, 4), constrained_layout=True)
         lengths = min(len(run["evaluations"]) for run in members)
         values = np.array([[e[2] for e in run["evaluations"][:lengths]] for run in members])
@@ -88,6 +90,8 @@ def write_report(run_dirs: list[str], out_dir: str, *, threshold: float | None =
             if threshold is not None:
                 axis.axhline(threshold, color="grey", linestyle="--", linewidth=1, label=f"threshold {threshold}")
             axis.set_xlabel(label)
+            if column == 0:   # 1.2M rather than 1200000: long tick labels run into each other
+                axis.xaxis.set_major_formatter(EngFormatter(sep=""))
             axis.set_ylabel("evaluation return (deployed centre)")
             axis.grid(alpha=0.3)
             axis.legend(loc="lower right")
