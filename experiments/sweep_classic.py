@@ -1,11 +1,15 @@
-"""Every solver on cartpole, pendulum and inverted_pendulum, several seeds each, and the report over them.
+"""Every solver on cartpole, pendulum and inverted_pendulum (or the strongest on the locomotion tasks),
+several seeds each, and the report over them.
 
 For each config ``experiments/configs/<task>_<solver>.toml`` matching ``--tasks`` and ``--solvers`` it runs the
 seeds vmapped in one compiled program (``evojax_rl.runner.train`` with ``seeds``), one run directory per
-config under ``--out``, then writes ``evojax-rl report`` over every seed directory into ``--out/report``
-(markdown table and learning curves).
+config under ``--out``, then writes ``evojax-rl report`` over every seed directory into ``--out/report_<task>``
+(markdown table and learning curves). ``--generations`` and ``--time-limit`` bound each config's run (the
+time limit stops it like Ctrl-C, after the running chunk's checkpoint: the report then covers what ran and
+``evojax-rl train --resume`` continues it).
 
     python experiments/sweep_classic.py --tasks cartpole --seeds 0-4 --out /tmp/sweep
+    python experiments/sweep_classic.py --tasks ant,humanoid --solvers openai_es --seeds 0-2 --time-limit 600 --out /tmp/loco
 """
 
 from __future__ import annotations
@@ -13,7 +17,9 @@ from __future__ import annotations
 import argparse
 import glob
 import os
+import signal
 import sys
+import threading
 import time
 import tomllib
 
@@ -23,7 +29,10 @@ sys.path.insert(0, os.path.dirname(HERE))  # this checkout, installed or not
 from evojax_rl import runner  # noqa: E402
 from evojax_rl.report import write_report  # noqa: E402
 
-THRESHOLDS = {"cartpole": 475.0, "pendulum": -200.0, "inverted_pendulum": 950.0}
+# Returns counted as solved: Gymnasium's for the classic tasks; for the locomotion tasks the issue's 6000 for ant
+# and humanoid, and the ARS paper's MuJoCo thresholds for the others (Mania et al. 2018, Table 1).
+THRESHOLDS = {"cartpole": 475.0, "pendulum": -200.0, "inverted_pendulum": 950.0, "ant": 6000.0, "humanoid": 6000.0,
+              "halfcheetah": 3430.0, "hopper": 3120.0, "walker2d": 4390.0}
 
 
 def main() -> int:
@@ -32,6 +41,9 @@ def main() -> int:
     parser.add_argument("--solvers", default="all")
     parser.add_argument("--seeds", default="0-4")
     parser.add_argument("--out", required=True)
+    parser.add_argument("--generations", type=int, default=None, help="override every config's generations")
+    parser.add_argument("--time-limit", type=float, default=None, metavar="SECONDS",
+                        help="stop each config's run after the chunk running at this wall time")
     args = parser.parse_args()
     seeds = runner.parse_seeds(args.seeds)
     seed_dirs: dict[str, list[str]] = {}
@@ -47,10 +59,23 @@ def main() -> int:
             if config.get("task") != task:
                 continue
             config["seeds"] = seeds
+            if args.generations is not None:
+                config["generations"] = args.generations
             run_dir = os.path.join(args.out, name)
             began = time.perf_counter()
-            runner.train(config, run_dir, log=lambda line: None)
-            print(f"{name}: {len(seeds)} seeds in {time.perf_counter() - began:.0f} s", flush=True)
+            timer = None
+            if args.time_limit is not None:   # a SIGINT to ourselves: the runner stops after the next checkpoint
+                timer = threading.Timer(args.time_limit, signal.raise_signal, (signal.SIGINT,))
+                timer.start()
+            stopped = ""
+            try:
+                runner.train(config, run_dir, log=lambda line: None)
+            except runner.Interrupted as error:
+                stopped = f" (time limit: {error})"
+            finally:
+                if timer is not None:
+                    timer.cancel()
+            print(f"{name}: {len(seeds)} seeds in {time.perf_counter() - began:.0f} s{stopped}", flush=True)
             seed_dirs.setdefault(task, []).extend(os.path.join(run_dir, f"seed_{k}") for k in seeds)
     for task, dirs in seed_dirs.items():
         print(write_report(dirs, os.path.join(args.out, f"report_{task}"), threshold=THRESHOLDS.get(task)))
