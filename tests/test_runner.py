@@ -126,23 +126,33 @@ def test_list_names_everything(capsys):
 
 
 def test_every_example_config_resolves_and_builds(monkeypatch):
-    import functools
+    """Every config resolves and builds its solver and policy; classic tasks are built for real, brax tasks
+    are checked by name and backend only (loading 8 MJX systems would take minutes here; inverted_pendulum is
+    built for real in tests/test_solve_tasks.py and tests/test_evolve.py)."""
     import glob
     import tomllib
 
     from evojax_rl import tasks
 
-    # Each environment is built once (a brax system takes seconds to load); solvers and policies per config.
-    monkeypatch.setattr(tasks, "make", functools.lru_cache(maxsize=None)(tasks.make))
+    real_make = tasks.make
 
+    def make_without_physics(name, **kwargs):
+        if name not in tasks.BRAX_ENVIRONMENTS:
+            return real_make(name, **kwargs)
+        assert kwargs.get("backend", "mjx") in tasks.BACKENDS, (name, kwargs)
+        return tasks.Task(name=name, reset=None, step=None, obs_size=8, action_size=2, discrete=False,
+                          episode_length=kwargs.get("episode_length", 1000))
+
+    monkeypatch.setattr(tasks, "make", make_without_physics)
     paths = sorted(glob.glob(os.path.join(os.path.dirname(__file__), "..", "experiments", "configs", "*.toml")))
-    assert paths
+    assert len(paths) >= 34
     for path in paths:
         with open(path, "rb") as file:
             config = runner.resolve(tomllib.load(file))
         task, policy, solver = runner.build(config)
         assert solver.pop_size == config["pop_size"], path
         assert task.name.startswith(config["task"]), path
+        assert os.path.basename(path) == f"{config['task']}_{config['solver']}.toml", path
 
 
 def test_seed_sweep_writes_one_run_per_seed_and_resumes_exactly(tmp_path):
