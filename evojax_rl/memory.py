@@ -64,4 +64,4 @@ def is_out_of_memory(error: BaseException) -> bool:
     """Whether ``error`` is XLA running out of device memory at run time."""
     text = str(error)
     return isinstance(error, jax.errors.JaxRuntimeError) and (
-        "RESOURCE_EXHAUSTED" in text or "Out of memory" in text or "out of memory" in text)
+        "RESOURCE_EXHAUSTED" in text or "out of memory" in text.lower())
