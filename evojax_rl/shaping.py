@@ -70,15 +70,24 @@ def _tie_averaged(fitness: jax.Array, scores_ascending: jax.Array) -> jax.Array:
     """Gives each candidate ``scores_ascending[rank]``, averaged over the candidates it ties with.
 
     ``scores_ascending[j]`` is the score of the j-th smallest fitness. A tie group occupying sorted positions
-    ``[left, right)`` gets the mean of those positions' scores (found with two binary searches and a prefix
-    sum: O(P log P), no P x P comparison matrix).
+    ``[left, right)`` gets the mean of those positions' scores. One sort, then the group bounds by a running
+    max / min over the sorted order and a prefix sum: O(P log P), no P x P comparison matrix, and no
+    ``searchsorted``, whose binary search is a while loop that costs a host round trip per iteration on GPU
+    (it made a whole OpenAI-ES generation 5x slower there).
     """
     fitness = rankable(fitness)
-    sorted_fitness = jnp.sort(fitness)
-    left = jnp.searchsorted(sorted_fitness, fitness, side="left")
-    right = jnp.searchsorted(sorted_fitness, fitness, side="right")
+    pop_size = fitness.shape[0]
+    order = jnp.argsort(fitness)
+    sorted_fitness = fitness[order]
+    position = jnp.arange(pop_size)
+    differs = sorted_fitness[1:] != sorted_fitness[:-1]
+    starts_group = jnp.concatenate([jnp.ones(1, bool), differs])
+    ends_group = jnp.concatenate([differs, jnp.ones(1, bool)])
+    left = jax.lax.cummax(jnp.where(starts_group, position, 0))
+    right = jax.lax.cummin(jnp.where(ends_group, position + 1, pop_size), reverse=True)
     prefix = jnp.concatenate([jnp.zeros(1, scores_ascending.dtype), jnp.cumsum(scores_ascending)])
-    return (prefix[right] - prefix[left]) / (right - left).astype(scores_ascending.dtype)
+    sorted_scores = (prefix[right] - prefix[left]) / (right - left).astype(scores_ascending.dtype)
+    return jnp.zeros_like(sorted_scores).at[order].set(sorted_scores)
 
 
 def identity() -> Shaping:

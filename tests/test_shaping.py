@@ -34,6 +34,29 @@ def test_centered_rank_nan_and_minus_inf_rank_worst():
     np.testing.assert_allclose(shaped, [0.5, 0.5 / 3 - 0.5, 2 / 3 - 0.5, 0.5 / 3 - 0.5], atol=1e-6)
 
 
+def test_centered_rank_matches_scipy_rankdata_with_many_ties_and_failures():
+    from scipy.stats import rankdata  # a dependency of jax itself
+
+    rng = np.random.default_rng(0)
+    rank = jax.jit(shaping.centered_rank())
+    for trial in range(40):
+        size = int(rng.integers(2, 300))
+        fitness = rng.integers(0, 4 if trial % 2 else 1000, size=size).astype(np.float32)
+        fitness[rng.integers(0, size, 3)] = np.nan
+        fitness[0] = -np.inf
+        expected = (rankdata(np.where(np.isnan(fitness), -np.inf, fitness)) - 1) / (size - 1) - 0.5
+        np.testing.assert_allclose(rank(jnp.asarray(fitness)), expected, atol=1e-5)
+
+
+def test_ranking_shapings_compile_without_loops():
+    # searchsorted's binary search is a while loop, i.e. one host round trip per iteration on GPU: it made a
+    # whole OpenAI-ES generation 5x slower than evosax's there (experiments/RESULTS.md, GPU solver table).
+    fitness = jnp.linspace(0.0, 1.0, 256)
+    for transform in (shaping.centered_rank(), shaping.nes_utilities()):
+        text = jax.jit(transform).lower(fitness).as_text()
+        assert "while" not in text, transform
+
+
 def test_z_score_hand_computed():
     fitness = jnp.array([1.0, 2.0, 3.0, 6.0])
     mean, std = 3.0, np.sqrt((4 + 1 + 0 + 9) / 4)
