@@ -234,7 +234,8 @@ def _build(name, pop_size, dimension, sigma, shaping, *, active: bool, diagonal:
         delta_h = (1 - h_sigma) * c.c_c * (2 - c.c_c)
 
         # Active weights are rescaled by n / ||C^{-1/2} y||^2 so that they cannot make C indefinite (eq. 46).
-        whitened_sq = jnp.sum(whiten(state, y) ** 2, axis=1)
+        # ||C^{-1/2} y|| = ||D^{-1} B^T y|| since B is orthogonal: one [lambda, n] x [n, n] product, not two.
+        whitened_sq = jnp.sum((y if diagonal else y @ state.eigenvectors) ** 2 / state.scales**2, axis=1)
         weights_circ = jnp.where(weights >= 0, weights, weights * n / jnp.maximum(whitened_sq, 1e-30))
         decay = 1 + c.c_1 * delta_h - c.c_1 - c.c_mu * float(np.sum(c.weights))
         if diagonal:
