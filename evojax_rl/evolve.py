@@ -71,6 +71,13 @@ def device_mesh(devices=None) -> Mesh:
     return Mesh(np.asarray(devices), ("population",))
 
 
+def _default_mesh(mesh: Mesh | None) -> Mesh | None:
+    """``mesh``, or all devices when there are several, or ``None`` (one device: nothing to shard)."""
+    if mesh is None and len(jax.devices()) > 1:
+        return device_mesh()
+    return mesh
+
+
 def make_generation(
     task: Task,
     policy: Policy,
@@ -107,8 +114,7 @@ def make_generation(
             or episodes_per_candidate < 1:
         raise ValueError(f"episodes_per_candidate must be an int >= 1, got {episodes_per_candidate!r}")
     pop_size, episodes = solver.pop_size, episodes_per_candidate
-    if mesh is None and len(jax.devices()) > 1:
-        mesh = device_mesh()
+    mesh = _default_mesh(mesh)
     if mesh is not None and pop_size % mesh.size:
         raise ValueError(f"pop_size {pop_size} must be divisible by the number of devices ({mesh.size}) "
                          f"to shard the population; use a multiple of {mesh.size}")
@@ -121,15 +127,24 @@ def make_generation(
         sharding = NamedSharding(mesh, PartitionSpec("population"))
         return jax.tree_util.tree_map(lambda leaf: jax.lax.with_sharding_constraint(leaf, sharding), tree)
 
+    def replicate(tree):
+        # The carry lives on every device. Pinning that in init and after each step keeps the carry's
+        # sharding the same from call to call, so a jitted chunk compiles once instead of once for the
+        # single-device carry init would otherwise return and again for the replicated one step returns.
+        if mesh is None:
+            return tree
+        sharding = NamedSharding(mesh, PartitionSpec())
+        return jax.tree_util.tree_map(lambda leaf: jax.lax.with_sharding_constraint(leaf, sharding), tree)
+
     def init(run_key: jax.Array) -> GenerationCarry:
         init_key = jax.random.fold_in(run_key, ROLE_INIT)
         params = policy.init(init_key, task.obs_size, task.action_size)
-        return GenerationCarry(
+        return replicate(GenerationCarry(
             solver_state=solver.init(init_key, params),
             obs_stats=normalize.init((task.obs_size,)),
             reward_stats=normalize.init(()),
             generation=jnp.zeros((), jnp.int32),
-        )
+        ))
 
     def step(carry: GenerationCarry, key: jax.Array):
         population, solver_state = solver.ask(jax.random.fold_in(key, ROLE_ASK), carry.solver_state)
@@ -165,7 +180,7 @@ def make_generation(
             reward_stats=normalize.merge(carry.reward_stats, result.reward_stats),
             generation=carry.generation + 1,
         )
-        return new_carry, metrics
+        return replicate(new_carry), metrics
 
     return init, step
 
@@ -336,6 +351,10 @@ def evolve(
         run_keys = run_keys[0]
     if carry is None:
         carry = jax.jit(jax.vmap(init) if batched else init)(run_keys)
+    elif (mesh := _default_mesh(None)) is not None:
+        # A resumed carry (host arrays from a checkpoint) gets the replicated placement init gives, so that
+        # the first chunk compiles for the same input sharding as every later one.
+        carry = jax.device_put(carry, NamedSharding(mesh, PartitionSpec()))
     evaluate = make_evaluation(task, policy, episodes=eval_episodes, episode_length=episode_length,
                                normalize_obs=normalize_obs)
 

@@ -233,6 +233,14 @@ SHARDED = textwrap.dedent("""
     for name, solver in [("openai_es", solvers.openai_es(16, sigma=0.1)), ("cma_es", solvers.cma_es(16, sigma=0.5))]:
         result = evolve(task, policy, solver, generations=3, seed=0)
         out[name] = {k: np.asarray(v).tolist() for k, v in result.history.items()}
+    # The carry keeps one placement from call to call, so the chunk compiles once (not again on call 2).
+    from evojax_rl.evolve import make_chunk, make_generation
+    init, step = make_generation(task, policy, solvers.openai_es(16, sigma=0.1))
+    chunk, key = make_chunk(step, 1), jax.random.PRNGKey(0)
+    carry = jax.jit(init)(key)
+    for _ in range(3):
+        carry, _ = chunk(carry, key)
+    out["chunk_compilations"] = chunk._cache_size()
     print(json.dumps(out))
 """)
 
@@ -246,6 +254,7 @@ def test_four_device_sharded_run_matches_one_device(cartpole, tmp_path):
         single = evolve(cartpole, small_policy(), solver, generations=3, seed=0)
         for field in ("mean_return", "max_return", "best_fitness"):
             np.testing.assert_allclose(sharded[name][field], single.history[field], rtol=1e-4, err_msg=field)
+    assert sharded["chunk_compilations"] == 1
 
 
 def test_benchmark_function_runs_through_the_same_machinery():
