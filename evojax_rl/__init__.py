@@ -6,13 +6,14 @@ Subpackages and modules:
   - :mod:`evojax_rl.functions`: benchmark objectives (sphere, rastrigin, ...), shifted and rotated.
   - :mod:`evojax_rl.tasks`, :mod:`evojax_rl.policies`: environments and networks as pure functions.
   - :func:`evojax_rl.evolve`: the compiled ask -> rollouts -> tell generation, seeds and devices.
+  - :mod:`evojax_rl.cpu`: split the host CPU into one JAX device per core (call before any JAX work).
 """
 
-from evojax_rl import functions, policies, shaping, solvers, tasks
+from evojax_rl import cpu, functions, policies, shaping, solvers, tasks
 from evojax_rl.evolve import Result, evolve, make_generation
 from evojax_rl.solvers import Solver
 
 __version__ = "0.1.0"
 
-__all__ = ["functions", "policies", "shaping", "solvers", "tasks", "evolve", "make_generation", "Result",
+__all__ = ["cpu", "functions", "policies", "shaping", "solvers", "tasks", "evolve", "make_generation", "Result",
            "Solver", "__version__"]

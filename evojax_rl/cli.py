@@ -8,6 +8,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import sys
 import time
@@ -93,6 +94,10 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--seeds-per-call", type=int,
                        help="seeds vmapped per compiled call of a sweep; the groups run one after the other "
                             "(default: all seeds when they fit the device's memory, else the largest group that does)")
+    train.add_argument("--cpu-devices", type=int, metavar="N",
+                       help="on a CPU, split it into N JAX devices and shard the population over them; N must "
+                            "divide the population (default: the most usable cores that divide it; 1: one "
+                            "device; a resumed run keeps its recorded count). No effect on a GPU")
     train.add_argument("--out", default=None, metavar="RUN_DIR",
                        help="write config.json, metrics.jsonl and a checkpoint after every --eval-every "
                             "generations here; SIGINT/SIGTERM stop after the next checkpoint")
@@ -301,6 +306,39 @@ def _fail(message: str):
     raise SystemExit(f"evojax-rl: error: {message}")
 
 
+def _split_cpu(requested: int | None, config: dict | None, resumed_dir: str | None) -> None:
+    """Splits the CPU into devices before anything runs on JAX (see :mod:`evojax_rl.cpu`).
+
+    A resumed run takes the count its config.json recorded, so that it continues bit for bit."""
+    from evojax_rl import cpu, runner
+
+    recorded = None
+    if resumed_dir is not None:
+        try:
+            with open(os.path.join(resumed_dir, runner.CONFIG)) as file:
+                saved = json.load(file)
+            config, recorded = saved["config"], saved.get("cpu_devices")
+        except (OSError, ValueError, KeyError):
+            return  # runner.train reports the broken run directory with its own message
+    pop_size = config["pop_size"]
+    if requested is not None:
+        if requested < 1 or pop_size % requested:
+            divisors = [str(d) for d in range(1, pop_size + 1) if pop_size % d == 0][:8]
+            _fail(f"--cpu-devices must be an int >= 1 that divides the population ({pop_size}), got {requested}; "
+                  f"choose one of {', '.join(divisors)}{', ...' if len(divisors) == 8 else ''}")
+        count = requested
+    elif isinstance(recorded, int) and recorded >= 1 and pop_size % recorded == 0:
+        count = recorded
+    else:
+        count = cpu.devices_for(pop_size)
+    try:
+        cpu.split(count)
+    except RuntimeError as error:
+        if requested is not None:
+            _fail(f"--cpu-devices {requested}: {error}")
+        # main() called from a process whose JAX already runs (a notebook, a test): keep its devices.
+
+
 def run_train(args) -> int:
     """Resolves the flags into a config (every check before anything compiles) and runs it."""
     from evojax_rl import runner
@@ -334,12 +372,15 @@ def run_train(args) -> int:
         config, run_dir = None, args.resume
         if not os.path.isdir(run_dir):
             _fail(f"--resume {run_dir}: no such run directory")
+    _split_cpu(args.cpu_devices, config, run_dir if args.resume is not None else None)
 
     device = jax.devices()[0]
     if config is not None:
         print(f"evojax_rl train: {config['task']}, {config['solver']} pop {config['pop_size']}, MLP "
               f"{tuple(config['hidden'])}, {config['generations']} generations, seed {config['seed']}, on "
-              f"{device.platform} ({device.device_kind})" + (f", run directory {run_dir}" if run_dir else ""),
+              f"{device.platform} ({device.device_kind})"
+              + (f" x{len(jax.devices())}, population sharded" if len(jax.devices()) > 1 else "")
+              + (f", run directory {run_dir}" if run_dir else ""),
               flush=True)
     eval_episodes = (config or {}).get("eval_episodes", 0)
 

@@ -224,7 +224,9 @@ def train(config: dict, run_dir: str | None = None, *, resume: bool = False,
                                  "or choose another --out")
             device = jax.devices()[0]
             header = {"versions": _versions(), "device": f"{device.platform} ({device.device_kind})",
-                      "command": " ".join(sys.argv)}
+                      "devices": len(jax.devices()), "command": " ".join(sys.argv)}
+            if device.platform == "cpu":   # how the CPU was split (evojax_rl.cpu): a resume splits it alike
+                header["cpu_devices"] = len(jax.devices())
             os.makedirs(run_dir, exist_ok=True)
             _write_atomically(os.path.join(run_dir, CONFIG), json.dumps({"config": config, **header}, indent=1))
             for seed, directory in seed_dirs:

@@ -9,11 +9,10 @@ import sys
 import textwrap
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from evojax_rl import normalize, policies, solvers, tasks
+from evojax_rl import policies, solvers, tasks
 from evojax_rl.evolve import evolve, make_chunk, make_generation
 
 

@@ -2,18 +2,32 @@
 
 from __future__ import annotations
 
+import os
 import pathlib
 import re
+import subprocess
+import sys
+import textwrap
 
 README = pathlib.Path(__file__).resolve().parents[1] / "README.md"
 
 
 def python_blocks():
-    return re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.S)
+    """Every python block, dedented (blocks inside list items are indented)."""
+    return [textwrap.dedent(block) for block in re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.S)]
+
+
+def test_readme_cpu_split_example_runs_in_a_fresh_process():
+    # The split has to come before any JAX computation, so it runs where a user would: a fresh process.
+    (block,) = [block for block in python_blocks() if "cpu.split(" in block]
+    env = {key: value for key, value in os.environ.items() if key != "XLA_FLAGS"}
+    check = block + "\nimport jax\nassert len(jax.devices()) == evojax_rl.cpu.usable_cores()\n"
+    done = subprocess.run([sys.executable, "-c", check], capture_output=True, text=True, env=env, timeout=120)
+    assert done.returncode == 0, done.stderr[-2000:]
 
 
 def test_readme_examples_run():
-    blocks = python_blocks()
+    blocks = [block for block in python_blocks() if "cpu.split(" not in block]
     assert len(blocks) >= 2
     namespace: dict = {}
     for block in blocks:      # later blocks may use names from earlier ones, as a reader would

@@ -11,7 +11,7 @@ import time
 
 import pytest
 
-from evojax_rl import runner
+from evojax_rl import cpu, runner
 
 ARGS = ["--task", "cartpole", "--solver", "cma_es", "--pop-size", "16", "--hidden", "8", "--generations", "12",
         "--eval-every", "2", "--eval-episodes", "4", "--seed", "3"]
@@ -50,6 +50,9 @@ def test_run_directory_files(uninterrupted):
         written = json.load(file)
     assert written["config"]["pop_size"] == 16 and written["config"]["task"] == "cartpole"
     assert {"jax", "brax", "evojax_rl"} <= set(written["versions"]) and written["device"]
+    # The CLI split the CPU over the cores that divide the population (the resume test below runs on it).
+    assert written["cpu_devices"] == written["devices"] == cpu.devices_for(16)
+    assert ("population sharded" in out) == (cpu.devices_for(16) > 1)
     lines = metrics(run_dir)
     assert [line["generation"] for line in lines] == list(range(12))
     assert all("eval_mean" in line for line in lines if line["generation"] % 2 == 1)
