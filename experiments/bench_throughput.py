@@ -5,7 +5,9 @@ is measured per program:
 
 - ``ours``: one full generation of evojax_rl (OpenAI-ES ask, every 1000-step rollout of an MLP 64-64 tanh
   policy with observation normalisation, tell, statistics), fixed-length scan (``early_exit=False``, the
-  same work as the baselines), timed per generation after compilation;
+  same work as the baselines), timed per generation after compilation; on a CPU with the population
+  sharded over the CPU split into devices (``--cpu-devices``, default ``auto``: the most cores dividing the
+  population, :mod:`evojax_rl.cpu`; ``--cpu-devices 1,auto`` measures both, side by side);
 - ``raw``: ``bench_brax.py raw`` — brax stepping of the same batch with a cheap deterministic action
   pattern, nothing else: the physics ceiling on this device;
 - ``evosax``: ``bench_brax.py evosax`` — evosax 0.3.2 Open_ES + BraxProblem (MLP 32-32) on the same
@@ -74,8 +76,15 @@ def timed_generations(chunk, carry, key, gens: int):
     return compile_s, seconds, per_generation
 
 
-def worker(env: str, backend: str, pop: int, steps: int, gens: int, early_exit: bool) -> dict:
-    """One configuration of ours, in this process: compile once, time ``gens`` generations."""
+def worker(env: str, backend: str, pop: int, steps: int, gens: int, early_exit: bool,
+           cpu_devices: str = "1") -> dict:
+    """One configuration of ours, in this process: compile once, time ``gens`` generations.
+
+    ``cpu_devices``: ``"auto"`` (the most cores dividing ``pop``) or a count; on a CPU the population is
+    sharded over that many devices (:mod:`evojax_rl.cpu`), on a GPU it changes nothing."""
+    from evojax_rl import cpu
+    cpu.split(cpu.devices_for(pop) if cpu_devices == "auto" else int(cpu_devices))
+
     import jax
     import numpy as np
 
@@ -94,7 +103,8 @@ def worker(env: str, backend: str, pop: int, steps: int, gens: int, early_exit: 
     best = [float(m.max_return) for m in per_generation]
     median = float(np.median(times))
     return {"mode": "ours", "env": env, "backend": backend, "pop": pop, "steps": steps,
-            "device": str(jax.devices()[0].device_kind), "compile_s": round(compile_s, 2),
+            "device": str(jax.devices()[0].device_kind), "devices": len(jax.devices()),
+            "compile_s": round(compile_s, 2),
             "sec_per_gen": round(median, 4), "env_steps_per_s": round(pop * steps / median),
             "simulated_steps_per_gen": simulated, "alive_steps_per_gen": alive, "max_return": best,
             "times": [round(t, 4) for t in times], "peak_gib": peak_gib()}
@@ -169,14 +179,22 @@ def main() -> int:
     parser.add_argument("--early-exit", metavar="ENV", default=None,
                         help="instead: per-generation simulated steps and wall time, early exit vs fixed length")
     parser.add_argument("--json", metavar="PATH", default=None, help="also write every raw row here")
-    parser.add_argument("--worker", nargs=6, metavar=("ENV", "BACKEND", "POP", "STEPS", "GENS", "EARLY"),
+    parser.add_argument("--cpu-devices", default="auto",
+                        help="comma list of CPU splits to measure ours with: 'auto' (the most cores dividing "
+                             "the population, evojax_rl.cpu) and/or counts, e.g. 1,auto; raw and evosax always "
+                             "run as they come (one device). No effect on a GPU (default: auto)")
+    parser.add_argument("--worker", nargs=7, metavar=("ENV", "BACKEND", "POP", "STEPS", "GENS", "EARLY", "CPUS"),
                         help=argparse.SUPPRESS)
     args = parser.parse_args()
 
     if args.worker:
-        env, backend, pop, steps, gens, early = args.worker
-        print(json.dumps(worker(env, backend, int(pop), int(steps), int(gens), early == "1")), flush=True)
+        env, backend, pop, steps, gens, early, cpus = args.worker
+        print(json.dumps(worker(env, backend, int(pop), int(steps), int(gens), early == "1", cpus)), flush=True)
         return 0
+    splits = [part.strip() for part in args.cpu_devices.split(",") if part.strip()]
+    for part in splits:
+        if part != "auto" and not (part.isdigit() and int(part) >= 1):
+            raise SystemExit(f"bench_throughput: --cpu-devices takes 'auto' or ints >= 1, got {part!r}")
 
     import jax
     device = jax.devices()[0]
@@ -208,44 +226,52 @@ def main() -> int:
     if ("raw" in peers or "evosax" in peers) and not args.baseline:
         raise SystemExit("bench_throughput: bench_brax.py not found; pass --baseline PATH or --peers ours")
     rows = []
-    print("\n| env | backend | pop | ours steps/s | raw steps/s | evosax steps/s | ours/raw | ours/evosax | "
-          "ours peak GiB | evosax peak GiB | ours compile s |")
-    print("| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |", flush=True)
+    print("\n| env | backend | pop | ours devices | ours steps/s | raw steps/s | evosax steps/s | ours/raw | "
+          "ours/evosax | ours peak GiB | evosax peak GiB | ours compile s |")
+    print("| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |", flush=True)
+
+    def cell(value, fmt="{:,}"):
+        return "—" if value is None else fmt.format(value)
+
     for env in args.envs.split(","):
         for backend in args.backends.split(","):
             for pop in [int(p) for p in args.pops.split(",")]:
                 found = {}
-                for peer in peers:
+                # The peers first, then ours for each CPU split: every row of one (env, backend, pop)
+                # compares against the same raw and evosax measurement.
+                runs = [(peer, None) for peer in peers if peer != "ours"]
+                runs += [("ours", split) for split in splits] if "ours" in peers else []
+                for peer, split in runs:
                     if peer == "ours":
                         command = [sys.executable, os.path.abspath(__file__), "--worker", env, backend, str(pop),
-                                   str(args.steps), str(args.gens), "0"]
+                                   str(args.steps), str(args.gens), "0", split]
                     else:
                         command = [sys.executable, args.baseline, peer, env, backend, str(pop), str(args.steps),
                                    str(args.gens)]
-                    found[peer] = run_json(command, args.timeout)
-                    found[peer].setdefault("mode", peer)
-                    rows.append(found[peer])
+                    label = peer if split is None else f"ours@{split}"
+                    found[label] = run_json(command, args.timeout)
+                    found[label].setdefault("mode", peer)
+                    if split is not None:
+                        found[label].setdefault("cpu_devices", split)
+                    rows.append(found[label])
+                    if args.json:   # after every measurement: a run cut short keeps what it measured
+                        with open(args.json, "w") as f:
+                            json.dump(rows, f, indent=1)
 
-                def rate(peer):
-                    return found.get(peer, {}).get("env_steps_per_s")
-
-                def cell(value, fmt="{:,}"):
-                    return "—" if value is None else fmt.format(value)
-
-                ours, raw, evo = rate("ours"), rate("raw"), rate("evosax")
-                ratio_raw = ours / raw if ours and raw else None
-                ratio_evo = ours / evo if ours and evo else None
-                errors = {p: r["error"][-120:] for p, r in found.items() if "error" in r}
-                print(f"| {env} | {backend} | {pop} | {cell(ours)} | {cell(raw)} | {cell(evo)} | "
-                      f"{cell(ratio_raw, '{:.2f}')} | {cell(ratio_evo, '{:.2f}')} | "
-                      f"{cell(found.get('ours', {}).get('peak_gib'), '{}')} | "
-                      f"{cell(found.get('evosax', {}).get('peak_gib'), '{}')} | "
-                      f"{cell(found.get('ours', {}).get('compile_s'), '{}')} |", flush=True)
-                for peer, message in errors.items():
-                    print(f"<!-- {env} {backend} {pop} {peer} failed: {message!r} -->", flush=True)
-    if args.json:
-        with open(args.json, "w") as f:
-            json.dump(rows, f, indent=1)
+                raw = found.get("raw", {}).get("env_steps_per_s")
+                evo = found.get("evosax", {}).get("env_steps_per_s")
+                for split in (splits if "ours" in peers else [None]):
+                    mine = found.get(f"ours@{split}", {})
+                    ours = mine.get("env_steps_per_s")
+                    print(f"| {env} | {backend} | {pop} | {cell(mine.get('devices'), '{}')} | {cell(ours)} | "
+                          f"{cell(raw)} | {cell(evo)} | {cell(ours / raw if ours and raw else None, '{:.2f}')} | "
+                          f"{cell(ours / evo if ours and evo else None, '{:.2f}')} | "
+                          f"{cell(mine.get('peak_gib'), '{}')} | "
+                          f"{cell(found.get('evosax', {}).get('peak_gib'), '{}')} | "
+                          f"{cell(mine.get('compile_s'), '{}')} |", flush=True)
+                for label, result in found.items():
+                    if "error" in result:
+                        print(f"<!-- {env} {backend} {pop} {label} failed: {result['error'][-120:]!r} -->", flush=True)
     return 0
 
 

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import glob
+import math
 import os
 import signal
 import sys
@@ -26,7 +27,7 @@ import tomllib
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))  # this checkout, installed or not
 
-from evojax_rl import runner  # noqa: E402
+from evojax_rl import cpu, runner  # noqa: E402
 from evojax_rl.report import write_report  # noqa: E402
 
 # Returns counted as solved: Gymnasium's for the classic tasks; for the locomotion tasks the 6000 for ant
@@ -44,10 +45,12 @@ def main() -> int:
     parser.add_argument("--generations", type=int, default=None, help="override every config's generations")
     parser.add_argument("--time-limit", type=float, default=None, metavar="SECONDS",
                         help="stop each config's run after the chunk running at this wall time")
+    parser.add_argument("--cpu-devices", type=int, default=None, metavar="N",
+                        help="split a CPU into N devices (default: the most cores dividing every population; "
+                             "evojax_rl.cpu); no effect on a GPU")
     args = parser.parse_args()
     seeds = runner.parse_seeds(args.seeds)
-    seed_dirs: dict[str, list[str]] = {}
-    print(f"# sweep_classic {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}\ncommand: python {' '.join(sys.argv)}")
+    runs = []
     for task in args.tasks.split(","):
         for path in sorted(glob.glob(os.path.join(HERE, "configs", f"{task}_*.toml"))):
             name = os.path.basename(path)[:-5]
@@ -56,27 +59,34 @@ def main() -> int:
                 continue
             with open(path, "rb") as file:
                 config = tomllib.load(file)
-            if config.get("task") != task:
-                continue
-            config["seeds"] = seeds
-            if args.generations is not None:
-                config["generations"] = args.generations
-            run_dir = os.path.join(args.out, name)
-            began = time.perf_counter()
-            timer = None
-            if args.time_limit is not None:   # a SIGINT to ourselves: the runner stops after the next checkpoint
-                timer = threading.Timer(args.time_limit, signal.raise_signal, (signal.SIGINT,))
-                timer.start()
-            stopped = ""
-            try:
-                runner.train(config, run_dir, log=lambda line: None)
-            except runner.Interrupted as error:
-                stopped = f" (time limit: {error})"
-            finally:
-                if timer is not None:
-                    timer.cancel()
-            print(f"{name}: {len(seeds)} seeds in {time.perf_counter() - began:.0f} s{stopped}", flush=True)
-            seed_dirs.setdefault(task, []).extend(os.path.join(run_dir, f"seed_{k}") for k in seeds)
+            if config.get("task") == task:
+                runs.append((task, name, config))
+    # One split for the whole process, before JAX starts: a count that divides every population.
+    pops = [config.get("pop_size", runner.DEFAULTS["pop_size"]) for _, _, config in runs] or [1]
+    devices = cpu.split(args.cpu_devices or cpu.devices_for(math.gcd(*pops)))
+    seed_dirs: dict[str, list[str]] = {}
+    print(f"# sweep_classic {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}\ncommand: python {' '.join(sys.argv)}"
+          f"\nCPU devices (if on a CPU): {devices}")
+    for task, name, config in runs:
+        config["seeds"] = seeds
+        if args.generations is not None:
+            config["generations"] = args.generations
+        run_dir = os.path.join(args.out, name)
+        began = time.perf_counter()
+        timer = None
+        if args.time_limit is not None:   # a SIGINT to ourselves: the runner stops after the next checkpoint
+            timer = threading.Timer(args.time_limit, signal.raise_signal, (signal.SIGINT,))
+            timer.start()
+        stopped = ""
+        try:
+            runner.train(config, run_dir, log=lambda line: None)
+        except runner.Interrupted as error:
+            stopped = f" (time limit: {error})"
+        finally:
+            if timer is not None:
+                timer.cancel()
+        print(f"{name}: {len(seeds)} seeds in {time.perf_counter() - began:.0f} s{stopped}", flush=True)
+        seed_dirs.setdefault(task, []).extend(os.path.join(run_dir, f"seed_{k}") for k in seeds)
     for task, dirs in seed_dirs.items():
         print(write_report(dirs, os.path.join(args.out, f"report_{task}"), threshold=THRESHOLDS.get(task)))
     return 0
