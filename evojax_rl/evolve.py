@@ -20,6 +20,8 @@ Devices: when more than one device is visible, the population axis is sharded ov
 gathers the fitness for the (replicated) solver update. The same program runs on 1..N devices. Multi-host:
 call ``jax.distributed.initialize()`` in every process first; ``jax.devices()`` then lists every host's
 devices and the same code shards the population across all of them (each host needs the same config).
+On a CPU, :func:`evojax_rl.cpu.split` (before any JAX computation) makes one device per core, so that the
+same sharding spreads the population over the cores.
 """
 
 from __future__ import annotations
