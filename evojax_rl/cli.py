@@ -94,10 +94,12 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--seeds-per-call", type=int,
                        help="seeds vmapped per compiled call of a sweep; the groups run one after the other "
                             "(default: all seeds when they fit the device's memory, else the largest group that does)")
-    train.add_argument("--cpu-devices", type=int, metavar="N",
-                       help="on a CPU, split it into N JAX devices and shard the population over them; N must "
-                            "divide the population (default: the most usable cores that divide it; 1: one "
-                            "device; a resumed run keeps its recorded count). No effect on a GPU")
+    train.add_argument("--cpu-devices", metavar="N",
+                       help="on a CPU, split it into N JAX devices and shard the population over them (2-4x "
+                            "faster brax generations on several cores); N must divide the population; 'auto': "
+                            "the most usable cores that divide it. Default 1 (a resumed run keeps its recorded "
+                            "count). MJX is refused above 128 episodes per device (a JAX deadlock, see "
+                            "evojax_rl.cpu). No effect on a GPU")
     train.add_argument("--out", default=None, metavar="RUN_DIR",
                        help="write config.json, metrics.jsonl and a checkpoint after every --eval-every "
                             "generations here; SIGINT/SIGTERM stop after the next checkpoint")
@@ -322,15 +324,26 @@ def _split_cpu(requested: int | None, config: dict | None, resumed_dir: str | No
             return  # runner.train reports the broken run directory with its own message
     pop_size = config["pop_size"]
     if requested is not None:
-        if requested < 1 or pop_size % requested:
+        if requested == "auto":
+            count = cpu.devices_for(pop_size)
+        elif not requested.isdigit() or int(requested) < 1 or pop_size % int(requested):
             divisors = [str(d) for d in range(1, pop_size + 1) if pop_size % d == 0][:8]
-            _fail(f"--cpu-devices must be an int >= 1 that divides the population ({pop_size}), got {requested}; "
-                  f"choose one of {', '.join(divisors)}{', ...' if len(divisors) == 8 else ''}")
-        count = requested
+            _fail(f"--cpu-devices must be 'auto' or an int >= 1 that divides the population ({pop_size}), got "
+                  f"{requested!r}; choose one of {', '.join(divisors)}{', ...' if len(divisors) == 8 else ''}")
+        else:
+            count = int(requested)
     elif isinstance(recorded, int) and recorded >= 1 and pop_size % recorded == 0:
         count = recorded
     else:
-        count = cpu.devices_for(pop_size)
+        count = 1   # opt-in: see the deadlock below and in evojax_rl.cpu
+    per_device = pop_size * config.get("episodes_per_candidate", 1) // count
+    if count > 1 and config.get("backend", "mjx") == "mjx" and per_device > cpu.MJX_SAFE_BATCH_PER_DEVICE:
+        from evojax_rl import tasks
+        if config["task"] in tasks.BRAX_ENVIRONMENTS or str(config["task"]).startswith("brax:"):
+            _fail(f"--cpu-devices {count}: MJX with {per_device} episodes per CPU device can deadlock (JAX's "
+                  f"batched LAPACK kernels wait on the thread pool the devices occupy; see evojax_rl.cpu); use "
+                  f"at most {cpu.MJX_SAFE_BATCH_PER_DEVICE} episodes per device, more devices, "
+                  "the spring backend, or --cpu-devices 1")
     try:
         cpu.split(count)
     except RuntimeError as error:

@@ -13,8 +13,16 @@ process::
     evojax_rl.cpu.split()          # as many CPU devices as usable cores; call right after the imports
     ...                            # evolve(...) now shards the population over them
 
-``evojax-rl train`` does this itself (``--cpu-devices``, default: the most cores that divide the population).
-On a machine with a GPU the split changes nothing: ``jax.devices()`` lists the GPUs.
+``evojax-rl train --cpu-devices N`` (or ``auto``: the most cores that divide the population) does this
+itself. On a machine with a GPU the split changes nothing: ``jax.devices()`` lists the GPUs.
+
+Known deadlock (jax/jaxlib 0.10.2): JAX's LAPACK kernels on CPU (Cholesky, eigh, ...) split a large batch
+into tasks on the intra-op thread pool and block until they finish. With several CPU devices the device
+executions themselves occupy that pool, so when two devices reach such a kernel at once nobody is left to
+run the tasks and the program hangs at 0 % CPU. MJX's constraint solver calls a batched Cholesky: ant on MJX
+ran with 128 episodes per device and hung with 256 and 512 (gdb: both threads in ``lapack_spotrf_ffi`` ->
+``ParallelBatchMap`` -> ``BlockingCounter::Wait``). Brax's spring backend calls no LAPACK and ran fine. So the
+split is opt-in, and the CLI refuses MJX above :data:`MJX_SAFE_BATCH_PER_DEVICE` episodes per device.
 """
 
 from __future__ import annotations
@@ -23,7 +31,10 @@ import os
 
 import jax
 
-__all__ = ["usable_cores", "devices_for", "split", "forced_by_xla_flags"]
+__all__ = ["usable_cores", "devices_for", "split", "forced_by_xla_flags", "MJX_SAFE_BATCH_PER_DEVICE"]
+
+# Largest MJX batch per CPU device seen to run with several devices (ant: 128 ran, 256 and 512 hung).
+MJX_SAFE_BATCH_PER_DEVICE = 128
 
 
 def usable_cores() -> int:

@@ -6,8 +6,8 @@ is measured per program:
 - ``ours``: one full generation of evojax_rl (OpenAI-ES ask, every 1000-step rollout of an MLP 64-64 tanh
   policy with observation normalisation, tell, statistics), fixed-length scan (``early_exit=False``, the
   same work as the baselines), timed per generation after compilation; on a CPU with the population
-  sharded over the CPU split into devices (``--cpu-devices``, default ``auto``: the most cores dividing the
-  population, :mod:`evojax_rl.cpu`; ``--cpu-devices 1,auto`` measures both, side by side);
+  sharded over the CPU split into devices (``--cpu-devices``, default 1; ``auto``: the most cores dividing
+  the population, :mod:`evojax_rl.cpu`; ``--cpu-devices 1,auto`` measures both, side by side);
 - ``raw``: ``bench_brax.py raw`` — brax stepping of the same batch with a cheap deterministic action
   pattern, nothing else: the physics ceiling on this device;
 - ``evosax``: ``bench_brax.py evosax`` — evosax 0.3.2 Open_ES + BraxProblem (MLP 32-32) on the same
@@ -179,10 +179,11 @@ def main() -> int:
     parser.add_argument("--early-exit", metavar="ENV", default=None,
                         help="instead: per-generation simulated steps and wall time, early exit vs fixed length")
     parser.add_argument("--json", metavar="PATH", default=None, help="also write every raw row here")
-    parser.add_argument("--cpu-devices", default="auto",
+    parser.add_argument("--cpu-devices", default="1",
                         help="comma list of CPU splits to measure ours with: 'auto' (the most cores dividing "
                              "the population, evojax_rl.cpu) and/or counts, e.g. 1,auto; raw and evosax always "
-                             "run as they come (one device). No effect on a GPU (default: auto)")
+                             "run as they come (one device). No effect on a GPU. MJX above 128 episodes per "
+                             "device deadlocks (see evojax_rl.cpu) and ends in --timeout (default: 1)")
     parser.add_argument("--worker", nargs=7, metavar=("ENV", "BACKEND", "POP", "STEPS", "GENS", "EARLY", "CPUS"),
                         help=argparse.SUPPRESS)
     args = parser.parse_args()

@@ -45,9 +45,9 @@ def main() -> int:
     parser.add_argument("--generations", type=int, default=None, help="override every config's generations")
     parser.add_argument("--time-limit", type=float, default=None, metavar="SECONDS",
                         help="stop each config's run after the chunk running at this wall time")
-    parser.add_argument("--cpu-devices", type=int, default=None, metavar="N",
-                        help="split a CPU into N devices (default: the most cores dividing every population; "
-                             "evojax_rl.cpu); no effect on a GPU")
+    parser.add_argument("--cpu-devices", type=int, default=1, metavar="N",
+                        help="split a CPU into N devices, N dividing every population (evojax_rl.cpu; mind its "
+                             "MJX deadlock note); default 1; no effect on a GPU")
     args = parser.parse_args()
     seeds = runner.parse_seeds(args.seeds)
     runs = []
@@ -61,9 +61,11 @@ def main() -> int:
                 config = tomllib.load(file)
             if config.get("task") == task:
                 runs.append((task, name, config))
-    # One split for the whole process, before JAX starts: a count that divides every population.
+    # One split for the whole process, before JAX starts; it must divide every population.
     pops = [config.get("pop_size", runner.DEFAULTS["pop_size"]) for _, _, config in runs] or [1]
-    devices = cpu.split(args.cpu_devices or cpu.devices_for(math.gcd(*pops)))
+    if math.gcd(*pops) % args.cpu_devices:
+        raise SystemExit(f"sweep_classic: --cpu-devices {args.cpu_devices} does not divide every population {pops}")
+    devices = cpu.split(args.cpu_devices)
     seed_dirs: dict[str, list[str]] = {}
     print(f"# sweep_classic {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}\ncommand: python {' '.join(sys.argv)}"
           f"\nCPU devices (if on a CPU): {devices}")

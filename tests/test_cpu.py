@@ -57,14 +57,27 @@ def test_split_defers_to_forced_xla_flags(monkeypatch):
         cpu.split(0)
 
 
-def test_cli_resume_splits_the_cpu_as_the_run_recorded(tmp_path, monkeypatch):
+def test_cli_splits_only_when_asked_and_resume_keeps_the_recorded_count(tmp_path, monkeypatch):
     calls = []
     monkeypatch.setattr(cpu, "split", lambda count: calls.append(count) or count)
-    (tmp_path / "config.json").write_text(json.dumps({"config": {"pop_size": 16}, "cpu_devices": 4}))
+    (tmp_path / "config.json").write_text(json.dumps({"config": {"pop_size": 16, "task": "cartpole"},
+                                                      "cpu_devices": 4}))
     cli._split_cpu(None, None, str(tmp_path))           # the recorded count, whatever this machine has
-    cli._split_cpu(8, None, str(tmp_path))              # an explicit flag wins
-    cli._split_cpu(None, {"pop_size": 15}, None)        # a new run: the most cores dividing 15
-    assert calls == [4, 8, cpu.devices_for(15)]
-    with pytest.raises(SystemExit, match=r"--cpu-devices must be an int >= 1 that divides the population \(16\), "
-                                         r"got 3; choose one of 1, 2, 4, 8, 16"):
-        cli._split_cpu(3, {"pop_size": 16}, None)
+    cli._split_cpu("8", None, str(tmp_path))            # an explicit flag wins
+    cli._split_cpu(None, {"pop_size": 15, "task": "cartpole"}, None)     # a new run: one device unless asked
+    cli._split_cpu("auto", {"pop_size": 15, "task": "cartpole"}, None)   # the most cores dividing 15
+    assert calls == [4, 8, 1, cpu.devices_for(15)]
+    with pytest.raises(SystemExit, match=r"--cpu-devices must be 'auto' or an int >= 1 that divides the "
+                                         r"population \(16\), got '3'; choose one of 1, 2, 4, 8, 16"):
+        cli._split_cpu("3", {"pop_size": 16, "task": "cartpole"}, None)
+
+
+def test_cli_refuses_mjx_batches_that_deadlock_on_several_cpu_devices(monkeypatch):
+    monkeypatch.setattr(cpu, "split", lambda count: count)
+    ant = {"task": "ant", "backend": "mjx", "pop_size": 512, "episodes_per_candidate": 1}
+    with pytest.raises(SystemExit, match=r"--cpu-devices 2: MJX with 256 episodes per CPU device can deadlock .*"
+                                         r"use at most 128 episodes per device"):
+        cli._split_cpu("2", ant, None)
+    cli._split_cpu("4", ant, None)                                     # 128 per device: allowed
+    cli._split_cpu("2", {**ant, "backend": "spring"}, None)            # no LAPACK in spring
+    cli._split_cpu("1", ant, None)

@@ -13,8 +13,9 @@ import pytest
 
 from evojax_rl import cpu, runner
 
+# --cpu-devices auto: on a machine with several cores the run (and the resume below) is sharded over them.
 ARGS = ["--task", "cartpole", "--solver", "cma_es", "--pop-size", "16", "--hidden", "8", "--generations", "12",
-        "--eval-every", "2", "--eval-episodes", "4", "--seed", "3"]
+        "--eval-every", "2", "--eval-episodes", "4", "--seed", "3", "--cpu-devices", "auto"]
 
 
 def cli(*args, **kwargs):
