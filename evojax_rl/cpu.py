@@ -2,7 +2,7 @@
 
 JAX gives a CPU one device, and XLA runs a brax generation on it mostly one operation at a time: on the
 2-core machine of ``experiments/RESULTS.md`` a pop-256 ant generation ran at the raw physics rate on one
-device and 2.4-3.3x faster split into two, each core stepping half of the population (the sharding that
+device and 2.3-3.9x faster split into two, each core stepping half of the population (the sharding that
 :func:`evojax_rl.evolve.make_generation` applies over any set of devices). More devices than cores were
 slower again. The results equal the one-device run up to float reassociation.
 
