@@ -2,8 +2,9 @@
 
 JAX gives a CPU one device, and XLA runs a brax generation on it mostly one operation at a time: on the
 2-core machine of ``experiments/RESULTS.md`` a pop-256 brax generation (ant, halfcheetah, humanoid, hopper)
-ran at 0.83-1.00x the raw physics rate on one device and 2.3-3.9x faster split into two, each core stepping half of the population (the sharding that
-:func:`evojax_rl.evolve.make_generation` applies over any set of devices). More devices than cores were
+ran at 0.83-1.00x the raw physics rate on one device and 2.3-3.9x faster split into two, each core
+stepping half of the population (the sharding that :func:`evojax_rl.evolve.make_generation` applies over
+any set of devices). More devices than cores were
 slower again. The results equal the one-device run up to float reassociation.
 
 The split must happen before JAX starts its backends, i.e. before the first JAX computation of the
@@ -17,8 +18,8 @@ process::
 itself. On a machine with a GPU the split changes nothing: ``jax.devices()`` lists the GPUs.
 
 Known deadlock (jax/jaxlib 0.10.2): JAX's batched LAPACK kernels on CPU (seen with the Cholesky; others
-such as eigh may share the mechanism, not checked) split a large batch into tasks on the intra-op thread pool and block until they finish. With several CPU devices the device
-executions themselves occupy that pool, so when two devices reach such a kernel at once nobody is left to
+such as eigh may share the mechanism, not checked) split a large batch into tasks on the intra-op thread
+pool and block until they finish. With several CPU devices the device executions themselves occupy that pool, so when two devices reach such a kernel at once nobody is left to
 run the tasks and the program hangs at 0 % CPU. MJX's constraint solver calls a batched Cholesky: ant on MJX
 ran with 128 episodes per device and hung with 256 and 512 (gdb: both threads in ``lapack_spotrf_ffi`` ->
 ``ParallelBatchMap`` -> ``BlockingCounter::Wait``). Brax's spring backend calls no LAPACK and ran fine. So the
