@@ -17,13 +17,14 @@ process::
 ``evojax-rl train --cpu-devices N`` (or ``auto``: the most cores that divide the population) does this
 itself. On a machine with a GPU the split changes nothing: ``jax.devices()`` lists the GPUs.
 
-Known deadlock (jax/jaxlib 0.10.2): JAX's batched LAPACK kernels on CPU (seen with the Cholesky; others
-such as eigh may share the mechanism, not checked) split a large batch into tasks on the intra-op thread
-pool and block until they finish. With several CPU devices the device executions themselves occupy that pool, so when two devices reach such a kernel at once nobody is left to
-run the tasks and the program hangs at 0 % CPU. MJX's constraint solver calls a batched Cholesky: ant on MJX
-ran with 128 episodes per device and hung with 256 and 512 (gdb: both threads in ``lapack_spotrf_ffi`` ->
-``ParallelBatchMap`` -> ``BlockingCounter::Wait``). Brax's spring backend calls no LAPACK and ran fine. So the
-split is opt-in, and the CLI refuses MJX above :data:`MJX_SAFE_BATCH_PER_DEVICE` episodes per device.
+Known deadlock (jax/jaxlib 0.10.2): JAX's batched LAPACK kernels on CPU (seen with the Cholesky; others such
+as eigh may share the mechanism, not checked) split a large batch into tasks on the intra-op thread pool and
+block until they finish. With several CPU devices the device executions themselves occupy that pool, so when
+two devices reach such a kernel at once nobody is left to run the tasks and the program hangs at 0 % CPU.
+MJX's constraint solver calls a batched Cholesky: ant on MJX ran with 128 episodes per device and hung with
+256 and 512 (gdb: both threads in ``lapack_spotrf_ffi`` -> ``ParallelBatchMap`` -> ``BlockingCounter::Wait``).
+Brax's spring backend calls no LAPACK and ran fine. So the split is opt-in, and the CLI refuses MJX above
+:data:`MJX_SAFE_BATCH_PER_DEVICE` episodes per device.
 """
 
 from __future__ import annotations
