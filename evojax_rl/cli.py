@@ -98,8 +98,7 @@ def build_parser() -> argparse.ArgumentParser:
                        help="on a CPU, split it into N JAX devices and shard the population over them (2-4x "
                             "faster brax generations on several cores); N must divide the population; 'auto': "
                             "the most usable cores that divide it. Default 1 (a resumed run keeps its recorded "
-                            "count). MJX is refused above 128 episodes per device (a JAX deadlock, see "
-                            "evojax_rl.cpu). No effect on a GPU")
+                            "count). Refused for MJX tasks (a JAX deadlock, see evojax_rl.cpu). No effect on a GPU")
     train.add_argument("--out", default=None, metavar="RUN_DIR",
                        help="write config.json, metrics.jsonl and a checkpoint after every --eval-every "
                             "generations here; SIGINT/SIGTERM stop after the next checkpoint")
@@ -336,14 +335,12 @@ def _split_cpu(requested: int | None, config: dict | None, resumed_dir: str | No
         count = recorded
     else:
         count = 1   # opt-in: see the deadlock below and in evojax_rl.cpu
-    per_device = pop_size * config.get("episodes_per_candidate", 1) // count
-    if count > 1 and config.get("backend", "mjx") == "mjx" and per_device > cpu.MJX_SAFE_BATCH_PER_DEVICE:
+    if count > 1 and config.get("backend", "mjx") == "mjx":
         from evojax_rl import tasks
         if config["task"] in tasks.BRAX_ENVIRONMENTS or str(config["task"]).startswith("brax:"):
-            _fail(f"--cpu-devices {count}: MJX with {per_device} episodes per CPU device can deadlock (JAX's "
-                  f"batched LAPACK kernels wait on the thread pool the devices occupy; see evojax_rl.cpu); use "
-                  f"at most {cpu.MJX_SAFE_BATCH_PER_DEVICE} episodes per device, more devices, "
-                  "the spring backend, or --cpu-devices 1")
+            _fail(f"--cpu-devices {count}: MJX on several CPU devices can deadlock (JAX's batched LAPACK kernels "
+                  "wait on the thread pool the devices occupy; see evojax_rl.cpu); use the spring backend "
+                  "or --cpu-devices 1")
     try:
         cpu.split(count)
     except RuntimeError as error:

@@ -22,9 +22,9 @@ as eigh may share the mechanism, not checked) split a large batch into tasks on 
 block until they finish. With several CPU devices the device executions themselves occupy that pool, so when
 two devices reach such a kernel at once nobody is left to run the tasks and the program hangs at 0 % CPU.
 MJX's constraint solver calls a batched Cholesky: ant on MJX ran with 128 episodes per device and hung with
-256 and 512 (gdb: both threads in ``lapack_spotrf_ffi`` -> ``ParallelBatchMap`` -> ``BlockingCounter::Wait``).
-Brax's spring backend calls no LAPACK and ran fine. So the split is opt-in, and the CLI refuses MJX above
-:data:`MJX_SAFE_BATCH_PER_DEVICE` episodes per device.
+256 and 512, humanoid on MJX hung with 128 (gdb: both threads in ``lapack_spotrf_ffi`` -> ``ParallelBatchMap``
+-> ``BlockingCounter::Wait``). Brax's spring backend calls no LAPACK and ran fine. So the split is opt-in,
+and the CLI refuses it for MJX tasks.
 """
 
 from __future__ import annotations
@@ -33,10 +33,7 @@ import os
 
 import jax
 
-__all__ = ["usable_cores", "devices_for", "split", "forced_by_xla_flags", "MJX_SAFE_BATCH_PER_DEVICE"]
-
-# Largest MJX batch per CPU device seen to run with several devices (ant: 128 ran, 256 and 512 hung).
-MJX_SAFE_BATCH_PER_DEVICE = 128
+__all__ = ["usable_cores", "devices_for", "split", "forced_by_xla_flags"]
 
 
 def usable_cores() -> int:
