@@ -307,7 +307,7 @@ def _fail(message: str):
     raise SystemExit(f"evojax-rl: error: {message}")
 
 
-def _split_cpu(requested: int | None, config: dict | None, resumed_dir: str | None) -> None:
+def _split_cpu(requested: str | None, config: dict | None, resumed_dir: str | None) -> None:
     """Splits the CPU into devices before anything runs on JAX (see :mod:`evojax_rl.cpu`).
 
     A resumed run takes the count its config.json recorded, so that it continues bit for bit."""
@@ -335,12 +335,10 @@ def _split_cpu(requested: int | None, config: dict | None, resumed_dir: str | No
         count = recorded
     else:
         count = 1   # opt-in: see the deadlock below and in evojax_rl.cpu
-    if count > 1 and config.get("backend", "mjx") == "mjx":
-        from evojax_rl import tasks
-        if config["task"] in tasks.BRAX_ENVIRONMENTS or str(config["task"]).startswith("brax:"):
-            _fail(f"--cpu-devices {count}: MJX on several CPU devices can deadlock (JAX's batched LAPACK kernels "
-                  "wait on the thread pool the devices occupy; see evojax_rl.cpu); use the spring backend "
-                  "or --cpu-devices 1")
+    if count > 1 and config.get("backend", "mjx") == "mjx" and runner.is_brax_task(str(config["task"])):
+        _fail(f"--cpu-devices {count}: MJX on several CPU devices can deadlock (JAX's batched LAPACK kernels "
+              "wait on the thread pool the devices occupy; see evojax_rl.cpu); use the spring backend "
+              "or --cpu-devices 1")
     try:
         cpu.split(count)
     except RuntimeError as error:

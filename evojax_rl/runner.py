@@ -109,11 +109,16 @@ def parse_seeds(text: str) -> list[int]:
     return seeds
 
 
+def is_brax_task(name: str) -> bool:
+    """Whether a config's ``task`` names a brax environment (which takes a ``backend``)."""
+    return name in tasks.BRAX_ENVIRONMENTS or name.startswith("brax:")
+
+
 def build(config: dict):
     """``(task, policy, solver)`` for a resolved config; errors are ValueError/TypeError naming the value."""
     task_kwargs = {} if config["episode_length"] is None else {"episode_length": config["episode_length"]}
     name = config["task"]
-    if name in tasks.BRAX_ENVIRONMENTS or name.startswith("brax:"):
+    if is_brax_task(name):
         task = tasks.make(name, backend=config["backend"], **task_kwargs)
     else:
         task = tasks.make(name, **task_kwargs)
