@@ -787,8 +787,6 @@ def parse_args(argv: list[str] | None = None):
     parser.add_argument("--seeds", type=int, help="seeds per target cell, median reported (default: 1)")
     parser.add_argument("--peers", default=",".join(PEERS), help="comma list of ours,pycma,evosax")
     parser.add_argument("--json", metavar="OUT", help="also write the header and raw rows to this JSON file")
-    parser.add_argument("--cma-decomposition", choices=("auto", "full", "warm"),
-                        help="our cma_es's decomposition= (default: the library's, 'auto')")
     parser.add_argument("--quick", action="store_true",
                         help="smoke run: sphere, d=10, pop 16, 10 timed generations, budget 40")
     args = parser.parse_args(argv)
@@ -826,9 +824,6 @@ def main(argv: list[str] | None = None) -> None:
     args = parse_args(argv)
     # pycma warns about e.g. flat fitness or a large popsize; the warnings do not change what is measured.
     warnings.filterwarnings("ignore", module="cma")
-    if args.cma_decomposition is not None:
-        spec = SPECS["cma_es"]
-        SPECS["cma_es"] = dataclasses.replace(spec, hyper={**spec.hyper, "decomposition": args.cma_decomposition})
     info = header(args)
     targets = {f: (args.target if args.target is not None else DEFAULT_TARGETS[f]) for f in args.functions}
     print_header(info, args, targets)

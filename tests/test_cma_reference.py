@@ -95,35 +95,3 @@ def test_large_population_solves_shifted_rastrigin_100d():
     mean = np.asarray(solver.center(run(jax.random.PRNGKey(0))))
     assert np.max(np.abs(mean - 10.0)) < 0.5, f"coordinates outside the global basin: {np.sum(np.abs(mean - 10) >= 0.5)}"
     assert float(objective.fn(jnp.asarray(mean))) < 1e-2
-
-
-def test_warm_decomposition_matches_full_and_stays_orthogonal():
-    """decomposition="warm" (B from the nearly diagonal B^T C B) reaches the same optimum as "full", keeps B
-    orthogonal and C B = B D^2 over a long run; "auto" is "full" on a CPU, bit for bit."""
-    objective = functions.make("ellipsoid", 20, rotation=3)
-    start = jnp.ones(20, jnp.float32)
-
-    def run(decomposition):
-        solver = solvers.cma_es(dimension=20, sigma=1.0, decomposition=decomposition)
-
-        def step(state, key):
-            population, state = solver.ask(key, state)
-            return solver.tell(state, population, -objective.fn(population)), None
-
-        keys = jax.random.split(jax.random.PRNGKey(3), 1500)
-        state = jax.jit(lambda s: jax.lax.scan(step, s, keys)[0])(solver.init(keys[0], start))
-        return state, float(-solver.best(state)[1] - objective.optimum_value)
-
-    full, full_gap = run("full")
-    warm, warm_gap = run("warm")
-    auto, _ = run("auto")
-    assert full_gap < 1e-8 and warm_gap < 1e-8, (full_gap, warm_gap)
-    basis, variances = np.asarray(warm.eigenvectors, np.float64), np.asarray(warm.scales, np.float64) ** 2
-    np.testing.assert_allclose(basis.T @ basis, np.eye(20), atol=2e-6)
-    covariance = np.asarray(warm.covariance, np.float64)
-    np.testing.assert_allclose(covariance @ basis, basis * variances, atol=1e-5 * np.abs(covariance).max())
-    # The same eigenvalues as a fresh float64 decomposition of the same C.
-    np.testing.assert_allclose(np.sort(variances), np.linalg.eigvalsh(covariance), rtol=1e-4,
-                               atol=1e-6 * variances.max())
-    for leaf_full, leaf_auto in zip(jax.tree_util.tree_leaves(full), jax.tree_util.tree_leaves(auto)):
-        np.testing.assert_array_equal(np.asarray(leaf_full), np.asarray(leaf_auto))

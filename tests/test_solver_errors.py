@@ -92,9 +92,6 @@ def test_choice_arguments_suggest_the_closest_name():
         solvers.simple_ga(8, crossover="two_point")
     with pytest.raises(ValueError, match=r"ars: step_rule must be one of \('v1', 'v2', 'brs'\), got 'v3'"):
         solvers.ars(8, step_rule="v3")
-    with pytest.raises(ValueError, match=r"cma_es: decomposition must be one of \('auto', 'full', 'warm'\), got "
-                                         r"'wram'; did you mean 'warm'\?"):
-        solvers.cma_es(8, decomposition="wram")
     with pytest.raises(ValueError, match=r"unknown solver 'cmaes': choose one of .*cma_es.*; did you mean 'cma_es'\?"):
         solvers.get("cmaes")
 

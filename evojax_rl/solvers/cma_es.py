@@ -24,21 +24,10 @@ eigenvalues are floored at a tiny positive value, and the diagonal is raised whe
 ``exp(0.2 + c_sigma / d_sigma)`` (the flat-fitness rule); sigma changes by at most a factor ``e`` per
 generation (as pycma's ``max_delta_log_sigma``); a generation with no finite fitness leaves the distribution
 unchanged.
-
-Decomposition (``decomposition=``): ``"full"`` eigendecomposes ``C`` from scratch (LAPACK on the CPU, cuSOLVER's
-QR-based ``syevd`` on a GPU, whose cost is the same whatever ``C``). ``"warm"`` uses that ``C`` has moved
-little since the last decomposition: it rotates ``C`` into the stored eigenbasis, ``M = B^T C B`` (nearly
-diagonal), eigendecomposes ``M = V W V^T`` and sets ``B <- B V``, ``D^2 <- W``. On a GPU ``M`` goes to
-cuSOLVER's Jacobi solver (``syevj``), which stops once the off-diagonal part is negligible, i.e. after a sweep
-or two on a nearly diagonal matrix; on a CPU, which has no Jacobi solver in JAX, to LAPACK. One Newton-Schulz
-step, ``B <- B (3 I - B^T B) / 2``, keeps ``B`` orthogonal to rounding so that the products cannot drift.
-``"auto"`` (default) is ``"warm"`` on a GPU and ``"full"`` elsewhere (the measurements behind the choice:
-``experiments/RESULTS.md``).
 """
 
 from __future__ import annotations
 
-import functools
 import math
 from typing import Any, NamedTuple
 
@@ -51,7 +40,6 @@ from evojax_rl.solvers import base
 
 MAX_CONDITION = 1e14
 MAX_LOG_SIGMA_CHANGE = 1.0
-DECOMPOSITIONS = ("auto", "full", "warm")
 
 
 def default_pop_size(dimension: int) -> int:
@@ -131,7 +119,6 @@ def cma_es(
     dimension: int | None = None,
     sigma: float = 1.0,
     active: bool = True,
-    decomposition: str = "auto",
     shaping: base.Shaping | None = None,
 ) -> base.Solver:
     """Builds a CMA-ES solver (full covariance, active CMA).
@@ -143,9 +130,6 @@ def cma_es(
         checks that params has this size.
       sigma: initial step size (> 0); about a third of the search range per coordinate. Default 1.0.
       active: use the negative (active CMA) weights of eq. 53 in the covariance update. Default True.
-      decomposition: how ``B`` and ``D`` are recomputed from ``C``: ``"full"`` (from scratch), ``"warm"``
-        (starting from the previous ``B``; Jacobi on a GPU) or ``"auto"`` (``"warm"`` on a GPU, ``"full"``
-        elsewhere; the module docstring says why). Default ``"auto"``.
       shaping: fitness transform applied before ranking (monotone transforms change nothing; weight decay
         does). Default :func:`evojax_rl.shaping.identity`.
 
@@ -157,13 +141,10 @@ def cma_es(
     pop_size = resolve_pop_size(pop_size, dimension, solver=name)
     sigma = base.check_positive(sigma, "sigma", solver=name)
     shaping = base.check_shaping(shaping_lib.identity() if shaping is None else shaping, solver=name)
-    decomposition = base.check_choice(decomposition, "decomposition", DECOMPOSITIONS, solver=name)
-    return _build(name, pop_size, dimension, sigma, shaping, active=active, diagonal=False,
-                  decomposition=decomposition)
+    return _build(name, pop_size, dimension, sigma, shaping, active=active, diagonal=False)
 
 
-def _build(name, pop_size, dimension, sigma, shaping, *, active: bool, diagonal: bool,
-           decomposition: str = "full") -> base.Solver:
+def _build(name, pop_size, dimension, sigma, shaping, *, active: bool, diagonal: bool) -> base.Solver:
     """The ask/tell shared by full and separable CMA-ES; ``diagonal`` selects Ros & Hansen's variant.
 
     With ``diagonal`` the covariance is stored as its diagonal ``[n]``, ``B`` is the identity (stored as an
@@ -271,7 +252,7 @@ def _build(name, pop_size, dimension, sigma, shaping, *, active: bool, diagonal:
             due = (generation - state.decomposed_at).astype(jnp.float32) >= c.decomposition_gap
             covariance, eigenvectors, scales, decomposed_at = jax.lax.cond(
                 due,
-                lambda: (*_decompose(covariance, state.eigenvectors, decomposition), generation),
+                lambda: (*_decompose(covariance), generation),
                 lambda: (covariance, state.eigenvectors, state.scales, state.decomposed_at),
             )
 
@@ -296,21 +277,9 @@ def _build(name, pop_size, dimension, sigma, shaping, *, active: bool, diagonal:
                        pop_size=pop_size, name=name)
 
 
-def _decompose(covariance: jax.Array, eigenvectors: jax.Array,
-               decomposition: str) -> tuple[jax.Array, jax.Array, jax.Array]:
-    """C -> (C, B, D) with C's eigenvalues floored and its condition number bounded (section B.3).
-
-    ``eigenvectors`` is the previous B, the start of a ``"warm"`` decomposition (module docstring).
-    """
-    if decomposition == "full":
-        eigenvalues, eigenvectors = jnp.linalg.eigh(covariance)
-    elif decomposition == "warm":
-        eigenvalues, eigenvectors = _warm_eigh(covariance, eigenvectors)
-    else:  # "auto"
-        eigenvalues, eigenvectors = jax.lax.platform_dependent(
-            covariance, eigenvectors,
-            cuda=_warm_eigh,
-            default=lambda c, b: tuple(jnp.linalg.eigh(c)))
+def _decompose(covariance: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """C -> (C, B, D) with C's eigenvalues floored and its condition number bounded (section B.3)."""
+    eigenvalues, eigenvectors = jnp.linalg.eigh(covariance)
     tiny = jnp.finfo(covariance.dtype).tiny
     eigenvalues = jnp.maximum(eigenvalues, tiny)
     largest, smallest = jnp.max(eigenvalues), jnp.min(eigenvalues)
@@ -319,26 +288,3 @@ def _decompose(covariance: jax.Array, eigenvectors: jax.Array,
     eigenvalues = eigenvalues + lift
     covariance = covariance + lift * jnp.eye(covariance.shape[0], dtype=covariance.dtype)
     return covariance, eigenvectors, jnp.sqrt(eigenvalues)
-
-
-def _warm_eigh(covariance: jax.Array, basis: jax.Array) -> tuple[jax.Array, jax.Array]:
-    """Eigenvalues and eigenvectors of C, found from the nearly diagonal ``B^T C B`` (module docstring)."""
-    # Full float32 products: TF32 (the GPU's default for float32 matmuls) would leave B orthogonal only to 1e-3.
-    matmul = functools.partial(jnp.matmul, precision=jax.lax.Precision.HIGHEST)
-    rotated = matmul(basis.T, matmul(covariance, basis))
-    rotated = (rotated + rotated.T) / 2
-    eigenvalues, rotation = jax.lax.platform_dependent(
-        rotated,
-        cuda=lambda m: _eigh(m, jax.lax.linalg.EighImplementation.JACOBI),
-        default=lambda m: _eigh(m, None))
-    basis = matmul(basis, rotation)
-    # One Newton-Schulz step towards the nearest orthogonal matrix: removes the O(eps) loss of orthogonality
-    # that the product above adds every decomposition, before it can accumulate.
-    basis = 1.5 * basis - 0.5 * matmul(basis, matmul(basis.T, basis))
-    return eigenvalues, basis
-
-
-def _eigh(matrix: jax.Array, implementation) -> tuple[jax.Array, jax.Array]:
-    """(eigenvalues, eigenvectors) of a symmetric matrix, like ``jnp.linalg.eigh``."""
-    eigenvectors, eigenvalues = jax.lax.linalg.eigh(matrix, symmetrize_input=False, implementation=implementation)
-    return eigenvalues, eigenvectors
