@@ -84,6 +84,13 @@ def main() -> int:
             runner.train(config, run_dir, log=lambda line: None)
         except runner.Interrupted as error:
             stopped = f" (time limit: {error})"
+        except KeyboardInterrupt:
+            # The limit fell before the runner had installed its handler (while building the task or
+            # compiling): nothing was trained, and the next config still runs.
+            stopped = " (time limit: before the first chunk; nothing to report)"
+            print(f"{name}: {len(seeds)} seeds, stopped after {time.perf_counter() - began:.0f} s{stopped}",
+                  flush=True)
+            continue
         finally:
             if timer is not None:
                 timer.cancel()
