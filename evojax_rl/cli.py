@@ -98,7 +98,7 @@ def build_parser() -> argparse.ArgumentParser:
                        help="on a CPU, split it into N JAX devices and shard the population over them (2-4x "
                             "faster brax generations on several cores); N must divide the population; 'auto': "
                             "the most usable cores that divide it. Default 1 (a resumed run keeps its recorded "
-                            "count). Refused for MJX tasks (a JAX deadlock, see evojax_rl.cpu). No effect on a GPU")
+                            "count; evojax_rl.cpu says why it is opt-in). No effect on a GPU")
     train.add_argument("--out", default=None, metavar="RUN_DIR",
                        help="write config.json, metrics.jsonl and a checkpoint after every --eval-every "
                             "generations here; SIGINT/SIGTERM stop after the next checkpoint")
@@ -335,10 +335,6 @@ def _split_cpu(requested: str | None, config: dict | None, resumed_dir: str | No
         count = recorded
     else:
         count = 1   # opt-in: see the deadlock below and in evojax_rl.cpu
-    if count > 1 and config.get("backend", "mjx") == "mjx" and runner.is_brax_task(str(config["task"])):
-        _fail(f"--cpu-devices {count}: MJX on several CPU devices can deadlock (JAX's batched LAPACK kernels "
-              "wait on the thread pool the devices occupy; see evojax_rl.cpu); use the spring backend "
-              "or --cpu-devices 1")
     try:
         cpu.split(count)
     except RuntimeError as error:

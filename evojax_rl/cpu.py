@@ -17,14 +17,16 @@ process::
 ``evojax-rl train --cpu-devices N`` (or ``auto``: the most cores that divide the population) does this
 itself. On a machine with a GPU the split changes nothing: ``jax.devices()`` lists the GPUs.
 
-Known deadlock (jax/jaxlib 0.10.2): JAX's batched LAPACK kernels on CPU (seen with the Cholesky; others such
-as eigh may share the mechanism, not checked) split a large batch into tasks on the intra-op thread pool and
-block until they finish. With several CPU devices the device executions themselves occupy that pool, so when
-two devices reach such a kernel at once nobody is left to run the tasks and the program hangs at 0 % CPU.
-MJX's constraint solver calls a batched Cholesky: ant on MJX ran with 128 episodes per device and hung with
-256 and 512, humanoid on MJX hung with 128 (gdb: both threads in ``lapack_spotrf_ffi`` -> ``ParallelBatchMap``
--> ``BlockingCounter::Wait``). Brax's spring backend calls no LAPACK and ran fine. So the split is opt-in,
-and the CLI refuses it for MJX tasks.
+Known deadlock (jax/jaxlib 0.10.2; jaxlib 0.11 runs the loop inline): JAX's batched LAPACK kernels on CPU
+split a large batch into tasks on the intra-op thread pool and block until they finish. With several CPU
+devices the device executions themselves occupy that pool, so when two devices reach such a kernel at once
+nobody is left to run the tasks and the program hangs at 0 % CPU. MJX factorises with a batched Cholesky: ant
+on MJX hung with 256 and 512 episodes per device, humanoid with 128 (gdb: both threads in
+``lapack_spotrf_ffi`` -> ``ParallelBatchMap`` -> ``BlockingCounter::Wait``). So an MJX task traced for several
+CPU devices routes MJX's ``cho_factor`` / ``cho_solve`` to a pure-JAX Cholesky
+(:mod:`evojax_rl.tasks.cholesky`; ant at 256 per device then ran at 1.96x the raw rate). Other batched LAPACK
+calls are not rerouted: e.g. CMA-ES's eigendecomposition with many seeds vmapped may share the mechanism (not
+seen, not checked). So the split stays opt-in.
 """
 
 from __future__ import annotations

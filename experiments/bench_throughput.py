@@ -182,8 +182,7 @@ def main() -> int:
     parser.add_argument("--cpu-devices", default="1",
                         help="comma list of CPU splits to measure ours with: 'auto' (the most cores dividing "
                              "the population, evojax_rl.cpu) and/or counts, e.g. 1,auto; raw and evosax always "
-                             "run as they come (one device). No effect on a GPU. MJX on several CPU devices can "
-                             "deadlock (see evojax_rl.cpu) and then ends in --timeout (default: 1)")
+                             "run as they come (one device). No effect on a GPU (default: 1)")
     parser.add_argument("--worker", nargs=7, metavar=("ENV", "BACKEND", "POP", "STEPS", "GENS", "EARLY", "CPUS"),
                         help=argparse.SUPPRESS)
     args = parser.parse_args()

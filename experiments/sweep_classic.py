@@ -47,7 +47,7 @@ def main() -> int:
                         help="stop each config's run after the chunk running at this wall time")
     parser.add_argument("--cpu-devices", type=int, default=1, metavar="N",
                         help="split a CPU into N devices, N dividing every population (evojax_rl.cpu; mind its "
-                             "MJX deadlock note); default 1; no effect on a GPU")
+                             "opt-in note); default 1; no effect on a GPU")
     args = parser.parse_args()
     seeds = runner.parse_seeds(args.seeds)
     runs = []

@@ -72,12 +72,12 @@ def test_cli_splits_only_when_asked_and_resume_keeps_the_recorded_count(tmp_path
         cli._split_cpu("3", {"pop_size": 16, "task": "cartpole"}, None)
 
 
-def test_cli_refuses_mjx_on_several_cpu_devices(monkeypatch):
-    monkeypatch.setattr(cpu, "split", lambda count: count)
+def test_cli_splits_mjx_tasks_too(monkeypatch):
+    """MJX once deadlocked on a split CPU and was refused; its Cholesky is now pure JAX there (test_cholesky)."""
+    calls = []
+    monkeypatch.setattr(cpu, "split", lambda count: calls.append(count) or count)
     ant = {"task": "ant", "backend": "mjx", "pop_size": 256, "episodes_per_candidate": 1}
-    for count in ("2", "4"):      # ant hung at 256 per device, humanoid already at 128
-        with pytest.raises(SystemExit, match=rf"--cpu-devices {count}: MJX on several CPU devices can deadlock "
-                                             r".*use the spring backend or --cpu-devices 1"):
-            cli._split_cpu(count, ant, None)
-    cli._split_cpu("2", {**ant, "backend": "spring"}, None)            # no LAPACK in spring
-    cli._split_cpu("1", ant, None)
+    for count in ("2", "4"):
+        cli._split_cpu(count, ant, None)
+    cli._split_cpu("2", {**ant, "backend": "spring"}, None)
+    assert calls == [2, 4, 2]

@@ -9,9 +9,13 @@ from __future__ import annotations
 
 from typing import Any
 
+import contextlib
+
+import jax
 import jax.numpy as jnp
 
 from evojax_rl.suggest import closest_hint
+from evojax_rl.tasks import cholesky
 
 from evojax_rl.tasks.base import Task, TaskState
 
@@ -55,12 +59,20 @@ def brax(name_or_env: Any, backend: str = "mjx", episode_length: int = 1000, **e
     else:
         raise TypeError(f"name_or_env must be a brax environment name or a brax.envs.Env, got {name_or_env!r}")
 
+    def physics():
+        """MJX traced for several CPU devices gets a pure-JAX Cholesky (evojax_rl.tasks.cholesky says why)."""
+        several_cpus = jax.default_backend() == "cpu" and jax.local_device_count() > 1
+        uses_mjx = getattr(env.unwrapped, "_backend", backend) == "mjx"
+        return cholesky.routed() if uses_mjx and several_cpus else contextlib.nullcontext()
+
     def reset(key):
-        state = env.reset(key)
+        with physics():
+            state = env.reset(key)
         return TaskState(env=state, obs=state.obs, reward=jnp.zeros((), jnp.float32), done=jnp.zeros((), bool))
 
     def step(task_state: TaskState, action):
-        state = env.step(task_state.env, action)
+        with physics():
+            state = env.step(task_state.env, action)
         # Some brax environments report Python floats (e.g. reward 1.0 of inverted_pendulum): make them arrays.
         return TaskState(env=state, obs=state.obs, reward=jnp.asarray(state.reward, jnp.float32),
                          done=jnp.asarray(state.done) > 0.5)
