@@ -8,7 +8,6 @@ import sys
 import textwrap
 
 import jax
-import jax.numpy as jnp
 import jax.scipy.linalg
 import numpy as np
 import pytest

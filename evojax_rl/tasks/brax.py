@@ -7,16 +7,14 @@ The environment is used without brax's training wrappers: no auto-reset (the rol
 
 from __future__ import annotations
 
-from typing import Any
-
 import contextlib
+from typing import Any
 
 import jax
 import jax.numpy as jnp
 
 from evojax_rl.suggest import closest_hint
 from evojax_rl.tasks import cholesky
-
 from evojax_rl.tasks.base import Task, TaskState
 
 BACKENDS = ("mjx", "spring", "positional", "generalized")
@@ -38,7 +36,9 @@ def brax(name_or_env: Any, backend: str = "mjx", episode_length: int = 1000, **e
     Returns:
       A continuous-action :class:`Task` whose ``TaskState.env`` is the brax ``State``.
     """
-    from brax import envs  # imported here so that solver-only users never pay for brax's import
+    from brax import (
+        envs,  # imported here so that solver-only users never pay for brax's import
+    )
 
     if isinstance(episode_length, bool) or not isinstance(episode_length, int) or episode_length < 1:
         raise ValueError(f"episode_length must be a positive int, got {episode_length!r}")
