@@ -249,18 +249,12 @@ def _build(name, pop_size, dimension, sigma, shaping, *, active: bool, diagonal:
             covariance = (decay * state.covariance + c.c_1 * jnp.outer(path_c, path_c)
                           + c.c_mu * (y.T * weights_circ) @ y)                                # eq. 47
             covariance = (covariance + covariance.T) / 2
-            if c.decomposition_gap <= 1:
-                # Due every generation (large n with a large population): no cond, whose predicate a GPU
-                # must send to the host before it can launch the branch.
-                covariance, eigenvectors, scales = _decompose(covariance)
-                decomposed_at = generation
-            else:
-                due = (generation - state.decomposed_at).astype(jnp.float32) >= c.decomposition_gap
-                covariance, eigenvectors, scales, decomposed_at = jax.lax.cond(
-                    due,
-                    lambda: (*_decompose(covariance), generation),
-                    lambda: (covariance, state.eigenvectors, state.scales, state.decomposed_at),
-                )
+            due = (generation - state.decomposed_at).astype(jnp.float32) >= c.decomposition_gap
+            covariance, eigenvectors, scales, decomposed_at = jax.lax.cond(
+                due,
+                lambda: (*_decompose(covariance), generation),
+                lambda: (covariance, state.eigenvectors, state.scales, state.decomposed_at),
+            )
 
         new_state = CMAESState(
             mean=unravel(new_mean),
@@ -285,8 +279,7 @@ def _build(name, pop_size, dimension, sigma, shaping, *, active: bool, diagonal:
 
 def _decompose(covariance: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
     """C -> (C, B, D) with C's eigenvalues floored and its condition number bounded (section B.3)."""
-    # C is exactly symmetric (tell symmetrises it), so eigh need not symmetrise it again.
-    eigenvectors, eigenvalues = jax.lax.linalg.eigh(covariance, symmetrize_input=False)
+    eigenvalues, eigenvectors = jnp.linalg.eigh(covariance)
     tiny = jnp.finfo(covariance.dtype).tiny
     eigenvalues = jnp.maximum(eigenvalues, tiny)
     largest, smallest = jnp.max(eigenvalues), jnp.min(eigenvalues)
