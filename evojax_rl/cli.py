@@ -334,7 +334,7 @@ def _split_cpu(requested: str | None, config: dict | None, resumed_dir: str | No
     elif isinstance(recorded, int) and recorded >= 1 and pop_size % recorded == 0:
         count = recorded
     else:
-        count = 1   # opt-in: see the deadlock below and in evojax_rl.cpu
+        count = 1   # opt-in: evojax_rl.cpu says why
     try:
         cpu.split(count)
     except RuntimeError as error:

@@ -79,7 +79,7 @@ def main() -> int:
         if args.time_limit is not None:   # a SIGINT to ourselves: the runner stops after the next checkpoint
             timer = threading.Timer(args.time_limit, signal.raise_signal, (signal.SIGINT,))
             timer.start()
-        stopped = ""
+        stopped, trained = "", True
         try:
             runner.train(config, run_dir, log=lambda line: None)
         except runner.Interrupted as error:
@@ -87,15 +87,13 @@ def main() -> int:
         except KeyboardInterrupt:
             # The limit fell before the runner had installed its handler (while building the task or
             # compiling): nothing was trained, and the next config still runs.
-            stopped = " (time limit: before the first chunk; nothing to report)"
-            print(f"{name}: {len(seeds)} seeds, stopped after {time.perf_counter() - began:.0f} s{stopped}",
-                  flush=True)
-            continue
+            stopped, trained = " (time limit: before the first chunk; nothing to report)", False
         finally:
             if timer is not None:
                 timer.cancel()
         print(f"{name}: {len(seeds)} seeds in {time.perf_counter() - began:.0f} s{stopped}", flush=True)
-        seed_dirs.setdefault(task, []).extend(os.path.join(run_dir, f"seed_{k}") for k in seeds)
+        if trained:
+            seed_dirs.setdefault(task, []).extend(os.path.join(run_dir, f"seed_{k}") for k in seeds)
     for task, dirs in seed_dirs.items():
         print(write_report(dirs, os.path.join(args.out, f"report_{task}"), threshold=THRESHOLDS.get(task)))
     return 0

@@ -36,9 +36,7 @@ def brax(name_or_env: Any, backend: str = "mjx", episode_length: int = 1000, **e
     Returns:
       A continuous-action :class:`Task` whose ``TaskState.env`` is the brax ``State``.
     """
-    from brax import (
-        envs,  # imported here so that solver-only users never pay for brax's import
-    )
+    from brax import envs  # imported here so that solver-only users never pay for brax's import
 
     if isinstance(episode_length, bool) or not isinstance(episode_length, int) or episode_length < 1:
         raise ValueError(f"episode_length must be a positive int, got {episode_length!r}")
@@ -59,10 +57,11 @@ def brax(name_or_env: Any, backend: str = "mjx", episode_length: int = 1000, **e
     else:
         raise TypeError(f"name_or_env must be a brax environment name or a brax.envs.Env, got {name_or_env!r}")
 
+    uses_mjx = getattr(env.unwrapped, "_backend", backend) == "mjx"
+
     def physics():
         """MJX traced for several CPU devices gets a pure-JAX Cholesky (evojax_rl.tasks.cholesky says why)."""
         several_cpus = jax.default_backend() == "cpu" and jax.local_device_count() > 1
-        uses_mjx = getattr(env.unwrapped, "_backend", backend) == "mjx"
         return cholesky.routed() if uses_mjx and several_cpus else contextlib.nullcontext()
 
     def reset(key):

@@ -58,8 +58,9 @@ def _substitute(factor, b, *, reverse: bool):
     def row(step, x):
         i = n - 1 - step if reverse else step
         # Unsolved entries of x are still zero, so the whole row's product is the sum over solved ones.
-        known = jnp.einsum("...j,...jk->...k", jnp.take(factor, i, axis=-2), x)
-        value = (jnp.take(rhs, i, axis=-2) - known) / jnp.take(jnp.take(factor, i, axis=-2), i, axis=-1)[..., None]
+        factor_row = jnp.take(factor, i, axis=-2)                        # [..., n]
+        known = jnp.einsum("...j,...jk->...k", factor_row, x)
+        value = (jnp.take(rhs, i, axis=-2) - known) / jnp.take(factor_row, i, axis=-1)[..., None]
         return x.at[..., i, :].set(value)
 
     x = jax.lax.fori_loop(0, n, row, jnp.zeros_like(rhs))
