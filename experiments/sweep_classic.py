@@ -43,6 +43,9 @@ def main() -> int:
     parser.add_argument("--seeds", default="0-4")
     parser.add_argument("--out", required=True)
     parser.add_argument("--generations", type=int, default=None, help="override every config's generations")
+    parser.add_argument("--eval-every", type=int, default=None, metavar="N",
+                        help="override every config's eval_every (generations per compiled chunk: a time limit "
+                             "stops a run after the running chunk, so short chunks keep it close to the limit)")
     parser.add_argument("--time-limit", type=float, default=None, metavar="SECONDS",
                         help="stop each config's run after the chunk running at this wall time")
     parser.add_argument("--cpu-devices", type=int, default=1, metavar="N",
@@ -73,6 +76,8 @@ def main() -> int:
         config["seeds"] = seeds
         if args.generations is not None:
             config["generations"] = args.generations
+        if args.eval_every is not None:
+            config["eval_every"] = args.eval_every
         run_dir = os.path.join(args.out, name)
         began = time.perf_counter()
         timer = None
