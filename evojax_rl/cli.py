@@ -94,6 +94,10 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--seeds-per-call", type=int,
                        help="seeds vmapped per compiled call of a sweep; the groups run one after the other "
                             "(default: all seeds when they fit the device's memory, else the largest group that does)")
+    train.add_argument("--block-size", type=int,
+                       help="simulate the population's episodes in consecutive blocks of this many (a multiple of "
+                            "the device count dividing pop x episodes per candidate): on a split CPU, blocks of "
+                            "~128 episodes per device run large populations faster (default: all at once)")
     train.add_argument("--cpu-devices", metavar="N",
                        help="on a CPU, split it into N JAX devices and shard the population over them (2-4x "
                             "faster brax generations on several cores); N must divide the population; 'auto': "
@@ -353,7 +357,8 @@ def run_train(args) -> int:
                  "solver": args.solver, "pop_size": args.pop_size, "sigma": args.sigma,
                  "generations": args.generations, "episodes_per_candidate": args.episodes_per_candidate,
                  "normalize_obs": args.normalize_obs, "eval_every": args.eval_every,
-                 "eval_episodes": args.eval_episodes, "seed": args.seed, "seeds_per_call": args.seeds_per_call}
+                 "eval_episodes": args.eval_episodes, "seed": args.seed, "seeds_per_call": args.seeds_per_call,
+                 "block_size": args.block_size}
         if args.hidden is not None:
             try:
                 flags["hidden"] = [int(h) for h in args.hidden.split(",") if h.strip()]

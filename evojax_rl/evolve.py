@@ -92,6 +92,7 @@ def make_generation(
     normalize_obs: bool = True,
     common_random_numbers: bool = False,
     early_exit: bool = True,
+    block_size: int | None = None,
     mesh: Mesh | None = None,
 ) -> tuple[Callable[[jax.Array], GenerationCarry], Callable[[GenerationCarry, jax.Array], tuple]]:
     """Builds ``init(run_key) -> carry`` and ``step(carry, generation_key) -> (carry, GenerationMetrics)``.
@@ -106,6 +107,9 @@ def make_generation(
       common_random_numbers: every candidate sees the same ``episodes_per_candidate`` reset keys within a
         generation. Default False.
       early_exit: end the rollout once every episode is done. Default True.
+      block_size: simulate the ``pop_size x episodes_per_candidate`` episodes as consecutive blocks of this
+        many (see :func:`evojax_rl.rollout.make_rollout`); it must divide that batch, and where the population
+        is sharded, be a multiple of the device count. None: the whole batch at once. Default None.
       mesh: shard the population over this mesh's one axis. Default: all devices when there are several.
 
     Both functions are pure; ``step`` is meant to be jit-compiled (``make_chunk`` does that).
@@ -121,7 +125,14 @@ def make_generation(
         raise ValueError(f"pop_size {pop_size} must be divisible by the number of devices ({mesh.size}) "
                          f"to shard the population; use a multiple of {mesh.size}")
     rollout = make_rollout(task, policy, episode_length=episode_length, fitness=fitness, discount=discount,
-                           normalize_obs=normalize_obs, early_exit=early_exit)
+                           normalize_obs=normalize_obs, early_exit=early_exit, block_size=block_size)
+    if block_size is not None:   # its type is checked by make_rollout; what it must divide is known here
+        if (pop_size * episodes) % block_size:
+            raise ValueError(f"block_size {block_size} must divide the batch of {pop_size * episodes} episodes "
+                             f"(pop_size {pop_size} x episodes_per_candidate {episodes})")
+        if mesh is not None and block_size % mesh.size:
+            raise ValueError(f"block_size {block_size} must be a multiple of the number of devices "
+                             f"({mesh.size}), so that every block is shared by all of them")
 
     def shard(tree):
         if mesh is None:
@@ -297,6 +308,7 @@ def evolve(
     episode_length: int | None = None,
     common_random_numbers: bool = False,
     early_exit: bool = True,
+    block_size: int | None = None,
     discount: float = 0.99,
     callback: Callable[[dict], None] | None = None,
     carry: GenerationCarry | None = None,
@@ -346,7 +358,8 @@ def evolve(
     init, step = make_generation(task, policy, solver, episode_length=episode_length,
                                  episodes_per_candidate=episodes_per_candidate, fitness=fitness,
                                  discount=discount, normalize_obs=normalize_obs,
-                                 common_random_numbers=common_random_numbers, early_exit=early_exit)
+                                 common_random_numbers=common_random_numbers, early_exit=early_exit,
+                                 block_size=block_size)
     batched = seeds is not None
     run_keys = jnp.stack([jax.random.PRNGKey(s) for s in seed_list])
     if not batched:

@@ -13,6 +13,10 @@ Early exit (``early_exit=True``): the steps run in chunks inside a ``lax.while_l
 every episode of the batch has ended, so early generations of terminating tasks (most episodes end after
 tens of steps) cost tens of steps, not ``episode_length``.
 
+Blocks (``block_size=B``): the ``N`` episodes run as ``N / B`` consecutive blocks of ``B`` side by side (a
+``lax.map`` over blocks), which keeps each step's working set small; where the batch is sharded over devices,
+every block takes an equal share of each device's episodes.
+
 Fitness variants (the plain return is always reported too — it is the real objective):
 
 - ``"return"``: ``sum_t r_t``;
@@ -77,6 +81,7 @@ def make_rollout(
     obs_clip: float | None = 10.0,
     early_exit: bool = True,
     chunk_size: int = 16,
+    block_size: int | None = None,
 ) -> Callable[..., EpisodeResult]:
     """Builds ``rollout(params, reset_keys, policy_keys, obs_norm, reward_norm) -> EpisodeResult``.
 
@@ -91,6 +96,14 @@ def make_rollout(
       obs_clip: bound on normalised observations (None: no bound). Default 10.
       early_exit: stop once every episode of the batch is done. Default True.
       chunk_size: steps per while-loop iteration with ``early_exit``. Default 16.
+      block_size: simulate the batch as consecutive blocks of this many episodes (a loop over blocks, each
+        block a whole episode of the ``block_size`` episodes, early exit per block), or all ``N`` at once
+        (None). With the population sharded over a split CPU (:mod:`evojax_rl.cpu`), blocks of about 128
+        episodes per device ran up to 1.7x faster than the whole batch (experiments/RESULTS.md); ``N``
+        must be a multiple of it. Each episode is computed alike, so results agree with the unblocked
+        rollout up to float rounding (XLA may vectorise another batch size differently); with
+        ``early_exit`` each block stops when its own episodes have ended, so fewer steps are simulated.
+        Default None.
 
     The returned function takes ``params`` (a pytree with leading axis N: one parameter set per episode),
     ``reset_keys`` [N] and ``policy_keys`` [N] (PRNG keys), and the frozen ``obs_norm`` and ``reward_norm``
@@ -104,11 +117,15 @@ def make_rollout(
         raise ValueError(f"discount must lie in (0, 1], got {discount}")
     if isinstance(chunk_size, bool) or not isinstance(chunk_size, int) or chunk_size < 1:
         raise ValueError(f"chunk_size must be a positive int, got {chunk_size!r}")
+    if block_size is not None and (isinstance(block_size, bool) or not isinstance(block_size, int)
+                                   or block_size < 1):
+        raise ValueError(f"block_size must be None or a positive int, got {block_size!r}")
     # The largest chunk no longer than asked that divides the episode: the last chunk then ends exactly at the
     # time limit instead of simulating up to chunk_size - 1 steps past it.
     chunk_size = max(d for d in range(1, min(chunk_size, episode_length) + 1) if episode_length % d == 0)
 
-    def rollout(params, reset_keys, policy_keys, obs_norm, reward_norm) -> EpisodeResult:
+    def episodes(params, reset_keys, policy_keys, obs_shift, obs_scale, reward_shift):
+        """The batch's episodes, side by side: per-episode accumulators and the steps run."""
         batch = reset_keys.shape[0]
         env_states = jax.vmap(task.reset)(reset_keys)
         carries = jax.vmap(policy.initial_carry)(params)
@@ -117,9 +134,6 @@ def make_rollout(
             total_return=zeros, discounted=zeros, weighted=zeros, length=jnp.zeros(batch, jnp.int32),
             obs_sums=normalize.init_sums(batch, (task.obs_size,)), reward_sums=normalize.init_sums(batch),
         )
-        # Loop invariants, computed once: the frozen statistics as a shift and a scale.
-        obs_shift, obs_scale = normalize.standardizer(obs_norm)
-        reward_shift = jnp.where(reward_norm.count > 0, reward_norm.mean, 0.0)
 
         def one_step(loop, _):
             env_states, carries, done, acc, t = loop
@@ -157,7 +171,34 @@ def make_rollout(
         else:
             final, _ = jax.lax.scan(one_step, start, None, length=episode_length)
             steps_run = jnp.asarray(episode_length, jnp.int32)
-        _, _, _, acc, _ = final
+        return final[3], (steps_run * batch).astype(jnp.float32)
+
+    def rollout(params, reset_keys, policy_keys, obs_norm, reward_norm) -> EpisodeResult:
+        batch = reset_keys.shape[0]
+        # Loop invariants, computed once: the frozen statistics as a shift and a scale.
+        obs_shift, obs_scale = normalize.standardizer(obs_norm)
+        reward_shift = jnp.where(reward_norm.count > 0, reward_norm.mean, 0.0)
+        frozen = (obs_shift, obs_scale, reward_shift)
+        if block_size is None or block_size >= batch:
+            acc, steps_simulated = episodes(params, reset_keys, policy_keys, *frozen)
+        else:
+            if batch % block_size:
+                raise ValueError(f"block_size {block_size} must divide the batch of {batch} episodes "
+                                 "(population x episodes_per_candidate)")
+            blocks = batch // block_size
+            # Episode i runs in block i % blocks: [N] -> [block_size, blocks] -> [blocks, block_size]. The
+            # leading axis of [block_size, blocks] is cut into contiguous ranges as [N] is, so where the
+            # population is sharded over devices every block holds an equal share of each device's episodes.
+            def to_blocks(leaf):
+                return jnp.swapaxes(leaf.reshape(block_size, blocks, *leaf.shape[1:]), 0, 1)
+
+            def from_blocks(leaf):
+                return jnp.swapaxes(leaf, 0, 1).reshape(batch, *leaf.shape[2:])
+
+            inputs = jax.tree_util.tree_map(to_blocks, (params, reset_keys, policy_keys))
+            acc, steps = jax.lax.map(lambda block: episodes(*block, *frozen), inputs)
+            acc = jax.tree_util.tree_map(from_blocks, acc)
+            steps_simulated = jnp.sum(steps)
 
         length = acc.length.astype(jnp.float32)
         if fitness == "return":
@@ -177,7 +218,7 @@ def make_rollout(
             length=acc.length,
             obs_stats=normalize.from_shifted_sums(acc.obs_sums, obs_shift),
             reward_stats=normalize.from_shifted_sums(acc.reward_sums, reward_shift),
-            steps_simulated=(steps_run * batch).astype(jnp.float32),
+            steps_simulated=steps_simulated,
         )
 
     return rollout

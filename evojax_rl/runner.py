@@ -36,6 +36,8 @@ DEFAULTS: dict[str, Any] = {
     "eval_every": 5, "eval_episodes": 20, "seed": 0, "seeds": None,
     # Seeds per compiled call of a sweep; None: all at once when the program fits the device's memory.
     "seeds_per_call": None,
+    # Episodes per rollout block (evolve's block_size); None: the whole population at once.
+    "block_size": None,
     # Further keyword arguments of the solver's factory, e.g. {"learning_rate": 0.05} for openai_es.
     "solver_options": {},
 }
@@ -82,6 +84,9 @@ def resolve(config: dict) -> dict:
     per_call = resolved["seeds_per_call"]
     if per_call is not None and (isinstance(per_call, bool) or not isinstance(per_call, int) or per_call < 1):
         raise ValueError(f"seeds_per_call must be an int >= 1 (or absent for automatic), got {per_call!r}")
+    block = resolved["block_size"]
+    if block is not None and (isinstance(block, bool) or not isinstance(block, int) or block < 1):
+        raise ValueError(f"block_size must be an int >= 1 (or absent for the whole population at once), got {block!r}")
     return resolved
 
 
@@ -325,7 +330,7 @@ def train(config: dict, run_dir: str | None = None, *, resume: bool = False,
                         episodes_per_candidate=config["episodes_per_candidate"],
                         normalize_obs=config["normalize_obs"], eval_every=config["eval_every"],
                         eval_episodes=config["eval_episodes"], callback=after_chunk, carry=carry,
-                        seeds_per_call=config["seeds_per_call"],
+                        seeds_per_call=config["seeds_per_call"], block_size=config["block_size"],
                         on_generation=on_generation if live is not None else None)
         if sweep and config["seeds_per_call"] is None and result.seeds_per_call < len(config["seeds"]):
             log(f"the {len(config['seeds'])} seeds ran in groups of {result.seeds_per_call} per compiled call "

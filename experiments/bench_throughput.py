@@ -7,7 +7,8 @@ is measured per program:
   policy with observation normalisation, tell, statistics), fixed-length scan (``early_exit=False``, the
   same work as the baselines), timed per generation after compilation; on a CPU with the population
   sharded over the CPU split into devices (``--cpu-devices``, default 1; ``auto``: the most cores dividing
-  the population, :mod:`evojax_rl.cpu`; ``--cpu-devices 1,auto`` measures both, side by side);
+  the population, :mod:`evojax_rl.cpu`; ``--cpu-devices 1,auto`` measures both, side by side), and with
+  the rollout's episodes in blocks (``--block-sizes none,256``: ``make_generation(block_size=...)``);
 - ``raw``: ``bench_brax.py raw`` — brax stepping of the same batch with a cheap deterministic action
   pattern, nothing else: the physics ceiling on this device;
 - ``evosax``: ``bench_brax.py evosax`` — evosax 0.3.2 Open_ES + BraxProblem (MLP 32-32) on the same
@@ -77,11 +78,12 @@ def timed_generations(chunk, carry, key, gens: int):
 
 
 def worker(env: str, backend: str, pop: int, steps: int, gens: int, early_exit: bool,
-           cpu_devices: str = "1") -> dict:
+           cpu_devices: str = "1", block_size: int | None = None) -> dict:
     """One configuration of ours, in this process: compile once, time ``gens`` generations.
 
     ``cpu_devices``: ``"auto"`` (the most cores dividing ``pop``) or a count; on a CPU the population is
-    sharded over that many devices (:mod:`evojax_rl.cpu`), on a GPU it changes nothing."""
+    sharded over that many devices (:mod:`evojax_rl.cpu`), on a GPU it changes nothing. ``block_size``: the
+    rollout's episodes per block (``make_generation(block_size=...)``), None for the whole population at once."""
     from evojax_rl import cpu
     cpu.split(cpu.devices_for(pop) if cpu_devices == "auto" else int(cpu_devices))
 
@@ -94,7 +96,7 @@ def worker(env: str, backend: str, pop: int, steps: int, gens: int, early_exit: 
     task = tasks.brax(env, backend=backend, episode_length=steps)
     policy = policies.mlp(hidden_sizes=(64, 64))
     solver = solvers.openai_es(pop, sigma=0.05, learning_rate=0.01)
-    init, step = make_generation(task, policy, solver, early_exit=early_exit)
+    init, step = make_generation(task, policy, solver, early_exit=early_exit, block_size=block_size)
     chunk = make_chunk(step, 1)
     key = jax.random.PRNGKey(0)
     compile_s, times, per_generation = timed_generations(chunk, jax.jit(init)(key), key, gens)
@@ -103,7 +105,7 @@ def worker(env: str, backend: str, pop: int, steps: int, gens: int, early_exit: 
     best = [float(m.max_return) for m in per_generation]
     median = float(np.median(times))
     return {"mode": "ours", "env": env, "backend": backend, "pop": pop, "steps": steps,
-            "device": str(jax.devices()[0].device_kind), "devices": len(jax.devices()),
+            "device": str(jax.devices()[0].device_kind), "devices": len(jax.devices()), "block_size": block_size,
             "compile_s": round(compile_s, 2),
             "sec_per_gen": round(median, 4), "env_steps_per_s": round(pop * steps / median),
             "simulated_steps_per_gen": simulated, "alive_steps_per_gen": alive, "max_return": best,
@@ -183,18 +185,29 @@ def main() -> int:
                         help="comma list of CPU splits to measure ours with: 'auto' (the most cores dividing "
                              "the population, evojax_rl.cpu) and/or counts, e.g. 1,auto; raw and evosax always "
                              "run as they come (one device). No effect on a GPU (default: 1)")
-    parser.add_argument("--worker", nargs=7, metavar=("ENV", "BACKEND", "POP", "STEPS", "GENS", "EARLY", "CPUS"),
+    parser.add_argument("--block-sizes", default="none",
+                        help="comma list of rollout block sizes to measure ours with (make_generation's "
+                             "block_size): 'none' (the whole population at once) and/or ints, e.g. none,256; "
+                             "each must divide the population (default: none)")
+    parser.add_argument("--worker", nargs=8,
+                        metavar=("ENV", "BACKEND", "POP", "STEPS", "GENS", "EARLY", "CPUS", "BLOCK"),
                         help=argparse.SUPPRESS)
     args = parser.parse_args()
 
     if args.worker:
-        env, backend, pop, steps, gens, early, cpus = args.worker
-        print(json.dumps(worker(env, backend, int(pop), int(steps), int(gens), early == "1", cpus)), flush=True)
+        env, backend, pop, steps, gens, early, cpus, block = args.worker
+        print(json.dumps(worker(env, backend, int(pop), int(steps), int(gens), early == "1", cpus,
+                                None if block == "none" else int(block))), flush=True)
         return 0
     splits = [part.strip() for part in args.cpu_devices.split(",") if part.strip()]
     for part in splits:
         if part != "auto" and not (part.isdigit() and int(part) >= 1):
             raise SystemExit(f"bench_throughput: --cpu-devices takes 'auto' or ints >= 1, got {part!r}")
+    blocks = [part.strip() for part in args.block_sizes.split(",") if part.strip()]
+    for part in blocks:
+        if part != "none" and not (part.isdigit() and int(part) >= 1):
+            raise SystemExit(f"bench_throughput: --block-sizes takes 'none' or ints >= 1, got {part!r}")
+    variants = [(split, block) for split in splits for block in blocks]
 
     import jax
     device = jax.devices()[0]
@@ -226,9 +239,9 @@ def main() -> int:
     if ("raw" in peers or "evosax" in peers) and not args.baseline:
         raise SystemExit("bench_throughput: bench_brax.py not found; pass --baseline PATH or --peers ours")
     rows = []
-    print("\n| env | backend | pop | ours devices | ours steps/s | raw steps/s | evosax steps/s | ours/raw | "
-          "ours/evosax | ours peak GiB | evosax peak GiB | ours compile s |")
-    print("| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |", flush=True)
+    print("\n| env | backend | pop | ours devices | ours block | ours steps/s | raw steps/s | evosax steps/s | "
+          "ours/raw | ours/evosax | ours peak GiB | evosax peak GiB | ours compile s |")
+    print("| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |", flush=True)
 
     def cell(value, fmt="{:,}"):
         return "—" if value is None else fmt.format(value)
@@ -240,19 +253,19 @@ def main() -> int:
                 # The peers first, then ours for each CPU split: every row of one (env, backend, pop)
                 # compares against the same raw and evosax measurement.
                 runs = [(peer, None) for peer in peers if peer != "ours"]
-                runs += [("ours", split) for split in splits] if "ours" in peers else []
-                for peer, split in runs:
+                runs += [("ours", variant) for variant in variants] if "ours" in peers else []
+                for peer, variant in runs:
                     if peer == "ours":
                         command = [sys.executable, os.path.abspath(__file__), "--worker", env, backend, str(pop),
-                                   str(args.steps), str(args.gens), "0", split]
+                                   str(args.steps), str(args.gens), "0", *variant]
                     else:
                         command = [sys.executable, args.baseline, peer, env, backend, str(pop), str(args.steps),
                                    str(args.gens)]
-                    label = peer if split is None else f"ours@{split}"
+                    label = peer if variant is None else f"ours@{variant}"
                     found[label] = run_json(command, args.timeout)
                     found[label].setdefault("mode", peer)
-                    if split is not None:
-                        found[label].setdefault("cpu_devices", split)
+                    if variant is not None:
+                        found[label].setdefault("cpu_devices", variant[0])
                     rows.append(found[label])
                     if args.json:   # after every measurement: a run cut short keeps what it measured
                         with open(args.json, "w") as f:
@@ -260,10 +273,11 @@ def main() -> int:
 
                 raw = found.get("raw", {}).get("env_steps_per_s")
                 evo = found.get("evosax", {}).get("env_steps_per_s")
-                for split in (splits if "ours" in peers else [None]):
-                    mine = found.get(f"ours@{split}", {})
+                for variant in (variants if "ours" in peers else [None]):
+                    mine = found.get(f"ours@{variant}", {})
                     ours = mine.get("env_steps_per_s")
-                    print(f"| {env} | {backend} | {pop} | {cell(mine.get('devices'), '{}')} | {cell(ours)} | "
+                    block = "—" if variant is None else variant[1]
+                    print(f"| {env} | {backend} | {pop} | {cell(mine.get('devices'), '{}')} | {block} | {cell(ours)} | "
                           f"{cell(raw)} | {cell(evo)} | {cell(ours / raw if ours and raw else None, '{:.2f}')} | "
                           f"{cell(ours / evo if ours and evo else None, '{:.2f}')} | "
                           f"{cell(mine.get('peak_gib'), '{}')} | "

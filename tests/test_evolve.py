@@ -240,6 +240,13 @@ SHARDED = textwrap.dedent("""
     for _ in range(3):
         carry, _ = chunk(carry, key)
     out["chunk_compilations"] = chunk._cache_size()
+    # The rollout in blocks of 8 episodes, 2 per device.
+    result = evolve(task, policy, solvers.openai_es(16, sigma=0.1), generations=3, seed=0, block_size=8)
+    out["openai_es_blocks"] = {k: np.asarray(v).tolist() for k, v in result.history.items()}
+    try:
+        make_generation(task, policy, solvers.openai_es(16, sigma=0.1), block_size=2)
+    except ValueError as error:
+        out["block_error"] = str(error)
     print(json.dumps(out))
 """)
 
@@ -253,7 +260,16 @@ def test_four_device_sharded_run_matches_one_device(cartpole, tmp_path):
         single = evolve(cartpole, small_policy(), solver, generations=3, seed=0)
         for field in ("mean_return", "max_return", "best_fitness"):
             np.testing.assert_allclose(sharded[name][field], single.history[field], rtol=1e-4, err_msg=field)
+            if name == "openai_es":
+                np.testing.assert_allclose(sharded["openai_es_blocks"][field], single.history[field], rtol=1e-4,
+                                           err_msg=f"{field}, blocks of 8")
     assert sharded["chunk_compilations"] == 1
+    assert sharded["block_error"] == ("block_size 2 must be a multiple of the number of devices (4), so that "
+                                      "every block is shared by all of them")
+    with pytest.raises(ValueError, match=r"block_size 3 must divide the batch of 32 episodes \(pop_size 16 x "
+                                         r"episodes_per_candidate 2\)"):
+        make_generation(cartpole, small_policy(), solvers.openai_es(16, sigma=0.1), episodes_per_candidate=2,
+                        block_size=3)
 
 
 def test_benchmark_function_runs_through_the_same_machinery():

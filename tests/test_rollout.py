@@ -133,6 +133,26 @@ def test_early_exit_simulates_fewer_steps_with_identical_results(batch):
     assert float(capped.steps_simulated) == 6 * (4 * int(np.ceil(limits.max() / 4)))
 
 
+def test_blocks_give_the_unblocked_results(batch):
+    """Blocks of 2 and 3 episodes: every episode keeps its row, its return, length and statistics."""
+    _, limits, scales, _ = batch
+    whole = run(batch, early_exit=False)
+    for block_size in (2, 3):
+        blocked = run(batch, early_exit=False, block_size=block_size)
+        np.testing.assert_array_equal(blocked.length, limits)
+        for a, b in zip(jax.tree_util.tree_leaves(whole), jax.tree_util.tree_leaves(blocked)):
+            np.testing.assert_allclose(a, b, rtol=1e-6)
+        assert float(blocked.steps_simulated) == 6 * HORIZON
+        # with early exit each block stops when its own episodes end: never more steps than the whole batch
+        early = run(batch, early_exit=True, chunk_size=1, block_size=block_size)
+        np.testing.assert_allclose(early.total_return, whole.total_return, rtol=1e-6)
+        per_block = limits.reshape(block_size, -1).max(axis=0)   # episode i runs in block i % (6 / block_size)
+        assert float(early.steps_simulated) == block_size * per_block.sum()
+    np.testing.assert_allclose(whole.total_return, scales * [sum(range(1, L + 1)) for L in limits], rtol=1e-6)
+    with pytest.raises(ValueError, match="block_size 4 must divide the batch of 6 episodes"):
+        run(batch, block_size=4)
+
+
 def test_memory_does_not_grow_with_episode_length(batch):
     """The compiled rollout's temporary memory at 100 and 1000 steps is the same: nothing per step is stored."""
     keys, _, _, params = batch
@@ -153,3 +173,5 @@ def test_bad_arguments_fail_before_tracing():
         make_rollout(scripted_task(), constant_policy(), episode_length=0)
     with pytest.raises(ValueError, match=r"discount must lie in \(0, 1\], got 1.5"):
         make_rollout(scripted_task(), constant_policy(), discount=1.5)
+    with pytest.raises(ValueError, match="block_size must be None or a positive int, got 0"):
+        make_rollout(scripted_task(), constant_policy(), block_size=0)

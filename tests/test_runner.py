@@ -194,6 +194,9 @@ def test_seed_sweep_writes_one_run_per_seed_and_resumes_exactly(tmp_path):
             assert a == pytest.approx(b, rel=1e-5)
     with pytest.raises(ValueError, match=r"seeds_per_call must be an int >= 1 \(or absent for automatic\), got 0"):
         runner.resolve({**config, "seeds_per_call": 0})
+    with pytest.raises(ValueError, match=r"block_size must be an int >= 1 \(or absent for the whole population "
+                                         r"at once\), got 0"):
+        runner.resolve({**config, "block_size": 0})
     assert main(["eval", whole, "--episodes", "3"]) == 0
     with open(os.path.join(whole, "eval.json")) as file:
         assert set(json.load(file)["per_seed_mean"]) == {"0", "5"}
