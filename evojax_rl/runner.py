@@ -86,7 +86,8 @@ def resolve(config: dict) -> dict:
         raise ValueError(f"seeds_per_call must be an int >= 1 (or absent for automatic), got {per_call!r}")
     block = resolved["block_size"]
     if block is not None and (isinstance(block, bool) or not isinstance(block, int) or block < 1):
-        raise ValueError(f"block_size must be an int >= 1 (or absent for the whole population at once), got {block!r}")
+        raise ValueError("block_size must be an int >= 1 (or absent for the whole population at once), "
+                         f"got {block!r}")
     return resolved
 
 
