@@ -81,7 +81,8 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--pop-size", type=int, help="population size (default: 32)")
     train.add_argument("--sigma", type=float, help="initial noise scale (default: 0.5)")
     train.add_argument("--hidden", help="comma-separated hidden sizes of the MLP (default: 16)")
-    train.add_argument("--generations", type=int, help="generations (default: 20)")
+    train.add_argument("--generations", type=int, help="generations (default: 20); with --resume, the new total: "
+                                                      "extends the run, finished or not")
     train.add_argument("--episodes-per-candidate", type=int, help="episodes averaged per candidate (default: 1)")
     train.add_argument("--eval-every", type=int,
                        help="evaluate the deployed centre (and checkpoint) every N generations (default: 5)")
@@ -107,8 +108,9 @@ def build_parser() -> argparse.ArgumentParser:
                        help="write config.json, metrics.jsonl and a checkpoint after every --eval-every "
                             "generations here; SIGINT/SIGTERM stop after the next checkpoint")
     train.add_argument("--resume", default=None, metavar="RUN_DIR",
-                       help="continue the run in RUN_DIR from its checkpoint (its config.json is used); "
-                            "the metrics equal those of an uninterrupted run")
+                       help="continue the run in RUN_DIR from its checkpoint (its config.json is used; "
+                            "--generations N extends it to N in total); the metrics equal those of an "
+                            "uninterrupted run")
     evaluate = commands.add_parser("eval", help="score a run's deployed parameters on fresh episodes",
                                    description="Score the centre (or, with --best, the best candidate) of the "
                                                "run's last checkpoint on fresh episodes; writes RUN_DIR/eval.json.")
@@ -381,6 +383,21 @@ def run_train(args) -> int:
         config, run_dir = None, args.resume
         if not os.path.isdir(run_dir):
             _fail(f"--resume {run_dir}: no such run directory")
+        # A resumed run takes its settings from its config.json: a flag that would change them is an error,
+        # not silently ignored. (--generations extends; --cpu-devices must match the record, checked below.)
+        ignored = [flag for flag, value in (
+            ("--config", args.config), ("--task", args.task), ("--backend", args.backend),
+            ("--episode-length", args.episode_length), ("--solver", args.solver), ("--pop-size", args.pop_size),
+            ("--sigma", args.sigma), ("--hidden", args.hidden),
+            ("--episodes-per-candidate", args.episodes_per_candidate), ("--eval-every", args.eval_every),
+            ("--eval-episodes", args.eval_episodes), ("--no-normalize-obs", args.normalize_obs),
+            ("--seed", args.seed), ("--seeds", args.seeds), ("--seeds-per-call", args.seeds_per_call),
+            ("--block-size", args.block_size), ("--out", args.out)) if value is not None]
+        if ignored:
+            _fail(f"--resume {run_dir} continues the run as its config.json says; {', '.join(ignored)} cannot "
+                  "change it (only --generations N, to extend the run to N generations in total)")
+        if args.generations is not None and args.generations < 1:
+            _fail("--generations must be >= 1")
     _split_cpu(args.cpu_devices, config, run_dir if args.resume is not None else None)
 
     device = jax.devices()[0]
@@ -408,13 +425,19 @@ def run_train(args) -> int:
             print()
 
     try:
-        runner.train(config, run_dir, resume=args.resume is not None, log=lambda line: print(line, flush=True),
+        runner.train(config, run_dir, resume=args.resume is not None,
+                     generations=args.generations if args.resume is not None else None,
+                     log=lambda line: print(line, flush=True),
                      progress=bar, live=(lambda status: bar(status, chunk_done=False)) if sys.stdout.isatty() else None)
     except runner.Interrupted as stopped:
         print(f"evojax-rl: {stopped}; checkpoint written, continue with: evojax-rl train --resume {run_dir}",
               flush=True)
         return 130
     except CheckpointError as error:
+        _fail(str(error))
+    except ValueError as error:
+        if args.resume is None:
+            raise
         _fail(str(error))
     return 0
 

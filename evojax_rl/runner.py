@@ -10,7 +10,10 @@
 A checkpoint is written after every chunk of ``eval_every`` generations; SIGINT and SIGTERM stop the run at
 the end of the running chunk, after its checkpoint. :func:`train` with ``resume=True`` reloads the
 checkpoint, drops metric lines written after it, and continues: every key derives from the seed and the
-generation index, so the metrics equal those of an uninterrupted run (wall times aside).
+generation index, so the metrics equal those of an uninterrupted run (wall times aside). With
+``generations=N`` it also extends a run, finished or not, to N generations in total: the metrics equal those
+of a run configured for N from the start, as long as its chunks fell alike (``eval_every`` divides the
+generations it had).
 """
 
 from __future__ import annotations
@@ -93,8 +96,19 @@ def resolve(config: dict) -> dict:
 
 def checkpoint_config(config: dict) -> dict:
     """The part of a config that decides a run's numbers: a checkpoint resumes under another seeds_per_call
-    (a memory setting), never under another task, solver or seed."""
-    return {key: value for key, value in config.items() if key != "seeds_per_call"}
+    (a memory setting) or generation count (keys derive from the generation index, not from the total; a run
+    can be extended), never under another task, solver or seed."""
+    return {key: value for key, value in config.items() if key not in ("seeds_per_call", "generations")}
+
+
+def _extend_recorded_generations(run_dir: str, seed_dirs: list[str], generations: int) -> None:
+    """Rewrites the generation count in the config.json of a run (and of each seed of a sweep)."""
+    for directory in [run_dir, *seed_dirs]:
+        path = os.path.join(directory, CONFIG)
+        with open(path) as file:
+            recorded = json.load(file)
+        recorded["config"]["generations"] = generations
+        _write_atomically(path, json.dumps(recorded, indent=1))
 
 
 def parse_seeds(text: str) -> list[int]:
@@ -185,10 +199,14 @@ def progress_line(status: dict, eval_episodes: int) -> str:
             f"ETA {status['eta_s']:.0f} s   [{status['seconds']:.0f} s]")
 
 
-def train(config: dict, run_dir: str | None = None, *, resume: bool = False,
+def train(config: dict, run_dir: str | None = None, *, resume: bool = False, generations: int | None = None,
           log: Callable[[str], None] = print, progress: Callable[[dict], None] | None = None,
           live: Callable[[dict], None] | None = None) -> Result:
     """Runs (or, with ``resume``, continues) a training run, writing ``run_dir`` when given.
+
+    With ``resume``, ``config`` is ignored (``run_dir``'s config.json is used) and ``generations``, when
+    given, is the new total: it extends the run, finished or interrupted, and must exceed the generations its
+    checkpoint has completed. Without it, a finished run cannot be resumed (the error says how to extend it).
 
     ``progress`` receives a status dict after every chunk (generation, returns, evaluation, env steps per
     second, ETA); without it a plain :func:`progress_line` goes to ``log``. ``live``, when given, receives
@@ -201,6 +219,12 @@ def train(config: dict, run_dir: str | None = None, *, resume: bool = False,
             raise ValueError("resume needs the run directory")
         with open(os.path.join(run_dir, CONFIG)) as file:
             config = json.load(file)["config"]
+        if generations is not None:
+            if isinstance(generations, bool) or not isinstance(generations, int) or generations < 1:
+                raise ValueError(f"generations must be an int >= 1, got {generations!r}")
+            config["generations"] = generations
+    elif generations is not None:
+        raise ValueError("generations= extends a resumed run; for a new run put generations in the config")
     config = resolve(config)
     task, policy, solver = build(config)
     init, _ = make_generation(task, policy, solver, episodes_per_candidate=config["episodes_per_candidate"],
@@ -219,6 +243,16 @@ def train(config: dict, run_dir: str | None = None, *, resume: bool = False,
             keys = jax.numpy.stack([jax.random.PRNGKey(k) for k in config["seeds"]]) if sweep else jax.random.PRNGKey(0)
             template = jax.eval_shape(jax.vmap(init) if sweep else init, keys)
             carry, meta = checkpoint.load(checkpoint_path, template, config=checkpoint_config(config))
+            if meta["generation"] >= config["generations"]:
+                raise ValueError(
+                    f"{run_dir} already has {meta['generation']} generations"
+                    + (f" (asked for {generations} in total)" if generations is not None else
+                       f", all of its config's {config['generations']}")
+                    + f"; extend it with a larger total: evojax-rl train --resume {run_dir} --generations N "
+                    f"(N > {meta['generation']}; in Python, train(None, run_dir, resume=True, generations=N))")
+            if generations is not None:   # the new total goes on record (the checkpoint's fingerprint omits it)
+                _extend_recorded_generations(run_dir, [directory for _, directory in seed_dirs] if sweep else [],
+                                             generations)
             for _, directory in seed_dirs:
                 path = os.path.join(directory, METRICS)
                 kept = []

@@ -6,16 +6,21 @@ seeds vmapped in one compiled program (``evojax_rl.runner.train`` with ``seeds``
 config under ``--out``, then writes ``evojax-rl report`` over every seed directory into ``--out/report_<task>``
 (markdown table and learning curves). ``--generations`` and ``--time-limit`` bound each config's run (the
 time limit stops it like Ctrl-C, after the running chunk's checkpoint: the report then covers what ran and
-``evojax-rl train --resume`` continues it).
+``--resume`` continues it). With ``--resume``, a config whose run directory already holds a checkpoint
+continues from it (``--generations`` then extends it to that total) and one without starts; a finished run
+is only reported. So a long sweep can be run in time-boxed calls, e.g. one per GPU session, the ``--out``
+folder carried from one to the next, and its metrics equal one uninterrupted sweep's.
 
     python experiments/sweep_classic.py --tasks cartpole --seeds 0-4 --out /tmp/sweep
     python experiments/sweep_classic.py --tasks ant,humanoid --solvers openai_es --seeds 0-2 --time-limit 600 --out /tmp/loco
+    python experiments/sweep_classic.py --tasks ant,humanoid --solvers openai_es --seeds 0-2 --time-limit 600 --out /tmp/loco --resume
 """
 
 from __future__ import annotations
 
 import argparse
 import glob
+import json
 import math
 import os
 import signal
@@ -27,7 +32,7 @@ import tomllib
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))  # this checkout, installed or not
 
-from evojax_rl import cpu, runner  # noqa: E402
+from evojax_rl import checkpoint, cpu, runner  # noqa: E402
 from evojax_rl.report import write_report  # noqa: E402
 
 # Returns counted as solved: Gymnasium's for the classic tasks; for the locomotion tasks the issue's 6000 for ant
@@ -48,6 +53,9 @@ def main() -> int:
                              "stops a run after the running chunk, so short chunks keep it close to the limit)")
     parser.add_argument("--time-limit", type=float, default=None, metavar="SECONDS",
                         help="stop each config's run after the chunk running at this wall time")
+    parser.add_argument("--resume", action="store_true",
+                        help="continue the configs whose run directory under --out holds a checkpoint (with "
+                             "--generations: extend them to that total); start the others")
     parser.add_argument("--cpu-devices", type=int, default=1, metavar="N",
                         help="split a CPU into N devices, N dividing every population (evojax_rl.cpu; mind its "
                              "opt-in note); default 1; no effect on a GPU")
@@ -79,6 +87,21 @@ def main() -> int:
         if args.eval_every is not None:
             config["eval_every"] = args.eval_every
         run_dir = os.path.join(args.out, name)
+        resume = os.path.exists(os.path.join(run_dir, runner.CHECKPOINT))
+        if resume and not args.resume:
+            raise SystemExit(f"sweep_classic: {run_dir} already holds a run; continue the sweep with --resume "
+                             "or choose another --out")
+        if resume:
+            with open(os.path.join(run_dir, runner.CONFIG)) as file:
+                recorded = json.load(file)["config"]
+            if recorded["seeds"] != seeds:
+                raise SystemExit(f"sweep_classic: {run_dir} ran seeds {recorded['seeds']}, not --seeds "
+                                 f"{args.seeds}; resume it with the same seeds")
+            done = checkpoint.read_metadata(os.path.join(run_dir, runner.CHECKPOINT))["generation"]
+            if done >= (args.generations or recorded["generations"]):
+                print(f"{name}: finished ({done} generations), reported as it is", flush=True)
+                seed_dirs.setdefault(task, []).extend(os.path.join(run_dir, f"seed_{k}") for k in seeds)
+                continue
         began = time.perf_counter()
         timer = None
         if args.time_limit is not None:   # a SIGINT to ourselves: the runner stops after the next checkpoint
@@ -86,17 +109,24 @@ def main() -> int:
             timer.start()
         stopped, trained = "", True
         try:
-            runner.train(config, run_dir, log=lambda line: None)
+            if resume:
+                runner.train(None, run_dir, resume=True, generations=args.generations, log=lambda line: None)
+            else:
+                runner.train(config, run_dir, log=lambda line: None)
         except runner.Interrupted as error:
             stopped = f" (time limit: {error})"
         except KeyboardInterrupt:
             # The limit fell before the runner had installed its handler (while building the task or
             # compiling): nothing was trained, and the next config still runs.
-            stopped, trained = " (time limit: before the first chunk; nothing to report)", False
+            # A resumed run keeps what its earlier calls trained.
+            stopped = " (time limit: before the first chunk" + ("; reported as it was)" if resume else
+                                                                 "; nothing to report)")
+            trained = resume
         finally:
             if timer is not None:
                 timer.cancel()
-        print(f"{name}: {len(seeds)} seeds in {time.perf_counter() - began:.0f} s{stopped}", flush=True)
+        print(f"{name}: {len(seeds)} seeds in {time.perf_counter() - began:.0f} s{stopped}"
+              + (" (resumed)" if resume else ""), flush=True)
         if trained:
             seed_dirs.setdefault(task, []).extend(os.path.join(run_dir, f"seed_{k}") for k in seeds)
     for task, dirs in seed_dirs.items():

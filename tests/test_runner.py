@@ -182,6 +182,30 @@ def test_seed_sweep_writes_one_run_per_seed_and_resumes_exactly(tmp_path):
     runner.train(None, stopped, resume=True, log=lambda line: None)
     for seed in ("seed_0", "seed_5"):
         assert metrics(os.path.join(stopped, seed)) == metrics(os.path.join(whole, seed))
+    # A finished run of 2 generations, extended to 4, gives the 4-generation run's metrics bit for bit.
+    extended = str(tmp_path / "extended")
+    runner.train({**config, "generations": 2}, extended, log=lambda line: None)
+    with pytest.raises(ValueError, match=r"already has 2 generations, all of its config's 2; extend it with a "
+                                         r"larger total: evojax-rl train --resume .* --generations N \(N > 2"):
+        runner.train(None, extended, resume=True, log=lambda line: None)
+    runner.train(None, extended, resume=True, generations=4, log=lambda line: None)
+    for seed in ("seed_0", "seed_5"):
+        assert metrics(os.path.join(extended, seed)) == metrics(os.path.join(whole, seed))
+        with open(os.path.join(extended, seed, "config.json")) as file:
+            assert json.load(file)["config"]["generations"] == 4
+    with open(os.path.join(extended, "summary.json")) as a, open(os.path.join(whole, "summary.json")) as b:
+        assert json.load(a) == json.load(b)
+    with pytest.raises(ValueError, match=r"already has 4 generations \(asked for 3 in total\)"):
+        runner.train(None, extended, resume=True, generations=3, log=lambda line: None)
+    with pytest.raises(ValueError, match="generations= extends a resumed run"):
+        runner.train(config, str(tmp_path / "new"), generations=4, log=lambda line: None)
+    with pytest.raises(SystemExit, match=r"--resume .* continues the run as its config.json says; --pop-size, "
+                                         r"--seed cannot change it \(only --generations N"):
+        main(["train", "--resume", extended, "--pop-size", "8", "--seed", "1"])
+    assert main(["train", "--resume", extended, "--generations", "6"]) == 0     # the CLI extends it too
+    assert [line["generation"] for line in metrics(os.path.join(extended, "seed_0"))] == list(range(6))
+    with pytest.raises(SystemExit, match=r"evojax-rl: error: .* already has 6 generations \(asked for 5 in"):
+        main(["train", "--resume", extended, "--generations", "5"])
     grouped = str(tmp_path / "grouped")     # one seed per compiled call: the same runs, one after the other
     runner.train({**config, "seeds_per_call": 1}, grouped, log=lambda line: None)
     for seed in ("seed_0", "seed_5"):
