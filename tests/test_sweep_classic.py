@@ -15,7 +15,8 @@ ARGS = ["--tasks", "cartpole", "--solvers", "cma_es", "--seeds", "0-1", "--eval-
 
 
 def sweep(*args):
-    done = subprocess.run([sys.executable, SWEEP, *ARGS, *args], capture_output=True, text=True, timeout=600)
+    done = subprocess.run([sys.executable, SWEEP, *ARGS, *args], capture_output=True, text=True, timeout=600,
+                          check=False)
     return done.returncode, done.stdout + done.stderr
 
 
