@@ -309,6 +309,23 @@ def run_eval(args) -> int:
     return 0
 
 
+def block_size_hint(config: dict, platform: str, devices: int) -> str | None:
+    """A suggestion to simulate the episodes in blocks, where experiments/RESULTS.md measured it to pay: a
+    CPU split into several devices, more than 256 episodes per device and no ``block_size`` given (ant, hopper
+    and halfcheetah on spring, pop 4096 over 2 devices: 1.8-1.9x faster with blocks of 128 per device)."""
+    from evojax_rl.tasks import classic
+
+    episodes = config["pop_size"] * config["episodes_per_candidate"]
+    block = 128 * devices
+    physics = config["task"] not in classic.NAMES and not config["task"].startswith("function:")
+    if (not physics or platform != "cpu" or devices < 2 or config["block_size"] is not None
+            or episodes <= 256 * devices or episodes % block):
+        return None
+    return (f"hint: {episodes} episodes over {devices} CPU devices; --block-size {block} (128 episodes per device "
+            "at a time) ran such brax generations 1.8x faster on spring, 1.2x on mjx (experiments/RESULTS.md); "
+            "results then agree with the unblocked run up to float rounding")
+
+
 def _fail(message: str):
     raise SystemExit(f"evojax-rl: error: {message}")
 
@@ -408,6 +425,10 @@ def run_train(args) -> int:
               + (f" x{len(jax.devices())}, population sharded" if len(jax.devices()) > 1 else "")
               + (f", run directory {run_dir}" if run_dir else ""),
               flush=True)
+    if config is not None:
+        hint = block_size_hint(config, device.platform, len(jax.devices()))
+        if hint:
+            print(hint, flush=True)
     eval_episodes = (config or {}).get("eval_episodes", 0)
 
     def bar(status, chunk_done=True):

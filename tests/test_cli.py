@@ -67,3 +67,22 @@ def test_train_errors_before_compiling():
         main(["train", "--backend", "mjxx"])
     with pytest.raises(SystemExit, match="pop_size must be even with antithetic"):
         main(["train", "--solver", "openai_es", "--pop-size", "7"])
+
+
+def test_block_size_hint_only_where_blocks_were_measured_to_pay():
+    from evojax_rl import runner
+    from evojax_rl.cli import block_size_hint
+
+    ant = runner.resolve({"task": "ant", "backend": "spring", "pop_size": 4096})
+    assert block_size_hint(ant, "cpu", 2) == (
+        "hint: 4096 episodes over 2 CPU devices; --block-size 256 (128 episodes per device at a time) ran such "
+        "brax generations 1.8x faster on spring, 1.2x on mjx (experiments/RESULTS.md); results then agree with "
+        "the unblocked run up to float rounding")
+    assert block_size_hint({**ant, "episodes_per_candidate": 2}, "cpu", 4).startswith(
+        "hint: 8192 episodes over 4 CPU devices; --block-size 512 ")
+    assert block_size_hint(ant, "cpu", 1) is None                                # one device: no gain measured
+    assert block_size_hint(ant, "gpu", 2) is None
+    assert block_size_hint({**ant, "block_size": 256}, "cpu", 2) is None
+    assert block_size_hint({**ant, "pop_size": 512}, "cpu", 2) is None           # 256 per device: already small
+    assert block_size_hint({**ant, "pop_size": 4000}, "cpu", 2) is None          # 256 does not divide 4000
+    assert block_size_hint({**ant, "task": "cartpole"}, "cpu", 2) is None        # classic control: not measured
