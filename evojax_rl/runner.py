@@ -7,7 +7,8 @@
                           :mod:`evojax_rl.checkpoint`), written atomically;
 ``RUN_DIR/events.out.tfevents.*`` the same metrics for TensorBoard, when tensorboardX is installed.
 
-A checkpoint is written after every chunk of ``eval_every`` generations; SIGINT and SIGTERM stop the run at
+A checkpoint is written after every chunk of ``eval_every`` generations (after its metric lines, so a crash
+between the two loses nothing); SIGINT and SIGTERM stop the run at
 the end of the running chunk, after its checkpoint. :func:`train` with ``resume=True`` reloads the
 checkpoint, drops metric lines written after it, and continues: every key derives from the seed and the
 generation index, so the metrics equal those of an uninterrupted run (wall times aside). With
@@ -302,9 +303,8 @@ def train(config: dict, run_dir: str | None = None, *, resume: bool = False, gen
         seconds = time.perf_counter() - began
         metrics, evaluation = report["metrics"], report["evaluation"]
         if run_dir is not None:
-            checkpoint.save(checkpoint_path, report["carry"], generation=report["generation"],
-                            config=checkpoint_config(config),
-                            extra={"wall_seconds": seconds})
+            # Metrics first, then the checkpoint: a process killed in between leaves metric lines ahead of
+            # the checkpoint, which a resume drops and recomputes, never a checkpoint ahead of lost lines.
             for index, (_, directory) in enumerate(seed_dirs):
                 pick = (lambda leaf: leaf[index]) if sweep else (lambda leaf: leaf)
                 lines = _metric_lines(jax.tree_util.tree_map(pick, metrics),
@@ -319,6 +319,9 @@ def train(config: dict, run_dir: str | None = None, *, resume: bool = False, gen
                             if key != "generation":
                                 writers[index].add_scalar(key, value, line["generation"])
                     writers[index].flush()
+            checkpoint.save(checkpoint_path, report["carry"], generation=report["generation"],
+                            config=checkpoint_config(config),
+                            extra={"wall_seconds": seconds})
         last = lambda values: float(np.mean(np.asarray(values)[..., -1]))  # noqa: E731 (mean over seeds)
         chunk_seconds = max(seconds - clock["previous"], 1e-9)
         chunk_generations = report["generation"] - clock["generation"]

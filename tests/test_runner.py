@@ -251,3 +251,27 @@ def test_solver_options_reach_the_factory_and_bad_ones_are_named():
     with pytest.raises(ValueError, match="solver_options for openai_es: .*'learning_rat'.*allowed: .*learning_rate"):
         runner.build(runner.resolve({"task": "cartpole", "solver": "openai_es", "pop_size": 8,
                                      "solver_options": {"learning_rat": 0.05}}))
+
+
+def test_a_crash_right_after_a_checkpoint_loses_no_metric_lines(tmp_path, monkeypatch):
+    """The process dies just after a chunk's checkpoint is on disk (a power cut, SIGKILL): the resumed run still
+    has every generation's metrics, because they are written before the checkpoint."""
+    config = {"task": "cartpole", "solver": "cma_es", "pop_size": 16, "hidden": [8], "generations": 6,
+              "eval_every": 2, "eval_episodes": 4, "seed": 1}
+    whole = str(tmp_path / "whole")
+    runner.train(config, whole, log=lambda line: None)
+    real_save, saves = runner.checkpoint.save, []
+
+    def save_then_die(*args, **kwargs):
+        real_save(*args, **kwargs)
+        saves.append(1)
+        if len(saves) == 2:
+            raise MemoryError("killed right after the second checkpoint")
+
+    crashed = str(tmp_path / "crashed")
+    monkeypatch.setattr(runner.checkpoint, "save", save_then_die)
+    with pytest.raises(MemoryError):
+        runner.train(config, crashed, log=lambda line: None)
+    monkeypatch.setattr(runner.checkpoint, "save", real_save)
+    runner.train(None, crashed, resume=True, log=lambda line: None)
+    assert metrics(crashed) == metrics(whole)
