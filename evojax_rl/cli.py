@@ -311,8 +311,9 @@ def run_eval(args) -> int:
 
 def block_size_hint(config: dict, platform: str, devices: int) -> str | None:
     """A suggestion to simulate the episodes in blocks, where experiments/RESULTS.md measured it to pay: a
-    CPU split into several devices, more than 256 episodes per device and no ``block_size`` given (ant, hopper
-    and halfcheetah on spring, pop 4096 over 2 devices: 1.8-1.9x faster with blocks of 128 per device)."""
+    CPU split into several devices, more than 256 episodes per device and no ``block_size`` given (ant, hopper,
+    halfcheetah and humanoid on spring, pop 4096 over 2 devices: 1.6-1.9x faster with blocks of 128 per
+    device)."""
     from evojax_rl.tasks import classic
 
     episodes = config["pop_size"] * config["episodes_per_candidate"]
@@ -322,7 +323,7 @@ def block_size_hint(config: dict, platform: str, devices: int) -> str | None:
             or episodes <= 256 * devices or episodes % block):
         return None
     return (f"hint: {episodes} episodes over {devices} CPU devices; --block-size {block} (128 episodes per device "
-            "at a time) ran such brax generations 1.8x faster on spring, 1.2x on mjx (experiments/RESULTS.md); "
+            "at a time) ran such brax generations 1.6-1.9x faster on spring, 1.2x on mjx (experiments/RESULTS.md); "
             "results then agree with the unblocked run up to float rounding")
 
 

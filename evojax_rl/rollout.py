@@ -99,7 +99,8 @@ def make_rollout(
       block_size: simulate the batch as consecutive blocks of this many episodes (a loop over blocks, each
         block a whole episode of the ``block_size`` episodes, early exit per block), or all ``N`` at once
         (None). With the population sharded over a split CPU (:mod:`evojax_rl.cpu`), blocks of about 128
-        episodes per device ran 1.8x faster than the whole batch at pop 4096 (experiments/RESULTS.md); ``N``
+        episodes per device ran 1.6-1.9x faster than the whole batch at pop 4096 (four spring tasks,
+        experiments/RESULTS.md); ``N``
         must be a multiple of it. Each episode is computed alike, so results agree with the unblocked
         rollout up to float rounding (XLA may vectorise another batch size differently); with
         ``early_exit`` each block stops when its own episodes have ended, so fewer steps are simulated.

@@ -76,7 +76,7 @@ def test_block_size_hint_only_where_blocks_were_measured_to_pay():
     ant = runner.resolve({"task": "ant", "backend": "spring", "pop_size": 4096})
     assert block_size_hint(ant, "cpu", 2) == (
         "hint: 4096 episodes over 2 CPU devices; --block-size 256 (128 episodes per device at a time) ran such "
-        "brax generations 1.8x faster on spring, 1.2x on mjx (experiments/RESULTS.md); results then agree with "
+        "brax generations 1.6-1.9x faster on spring, 1.2x on mjx (experiments/RESULTS.md); results then agree with "
         "the unblocked run up to float rounding")
     assert block_size_hint({**ant, "episodes_per_candidate": 2}, "cpu", 4).startswith(
         "hint: 8192 episodes over 4 CPU devices; --block-size 512 ")
