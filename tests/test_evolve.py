@@ -281,3 +281,18 @@ def test_benchmark_function_runs_through_the_same_machinery():
     assert -float(result.history["best_fitness"][-1]) < 1e-8
     np.testing.assert_allclose(result.center["action"], np.zeros(5), atol=1e-4)
     assert result.env_steps == 150 * solver.pop_size
+
+
+def test_a_broken_physics_install_names_the_installed_versions(monkeypatch):
+    """A mismatched mujoco / mujoco-mjx pair (as a fresh install got on 2026-12-15) fails inside mujoco.mjx with
+    an AttributeError that names neither package; tasks.brax says which versions are installed and what fits."""
+    from importlib import metadata
+
+    monkeypatch.setitem(sys.modules, "brax", None)     # `from brax import envs` now raises ImportError
+    expected = ", ".join(f"{name} {metadata.version(name)}" for name in ("brax", "mujoco", "mujoco-mjx"))
+    with pytest.raises(ImportError, match=r"brax could not be imported \(ModuleNotFoundError: import of brax "
+                                          r"halted.*\); installed: ") as caught:
+        tasks.brax("ant")
+    message = str(caught.value)
+    assert all(part in message for part in expected.split(", "))
+    assert message.endswith("mujoco-mjx 3.17.0: pip install 'mujoco-mjx>=3.2,<4.1' 'mujoco==4.0.1'")

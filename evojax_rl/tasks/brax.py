@@ -23,6 +23,22 @@ ENVIRONMENTS = ("ant", "halfcheetah", "hopper", "walker2d", "humanoid", "humanoi
                 "inverted_pendulum", "inverted_double_pendulum", "reacher", "pusher")
 
 
+def physics_import_message(error: BaseException) -> str:
+    """Why brax did not import, with the installed physics distributions (a mismatched mujoco / mujoco-core /
+    mujoco-mjx set fails deep inside mujoco.mjx with an AttributeError that names neither)."""
+    from importlib import metadata
+
+    installed = []
+    for name in ("brax", "mujoco", "mujoco-core", "mujoco-mjx"):
+        try:
+            installed.append(f"{name} {metadata.version(name)}")
+        except metadata.PackageNotFoundError:
+            installed.append(f"{name} (not installed)")
+    return (f"brax could not be imported ({type(error).__name__}: {error}); installed: {', '.join(installed)}. "
+            "mujoco and mujoco-mjx must come from matching releases; evojax_rl is tested with mujoco 4.0.1 and "
+            "mujoco-mjx 3.17.0: pip install 'mujoco-mjx>=3.2,<4.1' 'mujoco==4.0.1'")
+
+
 def brax(name_or_env: Any, backend: str = "mjx", episode_length: int = 1000, **env_kwargs) -> Task:
     """Wraps a brax environment, by registry name or as an instance, as a :class:`Task`.
 
@@ -36,7 +52,10 @@ def brax(name_or_env: Any, backend: str = "mjx", episode_length: int = 1000, **e
     Returns:
       A continuous-action :class:`Task` whose ``TaskState.env`` is the brax ``State``.
     """
-    from brax import envs  # imported here so that solver-only users never pay for brax's import
+    try:
+        from brax import envs  # imported here so that solver-only users never pay for brax's import
+    except (ImportError, AttributeError) as error:
+        raise ImportError(physics_import_message(error)) from error
 
     if isinstance(episode_length, bool) or not isinstance(episode_length, int) or episode_length < 1:
         raise ValueError(f"episode_length must be a positive int, got {episode_length!r}")
