@@ -327,6 +327,12 @@ def block_size_hint(config: dict, platform: str, devices: int) -> str | None:
             "results then agree with the unblocked run up to float rounding")
 
 
+def _as_flags(error: Exception) -> str:
+    """A runner config error in the words of the command line."""
+    return (str(error).replace("pop_size must be an int >= 2", "--pop-size must be >= 2")
+            .replace("generations must be an int >= 1", "--generations must be >= 1"))
+
+
 def _fail(message: str):
     raise SystemExit(f"evojax-rl: error: {message}")
 
@@ -394,8 +400,7 @@ def run_train(args) -> int:
             config = runner.resolve(config)
             runner.build(config)       # builds nothing heavy: a bad task, backend or size fails here
         except (ValueError, TypeError) as error:
-            _fail(str(error).replace("pop_size must be an int >= 2", "--pop-size must be >= 2")
-                  .replace("generations must be an int >= 1", "--generations must be >= 1"))
+            _fail(_as_flags(error))
         run_dir = args.out
     else:
         config, run_dir = None, args.resume
@@ -414,8 +419,6 @@ def run_train(args) -> int:
         if ignored:
             _fail(f"--resume {run_dir} continues the run as its config.json says; {', '.join(ignored)} cannot "
                   "change it (only --generations N, to extend the run to N generations in total)")
-        if args.generations is not None and args.generations < 1:
-            _fail("--generations must be >= 1")
     _split_cpu(args.cpu_devices, config, run_dir if args.resume is not None else None)
 
     device = jax.devices()[0]
@@ -457,10 +460,10 @@ def run_train(args) -> int:
         return 130
     except CheckpointError as error:
         _fail(str(error))
-    except ValueError as error:
+    except ValueError as error:   # a resumed run's config is checked inside train (e.g. --generations 0)
         if args.resume is None:
             raise
-        _fail(str(error))
+        _fail(_as_flags(error))
     return 0
 
 

@@ -206,6 +206,8 @@ def test_seed_sweep_writes_one_run_per_seed_and_resumes_exactly(tmp_path):
     assert [line["generation"] for line in metrics(os.path.join(extended, "seed_0"))] == list(range(6))
     with pytest.raises(SystemExit, match=r"evojax-rl: error: .* already has 6 generations \(asked for 5 in"):
         main(["train", "--resume", extended, "--generations", "5"])
+    with pytest.raises(SystemExit, match=r"evojax-rl: error: --generations must be >= 1, got 0"):
+        main(["train", "--resume", extended, "--generations", "0"])
     grouped = str(tmp_path / "grouped")     # one seed per compiled call: the same runs, one after the other
     runner.train({**config, "seeds_per_call": 1}, grouped, log=lambda line: None)
     for seed in ("seed_0", "seed_5"):
