@@ -1,7 +1,7 @@
 """Command line: ``evojax-rl`` (or ``python -m evojax_rl``).
 
 - ``evojax-rl`` / ``evojax-rl train``: evolve a policy on a task (default: brax inverted_pendulum on MJX with
-  CMA-ES, a couple of minutes on a 2-core CPU) and print progress and the deployed policy's evaluation;
+  SNES, about a minute on a 2-core CPU) and print progress and the deployed policy's evaluation;
 - ``evojax-rl functions``: optimise benchmark functions with every solver and print a results table.
 """
 
@@ -77,7 +77,7 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--backend", help="brax backend: mjx, spring, positional, generalized "
                                          "(default: mjx; ignored by non-brax tasks)")
     train.add_argument("--episode-length", type=int, help="steps per episode (default: the task's)")
-    train.add_argument("--solver", help=f"one of {', '.join(solvers.NAMES)} (default: cma_es)")
+    train.add_argument("--solver", help=f"one of {', '.join(solvers.NAMES)} (default: snes)")
     train.add_argument("--pop-size", type=int, help="population size (default: 32)")
     train.add_argument("--sigma", type=float, help="initial noise scale (default: 0.5)")
     train.add_argument("--hidden", help="comma-separated hidden sizes of the MLP (default: 16)")

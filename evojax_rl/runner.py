@@ -35,7 +35,7 @@ from evojax_rl import checkpoint, policies, solvers, tasks
 from evojax_rl.evolve import GenerationMetrics, Result, evolve, make_generation
 
 DEFAULTS: dict[str, Any] = {
-    "task": "inverted_pendulum", "backend": "mjx", "episode_length": None, "solver": "cma_es", "pop_size": 32,
+    "task": "inverted_pendulum", "backend": "mjx", "episode_length": None, "solver": "snes", "pop_size": 32,
     "sigma": 0.5, "hidden": [16], "generations": 20, "episodes_per_candidate": 1, "normalize_obs": True,
     "eval_every": 5, "eval_episodes": 20, "seed": 0, "seeds": None,
     # Seeds per compiled call of a sweep; None: all at once when the program fits the device's memory.

@@ -47,3 +47,20 @@ def test_solves_brax_inverted_pendulum(name):
                     eval_every=generations, eval_episodes=20)
     assert float(result.evaluations[-1]["mean"]) >= 950, [float(e["mean"]) for e in result.evaluations]
     assert np.all(np.isfinite(result.history["mean_return"]))
+
+
+def test_default_main_job_solves_inverted_pendulum_in_every_seed(tmp_path):
+    # `evojax-rl` with no flags (runner.DEFAULTS): the README promises a balanced pendulum, so the default must
+    # not hinge on one lucky seed. Seeds 0-9 vmapped (float-level different from ten separate runs), and the
+    # single seed-0 run that the Quickstart's command performs.
+    import json
+
+    from evojax_rl import runner
+
+    sweep_dir = str(tmp_path / "sweep")
+    runner.train({"seeds": list(range(10))}, sweep_dir, log=lambda line: None)
+    with open(f"{sweep_dir}/summary.json") as file:
+        finals = json.load(file)["eval_mean"]
+    assert min(finals) >= 950, finals
+    single = runner.train({}, None, log=lambda line: None)
+    assert float(single.evaluations[-1]["mean"]) >= 950, [float(e["mean"]) for e in single.evaluations]
