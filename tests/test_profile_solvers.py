@@ -1,0 +1,49 @@
+"""experiments/profile_solvers.py: traces a compiled generation and lists the device's kernels (CPU here)."""
+
+from __future__ import annotations
+
+import os
+import pathlib
+import re
+import subprocess
+import sys
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+SCRIPT = str(ROOT / "experiments" / "profile_solvers.py")
+
+
+def run(*flags):
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    return subprocess.run([sys.executable, SCRIPT, *flags], capture_output=True, text=True, env=env, timeout=300,
+                          cwd=ROOT)
+
+
+def test_profile_lists_each_timeline_with_its_kernels_and_writes_the_hlo(tmp_path):
+    done = run("--solver", "cma_es", "--dimension", "10", "--pop-size", "8", "--generations", "3", "--repeats", "1",
+               "--traced", "2", "--top", "4", "--peers", "ours", "--hlo-dir", str(tmp_path))
+    assert done.returncode == 0, done.stderr[-3000:]
+    out = done.stdout
+    assert "cell: cma_es, sphere, d = 10, pop 8" in out
+    assert re.search(r"### ours: [0-9.]+ ms per generation untraced \(best of 1 calls of 3; compile", out)
+    timelines = re.findall(r"^/host:CPU · tf_XLA\S*: ([0-9,.]+) µs per generation, ([0-9,.]+) events", out, re.M)
+    assert timelines, out
+    assert sum(float(us.replace(",", "")) for us, _ in timelines) > 0
+    # At most --top kernels per timeline, each with its time and launches per generation.
+    blocks = out.split("\n\n")
+    for block in blocks:
+        if block.startswith("/host:CPU"):
+            rows = block.splitlines()[1:]
+            assert 1 <= len(rows) <= 4 and all(re.match(r"\s+[0-9,.]+ µs  x\s*[0-9.]+  \S", row) for row in rows)
+    hlo = (tmp_path / "cma_es_ours.hlo.txt").read_text()
+    assert "HloModule" in hlo and "lapack_ssyevd" in hlo     # the eigendecomposition CMA-ES is bound by
+
+
+def test_profile_refuses_bad_flags_naming_the_allowed_values():
+    done = run("--solver", "cma", "--peers", "ours")
+    assert done.returncode == 2 and "did you mean 'cma_es'" in done.stderr
+    done = run("--peers", "ours,pycma")
+    assert done.returncode == 2 and "unknown peer 'pycma' in --peers; choose from ours, evosax" in done.stderr
+    done = run("--function", "sphere2", "--peers", "ours")
+    assert done.returncode == 2 and "unknown --function 'sphere2'; choose from" in done.stderr
+    done = run("--solver", "one_plus_one_es", "--traced", "0", "--peers", "ours")
+    assert done.returncode == 2 and "--traced must be >= 1" in done.stderr
