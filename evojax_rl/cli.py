@@ -1,7 +1,8 @@
 """Command line: ``evojax-rl`` (or ``python -m evojax_rl``).
 
 - ``evojax-rl`` / ``evojax-rl train``: evolve a policy on a task (default: brax inverted_pendulum on MJX with
-  SNES, about a minute on a 2-core CPU) and print progress and the deployed policy's evaluation;
+  SNES, about a minute on a 2-core CPU) and print progress and the deployed policy's evaluation; the bare
+  ``evojax-rl`` (the main job) also keeps its run in ``runs/main-job-<UTC time>/`` and writes its report there;
 - ``evojax-rl functions``: optimise benchmark functions with every solver and print a results table.
 """
 
@@ -156,9 +157,12 @@ def _add_function_arguments(parser: argparse.ArgumentParser) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
+    main_job = not argv
     if not argv or argv[0] not in ("train", "functions", "eval", "list", "report", "render", "-h", "--help"):
         argv = ["train", *argv]
     args = build_parser().parse_args(argv)
+    # The bare `evojax-rl` (the README's main job) keeps its run and writes a report: see run_train.
+    args.main_job = main_job
     if args.command == "functions":
         return run_functions(args)
     if args.command == "eval":
@@ -402,6 +406,8 @@ def run_train(args) -> int:
         except (ValueError, TypeError) as error:
             _fail(_as_flags(error))
         run_dir = args.out
+        if getattr(args, "main_job", False):
+            run_dir = main_job_dir()
     else:
         config, run_dir = None, args.resume
         if not os.path.isdir(run_dir):
@@ -464,7 +470,36 @@ def run_train(args) -> int:
         if args.resume is None:
             raise
         _fail(_as_flags(error))
+    if getattr(args, "main_job", False):
+        print(write_main_job_report(run_dir), flush=True)
     return 0
+
+
+MAIN_JOB_RUNS = "runs"
+
+
+def main_job_dir() -> str:
+    """A fresh ``runs/main-job-<UTC time>`` for the bare ``evojax-rl`` (suffixed if that second is taken)."""
+    base = os.path.join(MAIN_JOB_RUNS, time.strftime("main-job-%Y%m%d-%H%M%S", time.gmtime()))
+    run_dir, suffix = base, 1
+    while os.path.exists(run_dir):
+        suffix += 1
+        run_dir = f"{base}-{suffix}"
+    return run_dir
+
+
+def write_main_job_report(run_dir: str) -> str:
+    """Writes RUN_DIR/report (table, and learning curves when matplotlib is installed); returns the line."""
+    from evojax_rl.report import matplotlib_available, write_report
+
+    out = os.path.join(run_dir, "report")
+    plots = matplotlib_available()
+    write_report([run_dir], out, plots=plots)
+    where = os.path.join(out, "report.md")
+    if plots:
+        return f"report: {where} (table and learning curves)"
+    return (f"report: {where} (table; for the learning curves install matplotlib, pip install matplotlib, "
+            f"then: evojax-rl report {run_dir} --out {out})")
 
 
 def run_functions(args) -> int:

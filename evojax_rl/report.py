@@ -46,11 +46,21 @@ def _group_key(run: dict) -> tuple[str, str, str]:
     return config["task"], backend, config["solver"]
 
 
-def write_report(run_dirs: list[str], out_dir: str, *, threshold: float | None = None) -> str:
-    """Writes ``report.md`` and one PNG per group into ``out_dir``; returns the markdown text."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+def matplotlib_available() -> bool:
+    """Whether the PNG curves can be drawn (matplotlib is the ``report`` extra, not a core dependency)."""
+    import importlib.util
+    return importlib.util.find_spec("matplotlib") is not None
+
+
+def write_report(run_dirs: list[str], out_dir: str, *, threshold: float | None = None,
+                 plots: bool = True) -> str:
+    """Writes ``report.md`` and, with ``plots`` (default True; needs matplotlib), one PNG per group into
+    ``out_dir``; returns the markdown text. ``plots=False`` writes the table alone."""
+    if plots:
+        import matplotlib
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+        from matplotlib.ticker import EngFormatter
 
     runs = [read_run(d) for d in run_dirs]
     groups: dict[tuple, list[dict]] = defaultdict(list)
@@ -74,9 +84,8 @@ def write_report(run_dirs: list[str], out_dir: str, *, threshold: float | None =
         seconds = f"{np.median(reach_seconds):.0f}" if reach_seconds else "—"
         rows.append(f"| {task} | {backend} | {solver} | {len(members)} | {finals.mean():.1f} ± {finals.std():.1f} | "
                     f"{reached} | {seconds} | {sum(r['env_steps'] for r in members):,} | {members[0]['device']} |")
-
-        from matplotlib.ticker import EngFormatter
-
+        if not plots:
+            continue
         figure, axes = plt.subplots(1, 2, figsize=(11, 4), constrained_layout=True)
         lengths = min(len(run["evaluations"]) for run in members)
         values = np.array([[e[2] for e in run["evaluations"][:lengths]] for run in members])

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 
@@ -86,3 +87,31 @@ def test_block_size_hint_only_where_blocks_were_measured_to_pay():
     assert block_size_hint({**ant, "pop_size": 512}, "cpu", 2) is None           # 256 per device: already small
     assert block_size_hint({**ant, "pop_size": 4000}, "cpu", 2) is None          # 256 does not divide 4000
     assert block_size_hint({**ant, "task": "cartpole"}, "cpu", 2) is None        # classic control: not measured
+
+
+def test_bare_main_job_keeps_its_run_and_prints_where_the_report_is(tmp_path, monkeypatch, capsys):
+    # `evojax-rl` alone: the README's main job. A tiny stand-in for the defaults keeps this test fast; the
+    # code path (a fresh runs/main-job-* directory, then the report) is the one the real default takes.
+    import glob
+
+    from evojax_rl import cli, report, runner
+
+    for key, value in {"task": "cartpole", "pop_size": 8, "hidden": [4], "generations": 2, "eval_every": 1,
+                       "eval_episodes": 2}.items():
+        monkeypatch.setitem(runner.DEFAULTS, key, value)
+    monkeypatch.chdir(tmp_path)
+    assert cli.main([]) == 0
+    (run_dir,) = glob.glob("runs/main-job-*")
+    out = capsys.readouterr().out
+    assert f"report: {run_dir}/report/report.md (table and learning curves)" in out
+    assert "| cartpole | jax | snes | 1 |" in (tmp_path / run_dir / "report" / "report.md").read_text()
+    assert glob.glob(f"{run_dir}/report/*.png") and os.path.exists(f"{run_dir}/checkpoint.msgpack")
+    # Without matplotlib (not a core dependency) the table is still written, and the line says how to get curves.
+    monkeypatch.setattr(report, "matplotlib_available", lambda: False)
+    assert cli.main([]) == 0
+    second = sorted(set(glob.glob("runs/main-job-*")) - {run_dir})
+    assert len(second) == 1
+    out = capsys.readouterr().out
+    assert (f"report: {second[0]}/report/report.md (table; for the learning curves install matplotlib, pip "
+            f"install matplotlib, then: evojax-rl report {second[0]} --out {second[0]}/report)") in out
+    assert not glob.glob(f"{second[0]}/report/*.png")
