@@ -39,6 +39,14 @@ def test_report_table_and_curves(runs, tmp_path, capsys):
         assert file.read(8) == b"\x89PNG\r\n\x1a\n"
     assert os.path.getsize(png) > 10_000
     assert "![cartpole (jax), cma_es](cartpole_jax_cma_es.png)" in text
+    # Without --threshold the two threshold columns are left out (they used to read "median env steps to None").
+    bare = str(tmp_path / "bare")
+    assert main(["report", *runs, "--out", bare]) == 0
+    with open(os.path.join(bare, "report.md")) as file:
+        header, rule, row = [line for line in file.read().splitlines() if line.startswith("|")]
+    assert "None" not in header and "median env steps" not in header
+    assert header.count("|") == rule.count("|") == row.count("|") == 8
+    assert [cell.strip() for cell in row.split("|")[1:-1]][5] == cells[7]    # total env steps, as above
 
 
 def test_report_refuses_a_directory_that_is_not_a_run(tmp_path):
