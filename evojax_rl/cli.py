@@ -205,11 +205,9 @@ def read_config_file(path: str) -> dict:
 
 
 def run_report(args) -> int:
-    from evojax_rl.report import write_report
+    from evojax_rl.report import matplotlib_available, write_report
 
-    try:
-        import matplotlib  # noqa: F401
-    except ImportError:
+    if not matplotlib_available():
         _fail("evojax-rl report draws with matplotlib: pip install matplotlib (or the test extra)")
     try:
         text = write_report(args.run_dirs, args.out, threshold=args.threshold)
@@ -406,7 +404,7 @@ def run_train(args) -> int:
         except (ValueError, TypeError) as error:
             _fail(_as_flags(error))
         run_dir = args.out
-        if getattr(args, "main_job", False):
+        if args.main_job:
             run_dir = main_job_dir()
     else:
         config, run_dir = None, args.resume
@@ -470,7 +468,7 @@ def run_train(args) -> int:
         if args.resume is None:
             raise
         _fail(_as_flags(error))
-    if getattr(args, "main_job", False):
+    if args.main_job:
         print(write_main_job_report(run_dir), flush=True)
     return 0
 

@@ -3,9 +3,9 @@
 Runs are grouped by (task, backend, solver): each run directory written by ``evojax-rl train --out`` is one
 seed. The table gives, per group, the final evaluation of the deployed centre (mean ± std across seeds of the
 per-seed means), the median env steps and wall time at which the evaluation first reached ``--threshold``
-(columns present only when a threshold is given), the total env steps and the device. The curves show the evaluation's mean across seeds with a
-95 % interval (mean ± 1.96 standard errors; the band is omitted for a single seed) against env steps and
-against wall time.
+(columns present only when a threshold is given), the total env steps and the device. The curves show the
+evaluation's mean across seeds with a 95 % interval (mean ± 1.96 standard errors; the band is omitted for a
+single seed) against env steps and against wall time.
 """
 
 from __future__ import annotations
@@ -69,12 +69,11 @@ def write_report(run_dirs: list[str], out_dir: str, *, threshold: float | None =
     os.makedirs(out_dir, exist_ok=True)
     images = []
     # The threshold columns only where a threshold was given ("median env steps to None" reads as a bug).
-    reach_header = (f"median env steps to {threshold} | median wall s to {threshold} | "
-                    if threshold is not None else "")
+    reach = threshold is not None
+    reach_header = f"median env steps to {threshold} | median wall s to {threshold} | " if reach else ""
     rows = ["| task | backend | solver | seeds | final evaluation (mean ± std over seeds) | "
             f"{reach_header}total env steps | device |",
-            "| --- | --- | --- | ---: | ---: | " + ("---: | ---: | " if threshold is not None else "")
-            + "---: | --- |"]
+            "| --- | --- | --- | ---: | ---: | " + ("---: | ---: | " if reach else "") + "---: | --- |"]
     for (task, backend, solver), members in sorted(groups.items()):
         finals = np.array([run["evaluations"][-1][2] for run in members])
         reach_steps, reach_seconds = [], []
@@ -86,7 +85,7 @@ def write_report(run_dirs: list[str], out_dir: str, *, threshold: float | None =
                     reach_seconds.append(hit[1])
         reached = f"{int(np.median(reach_steps)):,} ({len(reach_steps)}/{len(members)})" if reach_steps else "—"
         seconds = f"{np.median(reach_seconds):.0f}" if reach_seconds else "—"
-        reach_cells = f"{reached} | {seconds} | " if threshold is not None else ""
+        reach_cells = f"{reached} | {seconds} | " if reach else ""
         rows.append(f"| {task} | {backend} | {solver} | {len(members)} | {finals.mean():.1f} ± {finals.std():.1f} | "
                     f"{reach_cells}{sum(r['env_steps'] for r in members):,} | {members[0]['device']} |")
         if not plots:
