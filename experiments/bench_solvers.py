@@ -9,7 +9,10 @@ Prints a markdown table, solver x function x dimension, with two measurements pe
   program per host call; compilation is excluded (AOT ``lower().compile()``, timed separately and written to the
   JSON), ``jax.block_until_ready`` ends each timing. pycma runs its generation loop in Python, as it is meant to
   be used: ``es.ask()``, the objective in vectorised float64 numpy, ``es.tell()``; that Python loop is what the
-  comparison is about. Every timed repeat starts from the same initial state and covers generations 0..K-1.
+  comparison is about. Every timed repeat starts from the same state, the one an untimed first call of K
+  generations reached from the initial state, and covers generations K..2K-1: the start-up is not what a
+  generation costs (evosax's CMA-ES decomposes C before its first update, i.e. decomposes the identity,
+  which cuSOLVER does faster than a C that has been updated; timing from the start gave it a head start).
   The repeats of all implementations of a row are interleaved (ours, peer, peer, ours, ...), so that load from
   other processes hits all of them alike; the table shows the fastest of the repeats (``--repeats``, default
   5) and the ratio ``ours / peer`` (> 1: ours is faster). The fastest, not the median: on a shared machine
@@ -94,6 +97,7 @@ Notes from the runs on the 2-core development CPU (jax 0.10.2, load average abou
 from __future__ import annotations
 
 import argparse
+import copy
 import dataclasses
 import datetime
 import importlib.metadata
@@ -409,27 +413,36 @@ def start_point(objective: functions.Objective, seed: int) -> np.ndarray:
     return np.random.default_rng(seed).uniform(low, high, size=objective.dimension)
 
 
+def warmed_carry(compiled, carry, key: jax.Array, length: int):
+    """The carry after one untimed call of ``length`` generations from ``carry`` (also the first execution,
+    which pays for allocation): where every timed call starts."""
+    warmed, _ = compiled(carry, key, jnp.asarray(0, jnp.int32))
+    return jax.block_until_ready(warmed)
+
+
 def jax_timer(compiled, carry, key: jax.Array, length: int) -> Callable[[], float]:
-    """Returns ``once() -> seconds`` for ``length`` generations from the same initial carry."""
-    start = jnp.asarray(0, jnp.int32)
-    jax.block_until_ready(compiled(carry, key, start))  # first execution (allocation) is not timed
+    """Returns ``once() -> seconds`` for generations ``length .. 2 length - 1``, each call from the same carry,
+    the one :func:`warmed_carry` reaches from the initial ``carry``."""
+    warmed = warmed_carry(compiled, carry, key, length)
+    start = jnp.asarray(length, jnp.int32)
 
     def once() -> float:
         began = time.perf_counter()
-        jax.block_until_ready(compiled(carry, key, start))
+        jax.block_until_ready(compiled(warmed, key, start))
         return time.perf_counter() - began
 
     return once
 
 
 def pycma_timer(spec: SolverSpec, pop: int, x0: np.ndarray, np_fn, length: int) -> Callable[[], float]:
-    """Returns ``once() -> seconds`` for ``length`` pycma generations from a fresh strategy (built untimed)."""
-    warm = pycma_strategy(spec, pop, x0, 0)
-    for _ in range(2):  # first calls pay for imports and lazily built attributes
-        pycma_generation(warm, np_fn)
+    """Returns ``once() -> seconds`` for pycma's generations ``length .. 2 length - 1``, each from a copy of the
+    same strategy run ``length`` untimed generations (which also pay for imports and lazily built attributes)."""
+    warmed = pycma_strategy(spec, pop, x0, 0)
+    for _ in range(length):
+        pycma_generation(warmed, np_fn)
 
     def once() -> float:
-        es = pycma_strategy(spec, pop, x0, 0)
+        es = copy.deepcopy(warmed)
         began = time.perf_counter()
         for _ in range(length):
             pycma_generation(es, np_fn)
@@ -731,7 +744,8 @@ def print_header(info: dict, args, targets: dict[str, float]) -> None:
     print("- versions: " + ", ".join(f"{k} {v}" for k, v in info["versions"].items()))
     print(f"- command: `{info['command']}`")
     print(f"- throughput: pop {args.pop_size}, fastest of {args.repeats} interleaved repeats of "
-          f"{args.generations} generations per compiled call (compile excluded)")
+          f"{args.generations} generations per compiled call (compile excluded), each from the state "
+          f"after an untimed first call")
     if args.quick:
         print("- --quick: a smoke run; with so few, so short generations the timings are mostly per-call "
               "overhead and noise")

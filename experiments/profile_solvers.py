@@ -4,7 +4,8 @@
 ``bench_solvers.py`` says how fast a generation is; this script says why, for one (solver, function,
 dimension, population) cell. It compiles the same ``lax.scan`` of ``--generations`` generations that the
 benchmark times (ask -> ``jax.vmap`` of the objective -> tell; ``bench_solvers.compile_scan``), for ours and
-for the peer, runs each a few times untraced, then ``--traced`` times under ``jax.profiler.trace``, and reads
+for the peer, runs it once untimed (every later call starts from the state that call ended in, as in the
+benchmark), a few times untraced, then ``--traced`` times under ``jax.profiler.trace``, and reads
 the trace back with ``jax.profiler.ProfileData``. It prints, per implementation, the best untraced wall time
 per generation and, for every timeline of the device (on a GPU its streams and its "XLA Ops" line; on the CPU
 XLA's thread pool), the total time per generation and the ``--top`` most expensive kernels or ops by name
@@ -85,8 +86,9 @@ def profile_one(label: str, args, spec, objective, x0) -> list[str]:
         os.makedirs(args.hlo_dir, exist_ok=True)
         with open(os.path.join(args.hlo_dir, f"{args.solver}_{label}.hlo.txt"), "w") as file:
             file.write(compiled.as_text())
-    start = jnp.asarray(0, jnp.int32)
-    jax.block_until_ready(compiled(carry, key, start))  # allocation, not timed
+    # Like the benchmark, every call starts where an untimed first call ended: the start-up is not traced.
+    carry = bench_solvers.warmed_carry(compiled, carry, key, args.generations)
+    start = jnp.asarray(args.generations, jnp.int32)
     best = float("inf")
     for _ in range(args.repeats):
         began = time.perf_counter()
