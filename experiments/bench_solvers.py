@@ -11,8 +11,8 @@ Prints a markdown table, solver x function x dimension, with two measurements pe
   be used: ``es.ask()``, the objective in vectorised float64 numpy, ``es.tell()``; that Python loop is what the
   comparison is about. Every timed repeat starts from the same state, the one an untimed first call of K
   generations reached from the initial state, and covers generations K..2K-1: the start-up is not what a
-  generation costs (evosax's CMA-ES decomposes C before its first update, i.e. decomposes the identity,
-  which cuSOLVER does faster than a C that has been updated; timing from the start gave it a head start).
+  generation costs (evosax's CMA-ES decomposes C before its first update, so a call timed from the start
+  began with a decomposition of the identity, likely cheaper than one of an updated C; see RESULTS.md).
   The repeats of all implementations of a row are interleaved (ours, peer, peer, ours, ...), so that load from
   other processes hits all of them alike; the table shows the fastest of the repeats (``--repeats``, default
   5) and the ratio ``ours / peer`` (> 1: ours is faster). The fastest, not the median: on a shared machine
@@ -413,9 +413,9 @@ def start_point(objective: functions.Objective, seed: int) -> np.ndarray:
     return np.random.default_rng(seed).uniform(low, high, size=objective.dimension)
 
 
-def warmed_carry(compiled, carry, key: jax.Array, length: int):
-    """The carry after one untimed call of ``length`` generations from ``carry`` (also the first execution,
-    which pays for allocation): where every timed call starts."""
+def warmed_carry(compiled, carry, key: jax.Array):
+    """The carry after one untimed call of the compiled scan from ``carry`` (also the first execution, which
+    pays for allocation): where every timed call starts."""
     warmed, _ = compiled(carry, key, jnp.asarray(0, jnp.int32))
     return jax.block_until_ready(warmed)
 
@@ -423,7 +423,7 @@ def warmed_carry(compiled, carry, key: jax.Array, length: int):
 def jax_timer(compiled, carry, key: jax.Array, length: int) -> Callable[[], float]:
     """Returns ``once() -> seconds`` for generations ``length .. 2 length - 1``, each call from the same carry,
     the one :func:`warmed_carry` reaches from the initial ``carry``."""
-    warmed = warmed_carry(compiled, carry, key, length)
+    warmed = warmed_carry(compiled, carry, key)
     start = jnp.asarray(length, jnp.int32)
 
     def once() -> float:

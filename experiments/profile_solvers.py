@@ -87,7 +87,7 @@ def profile_one(label: str, args, spec, objective, x0) -> list[str]:
         with open(os.path.join(args.hlo_dir, f"{args.solver}_{label}.hlo.txt"), "w") as file:
             file.write(compiled.as_text())
     # Like the benchmark, every call starts where an untimed first call ended: the start-up is not traced.
-    carry = bench_solvers.warmed_carry(compiled, carry, key, args.generations)
+    carry = bench_solvers.warmed_carry(compiled, carry, key)
     start = jnp.asarray(args.generations, jnp.int32)
     best = float("inf")
     for _ in range(args.repeats):
