@@ -1,0 +1,302 @@
+"""Wall time to a target return: ours beside evosax, the same OpenAI-ES settings, one brax task.
+
+The throughput issue's training item ("brax ant to return >= 6000 and humanoid to >= 6000 on one GPU, wall time
+to that return, median of 3 seeds, beside evosax with the same solver settings in the same command"). Every
+(implementation, seed) run is its own process, so that neither inherits the other's compiled programs, caches
+or memory; each runs chunks of ``eval_every`` generations, scores the centre (the search distribution's mean)
+on ``eval_episodes`` fresh episodes after every chunk, and stops at the first evaluation at or above
+``--target``, after ``--time-limit`` seconds, or after the config's ``generations``.
+
+Settings come from an ``evojax-rl train`` config (default ``experiments/configs/ant_openai_es.toml``), whose
+solver must be ``openai_es``; they map onto evosax 0.3.2 as follows (both maximise the return, centred ranks):
+
+* pop_size, mirrored sampling: ``Open_ES(population_size, use_antithetic_sampling=True)``;
+* sigma, sigma_decay, sigma_limit: ``std_schedule`` = estool's ``max(sigma * decay^t, limit)`` (evosax reads it
+  one generation late, see ``bench_solvers.exponential_sigma``);
+* learning_rate, weight_decay: ``optax.chain(optax.add_decayed_weights(weight_decay), optax.adam(lr))``: the
+  optimiser sees ``-g + weight_decay * mean`` on both sides;
+* hidden: evosax's ``MLP(hidden + [actions], tanh hidden layers, tanh output)``, ours ``policies.mlp`` (tanh);
+* episodes_per_candidate, normalize_obs: ``BraxProblem(num_rollouts=..., use_normalize_obs=...)``.
+
+What differs by design of each library, not by setting: evosax's ``BraxProblem`` gives every candidate of a
+generation the same rollout keys (ours draws independent ones unless ``--common-random-numbers``), keeps every
+step's observation for its statistics, and runs its episodes to the full length; ours streams and (by
+default) exits once every episode of the batch is done. The evaluation of the centre uses fresh keys on both
+sides, observation statistics frozen.
+
+Usage (on a GPU; a first MJX compile on a fresh machine takes a minute or more, so allow for it):
+
+    python experiments/train_to_target.py --target 6000 --seeds 0-2 --time-limit 600
+    python experiments/train_to_target.py --config experiments/configs/humanoid_openai_es.toml --target 6000
+
+Wall times include compilation and the evaluations; env steps count ours' alive steps and evosax's
+``pop x episodes x episode_length`` per generation (it has no early exit), so generations compare the work.
+"""
+
+from __future__ import annotations
+
+import argparse
+import inspect
+import json
+import os
+import statistics
+import subprocess
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, HERE)
+sys.path.insert(0, os.path.dirname(HERE))
+
+from bench_solvers import exponential_sigma  # noqa: E402  (the sigma schedule the solver benchmark uses)
+
+from evojax_rl import cli, runner, solvers  # noqa: E402
+from evojax_rl.evolve import make_chunk, make_evaluation, make_generation  # noqa: E402
+
+IMPLEMENTATIONS = ("ours", "evosax")
+DEFAULT_CONFIG = os.path.join(HERE, "configs", "ant_openai_es.toml")
+# openai_es keyword arguments that evosax's Open_ES can be given the same way (see the module docstring).
+MAPPED_OPTIONS = ("learning_rate", "sigma_decay", "sigma_limit", "weight_decay")
+
+
+def load_config(path: str, overrides: dict) -> dict:
+    """The resolved config, checked for what the comparison needs; ValueError names the key."""
+    config = runner.resolve({**cli.read_config_file(path), **{k: v for k, v in overrides.items() if v is not None}})
+    if config["solver"] != "openai_es":
+        raise ValueError(f"{path}: solver {config['solver']!r}; train_to_target compares openai_es with evosax's "
+                         "Open_ES, so the config's solver must be openai_es")
+    if not runner.is_brax_task(config["task"]):
+        raise ValueError(f"{path}: task {config['task']!r} is not a brax environment; evosax's BraxProblem "
+                         "needs one (e.g. ant, humanoid, halfcheetah)")
+    unmapped = sorted(set(config["solver_options"]) - set(MAPPED_OPTIONS))
+    if unmapped:
+        raise ValueError(f"{path}: solver_options {', '.join(unmapped)} have no evosax counterpart here; "
+                         f"allowed: {', '.join(MAPPED_OPTIONS)}")
+    return config
+
+
+def solver_settings(config: dict) -> dict:
+    """sigma and the mapped openai_es options, our factory's defaults filled in."""
+    defaults = {name: p.default for name, p in inspect.signature(solvers.openai_es).parameters.items()
+                if name in ("sigma", *MAPPED_OPTIONS)}
+    return {**defaults, "sigma": config["sigma"], **config["solver_options"]}
+
+
+def episode_length_of(config: dict, task) -> int:
+    return config["episode_length"] if config["episode_length"] is not None else task.episode_length
+
+
+def train_ours(config: dict, seed: int, target: float, time_limit: float, crn: bool) -> dict:
+    began = time.perf_counter()   # both sides' clocks start before their environment is built
+    task, policy, solver = runner.build(config)
+    length = episode_length_of(config, task)
+    init, step = make_generation(task, policy, solver, episode_length=length,
+                                 episodes_per_candidate=config["episodes_per_candidate"],
+                                 normalize_obs=config["normalize_obs"], common_random_numbers=crn)
+    chunk = make_chunk(step, config["eval_every"])
+    evaluate = make_evaluation(task, policy, episodes=config["eval_episodes"], episode_length=length,
+                               normalize_obs=config["normalize_obs"])
+    score = jax.jit(lambda carry, key: evaluate(solver.center(carry.solver_state), carry.obs_stats, key))
+    run_key = jax.random.PRNGKey(seed)
+    carry = jax.jit(init)(run_key)
+    state = {"carry": carry, "steps": 0}
+
+    def one_chunk(generation: int):
+        state["carry"], metrics = chunk(state["carry"], run_key)
+        state["steps"] += int(np.sum(np.asarray(metrics.env_steps), dtype=np.int64))
+        returns = np.asarray(score(state["carry"], jax.random.fold_in(jax.random.PRNGKey(10_000 + seed),
+                                                                        generation)))
+        return returns, state["steps"]
+
+    return _loop(one_chunk, config, target, time_limit, began)
+
+
+def train_evosax(config: dict, seed: int, target: float, time_limit: float) -> dict:
+    from evosax.algorithms import Open_ES
+    from evosax.problems.networks import MLP, tanh_output_fn
+    from evosax.problems.rl.brax import BraxProblem
+
+    began = time.perf_counter()
+    settings = solver_settings(config)
+    probe, _, _ = runner.build(config)   # the task's action size and default episode length
+    length = episode_length_of(config, probe)
+    policy = MLP(layer_sizes=(*config["hidden"], probe.action_size), activation=jnp.tanh, output_fn=tanh_output_fn)
+    problem = BraxProblem(config["task"], policy, episode_length=length, num_rollouts=config["episodes_per_candidate"],
+                          use_normalize_obs=config["normalize_obs"], env_kwargs={"backend": config["backend"]})
+    key = jax.random.key(seed)
+    solution = problem.sample(key)
+    optimizer = optax.chain(optax.add_decayed_weights(settings["weight_decay"]), optax.adam(settings["learning_rate"]))
+    es = Open_ES(population_size=config["pop_size"], solution=solution, use_antithetic_sampling=True,
+                 optimizer=optimizer, std_schedule=exponential_sigma(settings["sigma"], settings["sigma_decay"],
+                                                                     settings["sigma_limit"]))
+    params = es.default_params
+    carry = (es.init(key, solution, params), problem.init(key))
+    episodes = config["eval_episodes"]
+
+    @jax.jit
+    def generations(carry, key):
+        def one(carry, k):
+            es_state, problem_state = carry
+            k_ask, k_eval, k_tell = jax.random.split(k, 3)
+            population, es_state = es.ask(k_ask, es_state, params)
+            fitness, problem_state, _ = problem.eval(k_eval, population, problem_state)
+            es_state, _ = es.tell(k_tell, population, -fitness, es_state, params)   # evosax minimises
+            return (es_state, problem_state), None
+
+        keys = jax.random.split(key, config["eval_every"])
+        return jax.lax.scan(one, carry, keys)[0]
+
+    @jax.jit
+    def score(carry, key):
+        es_state, problem_state = carry
+        mean = jax.tree_util.tree_map(lambda leaf: leaf[None], es.get_mean(es_state))
+        # One candidate, fresh keys per episode; the returned statistics are dropped (frozen for evaluation).
+        returns = jax.vmap(lambda k: problem.eval(k, mean, problem_state)[0][0])(jax.random.split(key, episodes))
+        return returns
+
+    state = {"carry": carry}
+    per_generation = config["pop_size"] * config["episodes_per_candidate"] * length
+
+    def one_chunk(generation: int):
+        state["carry"] = generations(state["carry"], jax.random.fold_in(key, generation))
+        returns = np.asarray(score(state["carry"], jax.random.fold_in(jax.random.key(10_000 + seed), generation)))
+        return returns, generation * per_generation
+
+    return _loop(one_chunk, config, target, time_limit, began)
+
+
+def _loop(one_chunk, config: dict, target: float, time_limit: float, began: float) -> dict:
+    """Runs chunks until the target, the time limit or the config's generations; returns the run's record."""
+    curve, generation, reached = [], 0, None
+    while generation < config["generations"]:
+        generation += config["eval_every"]
+        returns, steps = one_chunk(generation)
+        elapsed = time.perf_counter() - began
+        point = {"generation": generation, "wall_s": round(elapsed, 2), "env_steps": int(steps),
+                 "mean": float(np.mean(returns)), "std": float(np.std(returns))}
+        curve.append(point)
+        print(f"  gen {generation}: centre {point['mean']:.1f} ± {point['std']:.1f} at {elapsed:.0f} s",
+              file=sys.stderr, flush=True)
+        if point["mean"] >= target:
+            reached = point
+            break
+        if elapsed >= time_limit:
+            break
+    return {"reached": reached, "curve": curve, "device": jax.devices()[0].device_kind}
+
+
+def run_worker(args) -> int:
+    impl, seed = args.worker[0], int(args.worker[1])
+    config = load_config(args.config, overrides(args))
+    if impl == "ours":
+        record = train_ours(config, seed, args.target, args.time_limit, args.common_random_numbers)
+    else:
+        record = train_evosax(config, seed, args.target, args.time_limit)
+    print(json.dumps({"impl": impl, "seed": seed, **record}))
+    return 0
+
+
+def overrides(args) -> dict:
+    return {"backend": args.backend, "pop_size": args.pop_size, "episode_length": args.episode_length,
+            "eval_every": args.eval_every, "eval_episodes": args.eval_episodes, "generations": args.max_generations}
+
+
+def summarize(impl: str, runs: list[dict], target: float) -> str:
+    """One markdown row: seeds reaching the target, medians to it, and the last evaluation across seeds."""
+    hits = [run["reached"] for run in runs if run.get("reached")]
+    finished = [run for run in runs if run.get("curve")]
+    last = [run["curve"][-1]["mean"] for run in finished]
+    median = (lambda key: f"{statistics.median(h[key] for h in hits):,.0f}") if hits else (lambda key: "—")
+    final = f"{np.mean(last):.1f} ± {np.std(last):.1f}" if last else "—"
+    best = f"{max(max(p['mean'] for p in run['curve']) for run in finished):.1f}" if finished else "—"
+    gens = ", ".join(str(run["curve"][-1]["generation"]) if run.get("curve") else run.get("error", "failed")
+                     for run in runs)
+    return (f"| {impl} | {len(hits)}/{len(runs)} | {median('wall_s')} | {median('generation')} | "
+            f"{median('env_steps')} | {final} | {best} | {gens} |")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--config", default=DEFAULT_CONFIG, help="an evojax-rl train config with solver openai_es "
+                        "(default: experiments/configs/ant_openai_es.toml)")
+    parser.add_argument("--target", type=float, required=True, help="return of the centre that counts as reached")
+    parser.add_argument("--seeds", default="0-2", help="e.g. 0-2 or 0,3 (default 0-2)")
+    parser.add_argument("--peers", default=",".join(IMPLEMENTATIONS), help="comma list of ours,evosax")
+    parser.add_argument("--time-limit", type=float, default=600.0,
+                        help="seconds per run, compile included; a run stops after the chunk then running "
+                             "(default 600)")
+    parser.add_argument("--timeout", type=float, default=None,
+                        help="seconds per run's process before it is killed (default: time limit + 300)")
+    parser.add_argument("--backend", help="override the config's brax backend (mjx, spring, positional, generalized)")
+    parser.add_argument("--pop-size", type=int, help="override the config's pop_size")
+    parser.add_argument("--episode-length", type=int, help="override the config's episode length")
+    parser.add_argument("--eval-every", type=int, help="override the config's eval_every (generations per chunk)")
+    parser.add_argument("--eval-episodes", type=int, help="override the config's eval_episodes")
+    parser.add_argument("--max-generations", type=int,
+                        help="override the config's generations (the most a run does, in whole chunks)")
+    parser.add_argument("--common-random-numbers", action="store_true",
+                        help="ours: the same rollout keys for the whole population, as evosax's BraxProblem does")
+    parser.add_argument("--json", metavar="PATH", help="also write every run's record (curves included) here")
+    parser.add_argument("--worker", nargs=2, metavar=("IMPL", "SEED"), help=argparse.SUPPRESS)
+    args = parser.parse_args(argv)
+    if args.worker:
+        return run_worker(args)
+    peers = [p.strip() for p in args.peers.split(",") if p.strip()]
+    for peer in peers:
+        if peer not in IMPLEMENTATIONS:
+            parser.error(f"unknown peer {peer!r} in --peers; choose from {', '.join(IMPLEMENTATIONS)}")
+    if args.time_limit <= 0:
+        parser.error(f"--time-limit must be > 0 seconds, got {args.time_limit}")
+    try:
+        seeds = runner.parse_seeds(args.seeds)
+        config = load_config(args.config, overrides(args))
+    except ValueError as error:
+        parser.error(str(error))
+    if not seeds:
+        parser.error("--seeds names no seed")
+    timeout = args.timeout if args.timeout is not None else args.time_limit + 300
+    flags = [a for a in (argv if argv is not None else sys.argv[1:])]
+    print(f"# train_to_target {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}")
+    print(f"device: {jax.devices()[0].device_kind}; jax {jax.__version__}")
+    print("command: python experiments/train_to_target.py " + " ".join(flags))
+    print(f"config: {args.config}: {config['task']} ({config['backend']}), pop {config['pop_size']}, "
+          f"MLP {config['hidden']}, {solver_settings(config)}, eval every {config['eval_every']} generations on "
+          f"{config['eval_episodes']} episodes, at most {config['generations']} generations or {args.time_limit:.0f} s"
+          f"; target {args.target}", flush=True)
+    records = []
+    for impl in peers:
+        for seed in seeds:
+            command = [sys.executable, os.path.abspath(__file__), *flags, "--worker", impl, str(seed)]
+            env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [os.path.dirname(HERE),
+                                                                            os.environ.get("PYTHONPATH")]))}
+            try:
+                done = subprocess.run(command, capture_output=True, text=True, timeout=timeout, env=env)
+                lines = [line for line in done.stdout.splitlines() if line.startswith("{")]
+                record = json.loads(lines[-1]) if done.returncode == 0 and lines else {
+                    "impl": impl, "seed": seed, "error": f"exit {done.returncode}: {done.stderr.strip()[-300:]}"}
+            except subprocess.TimeoutExpired:
+                record = {"impl": impl, "seed": seed, "error": f"killed after {timeout:.0f} s"}
+            records.append(record)
+            reached = record.get("reached")
+            print(f"[{impl} seed {seed}] " + (record["error"] if "error" in record else
+                  (f"reached {reached['mean']:.1f} at generation {reached['generation']}, {reached['wall_s']:.0f} s"
+                   if reached else f"not reached: last {record['curve'][-1]['mean']:.1f} at generation "
+                   f"{record['curve'][-1]['generation']}, {record['curve'][-1]['wall_s']:.0f} s")), flush=True)
+    print(f"\n| implementation | seeds at ≥ {args.target:g} | median wall s to it | median generations to it | "
+          "median env steps to it | last evaluation (mean ± std over seeds) | best evaluation | generations run |")
+    print("| --- | ---: | ---: | ---: | ---: | ---: | ---: | --- |")
+    for impl in peers:
+        print(summarize(impl, [r for r in records if r["impl"] == impl], args.target))
+    if args.json:
+        with open(args.json, "w") as file:
+            json.dump({"command": flags, "config": config, "target": args.target, "runs": records}, file, indent=1)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

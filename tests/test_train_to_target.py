@@ -1,0 +1,95 @@
+"""experiments/train_to_target.py: runs stop at the first evaluation at the target, or run their generations
+out; the table and the JSON say which; configs it cannot compare are refused naming the key."""
+
+from __future__ import annotations
+
+import json
+import os
+import pathlib
+import subprocess
+import sys
+
+import pytest
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+SCRIPT = str(ROOT / "experiments" / "train_to_target.py")
+CONFIGS = ROOT / "experiments" / "configs"
+# brax inverted_pendulum on spring, 20-step episodes: the cheapest brax program to compile on a CPU.
+TINY = ["--config", str(CONFIGS / "inverted_pendulum_openai_es.toml"), "--backend", "spring", "--pop-size", "16",
+        "--episode-length", "20", "--eval-every", "2", "--eval-episodes", "4", "--seeds", "0"]
+
+
+def run(*flags):
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    return subprocess.run([sys.executable, SCRIPT, *flags], capture_output=True, text=True, env=env, timeout=600,
+                          cwd=ROOT)
+
+
+def table_row(out: str, impl: str) -> list[str]:
+    rows = [line for line in out.splitlines() if line.startswith(f"| {impl} |")]
+    assert len(rows) == 1, out
+    return [cell.strip() for cell in rows[0].strip("|").split("|")]
+
+
+def test_a_reachable_target_stops_the_run_at_its_first_evaluation(tmp_path):
+    # Every inverted_pendulum return is >= 0, so the first evaluation (after eval_every = 2 generations) reaches 0.
+    done = run(*TINY, "--target", "0", "--peers", "ours", "--json", str(tmp_path / "runs.json"))
+    assert done.returncode == 0, done.stderr[-3000:]
+    record = json.loads((tmp_path / "runs.json").read_text())["runs"][0]
+    assert record["impl"] == "ours" and record["seed"] == 0
+    assert [point["generation"] for point in record["curve"]] == [2]
+    reached = record["reached"]
+    assert reached == record["curve"][0] and reached["mean"] >= 0 and reached["env_steps"] > 0 and reached["wall_s"] > 0
+    assert "[ours seed 0] reached" in done.stdout
+    row = table_row(done.stdout, "ours")
+    assert row[1] == "1/1" and row[3] == "2" and row[-1] == "2"
+
+
+def test_an_unreachable_target_runs_the_generations_out(tmp_path):
+    done = run(*TINY, "--target", "1e9", "--max-generations", "4", "--peers", "ours", "--json",
+               str(tmp_path / "runs.json"))
+    assert done.returncode == 0, done.stderr[-3000:]
+    record = json.loads((tmp_path / "runs.json").read_text())["runs"][0]
+    assert record["reached"] is None
+    curve = record["curve"]
+    assert [point["generation"] for point in curve] == [2, 4]
+    assert curve[1]["env_steps"] > curve[0]["env_steps"] > 0 and curve[1]["wall_s"] >= curve[0]["wall_s"]
+    assert all(0 <= point["mean"] <= 20 for point in curve)   # at most one reward per step of 20
+    row = table_row(done.stdout, "ours")
+    assert row[1] == "0/1" and row[2] == "—" and row[-1] == "4"
+    assert "[ours seed 0] not reached: last" in done.stdout
+
+
+def test_evosax_runs_the_same_protocol(tmp_path):
+    pytest.importorskip("evosax")
+    done = run(*TINY, "--target", "0", "--peers", "evosax", "--json", str(tmp_path / "runs.json"))
+    assert done.returncode == 0, done.stderr[-3000:]
+    record = json.loads((tmp_path / "runs.json").read_text())["runs"][0]
+    assert record["impl"] == "evosax" and [p["generation"] for p in record["curve"]] == [2]
+    # evosax runs every episode to its full length: pop x generations x episode length steps.
+    assert record["reached"]["env_steps"] == 16 * 2 * 20
+    assert table_row(done.stdout, "evosax")[1] == "1/1"
+
+
+@pytest.mark.parametrize("flags, message", [
+    (["--config", str(CONFIGS / "cartpole_cma_es.toml")],
+     "solver 'cma_es'; train_to_target compares openai_es with evosax's Open_ES, so the config's solver must be "
+     "openai_es"),
+    (["--config", str(CONFIGS / "cartpole_openai_es.toml")],
+     "task 'cartpole' is not a brax environment; evosax's BraxProblem needs one"),
+    (["--peers", "ours,pycma"], "unknown peer 'pycma' in --peers; choose from ours, evosax"),
+    (["--time-limit", "0"], "--time-limit must be > 0 seconds, got 0.0"),
+    (["--seeds", "3-1"], "seeds must look like 0-9 or 0,3,5, got '3-1'"),
+])
+def test_refuses_what_it_cannot_compare_naming_the_flag(flags, message):
+    done = run("--target", "1", *flags)
+    assert done.returncode == 2 and message in done.stderr, done.stderr[-2000:]
+
+
+def test_solver_options_without_an_evosax_counterpart_are_refused(tmp_path):
+    config = tmp_path / "ant.toml"
+    config.write_text('task = "ant"\nsolver = "openai_es"\n[solver_options]\nantithetic = false\n')
+    done = run("--target", "1", "--config", str(config))
+    assert done.returncode == 2, done.stderr[-2000:]
+    assert "solver_options antithetic have no evosax counterpart here; allowed: learning_rate, sigma_decay, " \
+           "sigma_limit, weight_decay" in done.stderr
