@@ -28,6 +28,13 @@ Usage (on a GPU; a first MJX compile on a fresh machine takes a minute or more, 
 
     python experiments/train_to_target.py --target 6000 --seeds 0-2 --time-limit 600
     python experiments/train_to_target.py --config experiments/configs/humanoid_openai_es.toml --target 6000
+    python experiments/train_to_target.py --peers ours --seeds 0 --target 6000 --time-limit 520 --state-dir runs/t2t
+
+With ``--state-dir DIR`` every run saves its state and record after each chunk (evojax_rl.checkpoint: atomic,
+no pickle) and continues from DIR when started again with the same settings, drawing the numbers of an
+uninterrupted run; a run longer than one device call (600 s) then spans several calls, DIR carried along. Its
+wall times go on from the saved total, and each further process pays its start-up and compilation again
+(``processes`` in the record says how many there were).
 
 Wall times include compilation and the evaluations; env steps count ours' alive steps and evosax's
 ``pop x episodes x episode_length`` per generation (it has no early exit), so generations compare the work.
@@ -43,6 +50,7 @@ import statistics
 import subprocess
 import sys
 import time
+from typing import Any, Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -55,7 +63,7 @@ sys.path.insert(0, os.path.dirname(HERE))
 
 from bench_solvers import exponential_sigma  # noqa: E402  (the sigma schedule the solver benchmark uses)
 
-from evojax_rl import cli, runner, solvers  # noqa: E402
+from evojax_rl import checkpoint, cli, runner, solvers  # noqa: E402
 from evojax_rl.evolve import make_chunk, make_evaluation, make_generation  # noqa: E402
 
 IMPLEMENTATIONS = ("ours", "evosax")
@@ -91,8 +99,22 @@ def episode_length_of(config: dict, task) -> int:
     return config["episode_length"] if config["episode_length"] is not None else task.episode_length
 
 
-def train_ours(config: dict, seed: int, target: float, time_limit: float, crn: bool) -> dict:
-    began = time.perf_counter()   # both sides' clocks start before their environment is built
+class Run(NamedTuple):
+    """One implementation's run, as ``_loop`` drives it. Chunk and evaluation keys derive from the seed and the
+    generation index only, so a run continued from a saved carry draws the numbers of an uninterrupted one."""
+
+    carry: Any                                   # the state at generation 0
+    advance: Callable[[Any, int], tuple]         # (carry, generation at the chunk's end) -> (carry, env steps)
+    score: Callable[[Any, int], np.ndarray]      # (carry, generation) -> the centre's returns [eval_episodes]
+    template: Callable[[], Any]                  # shapes and dtypes of the carry after a chunk (for loading)
+
+
+def _keyed_by_generation(score, eval_key):
+    """``score(carry, key)`` -> ``(carry, generation) -> returns``: fresh evaluation episodes per generation."""
+    return lambda carry, generation: np.asarray(score(carry, jax.random.fold_in(eval_key, generation)))
+
+
+def build_ours(config: dict, seed: int, crn: bool) -> Run:
     task, policy, solver = runner.build(config)
     length = episode_length_of(config, task)
     init, step = make_generation(task, policy, solver, episode_length=length,
@@ -102,33 +124,28 @@ def train_ours(config: dict, seed: int, target: float, time_limit: float, crn: b
     evaluate = make_evaluation(task, policy, episodes=config["eval_episodes"], episode_length=length,
                                normalize_obs=config["normalize_obs"])
     score = jax.jit(lambda carry, key: evaluate(solver.center(carry.solver_state), carry.obs_stats, key))
-    run_key = jax.random.PRNGKey(seed)
+    run_key, eval_key = jax.random.PRNGKey(seed), jax.random.PRNGKey(10_000 + seed)
     carry = jax.jit(init)(run_key)
-    state = {"carry": carry, "steps": 0}
 
-    def one_chunk(generation: int):
-        state["carry"], metrics = chunk(state["carry"], run_key)
-        state["steps"] += int(np.sum(np.asarray(metrics.env_steps), dtype=np.int64))
-        returns = np.asarray(score(state["carry"], jax.random.fold_in(jax.random.PRNGKey(10_000 + seed),
-                                                                        generation)))
-        return returns, state["steps"]
+    def advance(carry, generation):   # make_chunk folds the carry's own generation counter into run_key
+        carry, metrics = chunk(carry, run_key)
+        return carry, int(np.sum(np.asarray(metrics.env_steps), dtype=np.int64))
 
-    return _loop(one_chunk, config, target, time_limit, began)
+    return Run(carry, advance, _keyed_by_generation(score, eval_key), lambda: jax.eval_shape(chunk, carry, run_key)[0])
 
 
-def train_evosax(config: dict, seed: int, target: float, time_limit: float) -> dict:
+def build_evosax(config: dict, seed: int) -> Run:
     from evosax.algorithms import Open_ES
     from evosax.problems.networks import MLP, tanh_output_fn
     from evosax.problems.rl.brax import BraxProblem
 
-    began = time.perf_counter()
     settings = solver_settings(config)
     probe, _, _ = runner.build(config)   # the task's action size and default episode length
     length = episode_length_of(config, probe)
     policy = MLP(layer_sizes=(*config["hidden"], probe.action_size), activation=jnp.tanh, output_fn=tanh_output_fn)
     problem = BraxProblem(config["task"], policy, episode_length=length, num_rollouts=config["episodes_per_candidate"],
                           use_normalize_obs=config["normalize_obs"], env_kwargs={"backend": config["backend"]})
-    key = jax.random.key(seed)
+    key, eval_key = jax.random.key(seed), jax.random.key(10_000 + seed)
     solution = problem.sample(key)
     optimizer = optax.chain(optax.add_decayed_weights(settings["weight_decay"]), optax.adam(settings["learning_rate"]))
     es = Open_ES(population_size=config["pop_size"], solution=solution, use_antithetic_sampling=True,
@@ -159,24 +176,36 @@ def train_evosax(config: dict, seed: int, target: float, time_limit: float) -> d
         returns = jax.vmap(lambda k: problem.eval(k, mean, problem_state)[0][0])(jax.random.split(key, episodes))
         return returns
 
-    state = {"carry": carry}
-    per_generation = config["pop_size"] * config["episodes_per_candidate"] * length
+    per_chunk = config["eval_every"] * config["pop_size"] * config["episodes_per_candidate"] * length
 
-    def one_chunk(generation: int):
-        state["carry"] = generations(state["carry"], jax.random.fold_in(key, generation))
-        returns = np.asarray(score(state["carry"], jax.random.fold_in(jax.random.key(10_000 + seed), generation)))
-        return returns, generation * per_generation
+    def advance(carry, generation):
+        return generations(carry, jax.random.fold_in(key, generation)), per_chunk
 
-    return _loop(one_chunk, config, target, time_limit, began)
+    return Run(carry, advance, _keyed_by_generation(score, eval_key), lambda: jax.eval_shape(generations, carry, key))
 
 
-def _loop(one_chunk, config: dict, target: float, time_limit: float, began: float) -> dict:
-    """Runs chunks until the target, the time limit or the config's generations; returns the run's record."""
-    curve, generation, reached = [], 0, None
+def _loop(run: Run, config: dict, target: float, time_limit: float, began: float, saved: str | None,
+          identity: dict) -> dict:
+    """Runs chunks until the target, the time limit or the config's generations; returns the run's record.
+
+    With ``saved`` (a checkpoint path), the carry and the record so far are written there after every chunk,
+    and a run that finds one continues from it: its wall times go on from the saved total (this process's
+    start-up and compilation are counted again, as they would be by a user resuming)."""
+    carry, curve, generation, steps, offset, processes = run.carry, [], 0, 0, 0.0, 1
+    if saved and os.path.exists(saved):
+        carry, meta = checkpoint.load(saved, run.template(), config=identity)
+        extra = meta["extra"]
+        curve, generation, steps = extra["curve"], meta["generation"], extra["env_steps"]
+        offset, processes = extra["wall_s"], extra["processes"] + 1
+        if extra["reached"] is not None:
+            return {"reached": extra["reached"], "curve": curve, "device": extra["device"], "processes": processes - 1}
+    reached, elapsed = None, offset
     while generation < config["generations"]:
         generation += config["eval_every"]
-        returns, steps = one_chunk(generation)
-        elapsed = time.perf_counter() - began
+        carry, chunk_steps = run.advance(carry, generation)
+        steps += chunk_steps
+        returns = run.score(carry, generation)
+        elapsed = offset + time.perf_counter() - began
         point = {"generation": generation, "wall_s": round(elapsed, 2), "env_steps": int(steps),
                  "mean": float(np.mean(returns)), "std": float(np.std(returns))}
         curve.append(point)
@@ -184,19 +213,32 @@ def _loop(one_chunk, config: dict, target: float, time_limit: float, began: floa
               file=sys.stderr, flush=True)
         if point["mean"] >= target:
             reached = point
+        if saved:
+            checkpoint.save(saved, carry, generation=generation, config=identity, extra={
+                "curve": curve, "env_steps": int(steps), "wall_s": elapsed, "processes": processes,
+                "reached": reached, "device": jax.devices()[0].device_kind})
+        if reached is not None or time.perf_counter() - began >= time_limit:
             break
-        if elapsed >= time_limit:
-            break
-    return {"reached": reached, "curve": curve, "device": jax.devices()[0].device_kind}
+    return {"reached": reached, "curve": curve, "device": jax.devices()[0].device_kind, "processes": processes}
 
 
 def run_worker(args) -> int:
+    began = time.perf_counter()   # both sides' clocks start before their environment is built
     impl, seed = args.worker[0], int(args.worker[1])
     config = load_config(args.config, overrides(args))
-    if impl == "ours":
-        record = train_ours(config, seed, args.target, args.time_limit, args.common_random_numbers)
-    else:
-        record = train_evosax(config, seed, args.target, args.time_limit)
+    run = build_ours(config, seed, args.common_random_numbers) if impl == "ours" else build_evosax(config, seed)
+    saved = None
+    if args.state_dir:
+        os.makedirs(args.state_dir, exist_ok=True)
+        saved = os.path.join(args.state_dir, f"{impl}_seed{seed}.msgpack")
+    # What a saved run must agree on to be continued: everything but the generation count and time limits.
+    identity = {"impl": impl, "seed": seed, "target": args.target, "crn": args.common_random_numbers,
+                "config": {k: v for k, v in config.items() if k != "generations"}}
+    try:
+        record = _loop(run, config, args.target, args.time_limit, began, saved, identity)
+    except checkpoint.CheckpointError as error:   # another run's state, or a damaged file: left untouched
+        print(f"--state-dir {args.state_dir}: {error}", file=sys.stderr)
+        return 1
     print(json.dumps({"impl": impl, "seed": seed, **record}))
     return 0
 
@@ -241,6 +283,9 @@ def main(argv: list[str] | None = None) -> int:
                         help="override the config's generations (the most a run does, in whole chunks)")
     parser.add_argument("--common-random-numbers", action="store_true",
                         help="ours: the same rollout keys for the whole population, as evosax's BraxProblem does")
+    parser.add_argument("--state-dir", metavar="DIR",
+                        help="save each run's state here after every chunk, and continue the runs found here: a "
+                             "run longer than one device call spans several (carry DIR from call to call)")
     parser.add_argument("--json", metavar="PATH", help="also write every run's record (curves included) here")
     parser.add_argument("--worker", nargs=2, metavar=("IMPL", "SEED"), help=argparse.SUPPRESS)
     args = parser.parse_args(argv)

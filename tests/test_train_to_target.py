@@ -33,31 +33,62 @@ def table_row(out: str, impl: str) -> list[str]:
 
 def test_a_reachable_target_stops_the_run_at_its_first_evaluation(tmp_path):
     # Every inverted_pendulum return is >= 0, so the first evaluation (after eval_every = 2 generations) reaches 0.
-    done = run(*TINY, "--target", "0", "--peers", "ours", "--json", str(tmp_path / "runs.json"))
+    state = str(tmp_path / "state")
+    done = run(*TINY, "--target", "0", "--peers", "ours", "--state-dir", state, "--json", str(tmp_path / "runs.json"))
     assert done.returncode == 0, done.stderr[-3000:]
     record = json.loads((tmp_path / "runs.json").read_text())["runs"][0]
-    assert record["impl"] == "ours" and record["seed"] == 0
+    assert record["impl"] == "ours" and record["seed"] == 0 and record["processes"] == 1
     assert [point["generation"] for point in record["curve"]] == [2]
     reached = record["reached"]
     assert reached == record["curve"][0] and reached["mean"] >= 0 and reached["env_steps"] > 0 and reached["wall_s"] > 0
     assert "[ours seed 0] reached" in done.stdout
     row = table_row(done.stdout, "ours")
     assert row[1] == "1/1" and row[3] == "2" and row[-1] == "2"
+    # Started again on its state, a finished run reports its record and trains no further.
+    again = run(*TINY, "--target", "0", "--peers", "ours", "--state-dir", state, "--json", str(tmp_path / "again.json"))
+    assert again.returncode == 0, again.stderr[-3000:]
+    assert json.loads((tmp_path / "again.json").read_text())["runs"][0] == record
 
 
-def test_an_unreachable_target_runs_the_generations_out(tmp_path):
-    done = run(*TINY, "--target", "1e9", "--max-generations", "4", "--peers", "ours", "--json",
-               str(tmp_path / "runs.json"))
+@pytest.fixture(scope="module")
+def four_generations(tmp_path_factory):
+    """An uninterrupted run of 4 generations (2 chunks) that cannot reach its target."""
+    path = tmp_path_factory.mktemp("whole") / "runs.json"
+    done = run(*TINY, "--target", "1e9", "--max-generations", "4", "--peers", "ours", "--json", str(path))
     assert done.returncode == 0, done.stderr[-3000:]
-    record = json.loads((tmp_path / "runs.json").read_text())["runs"][0]
-    assert record["reached"] is None
+    return json.loads(path.read_text())["runs"][0], done.stdout
+
+
+def test_an_unreachable_target_runs_the_generations_out(four_generations):
+    record, out = four_generations
+    assert record["reached"] is None and record["processes"] == 1
     curve = record["curve"]
     assert [point["generation"] for point in curve] == [2, 4]
     assert curve[1]["env_steps"] > curve[0]["env_steps"] > 0 and curve[1]["wall_s"] >= curve[0]["wall_s"]
     assert all(0 <= point["mean"] <= 20 for point in curve)   # at most one reward per step of 20
-    row = table_row(done.stdout, "ours")
+    row = table_row(out, "ours")
     assert row[1] == "0/1" and row[2] == "—" and row[-1] == "4"
-    assert "[ours seed 0] not reached: last" in done.stdout
+    assert "[ours seed 0] not reached: last" in out
+
+
+def test_a_run_continued_from_its_state_gives_the_uninterrupted_numbers(four_generations, tmp_path):
+    whole, _ = four_generations
+    state = str(tmp_path / "state")
+    first = run(*TINY, "--target", "1e9", "--max-generations", "2", "--peers", "ours", "--state-dir", state)
+    assert first.returncode == 0, first.stderr[-3000:]
+    assert os.path.exists(os.path.join(state, "ours_seed0.msgpack"))
+    done = run(*TINY, "--target", "1e9", "--max-generations", "4", "--peers", "ours", "--state-dir", state,
+               "--json", str(tmp_path / "runs.json"))
+    assert done.returncode == 0, done.stderr[-3000:]
+    record = json.loads((tmp_path / "runs.json").read_text())["runs"][0]
+    assert record["processes"] == 2
+    numbers = lambda curve: [(p["generation"], p["env_steps"], p["mean"], p["std"]) for p in curve]  # noqa: E731
+    assert numbers(record["curve"]) == numbers(whole["curve"])   # bitwise: the same floats
+    # Another target is another run: its state is refused, naming the reason, and left as it was.
+    before = open(os.path.join(state, "ours_seed0.msgpack"), "rb").read()
+    other = run(*TINY, "--target", "5", "--max-generations", "4", "--peers", "ours", "--state-dir", state)
+    assert "[ours seed 0] exit 1" in other.stdout and "another configuration" in other.stdout
+    assert open(os.path.join(state, "ours_seed0.msgpack"), "rb").read() == before
 
 
 def test_evosax_runs_the_same_protocol(tmp_path):
