@@ -134,13 +134,13 @@ def build_ours(config: dict, seed: int, crn: bool) -> Run:
     return Run(carry, advance, _keyed_by_generation(score, eval_key), lambda: jax.eval_shape(chunk, carry, run_key)[0])
 
 
-def build_evosax(config: dict, seed: int) -> Run:
+def build_evosax(config: dict, seed: int, probe) -> Run:
+    """``probe``: our task built from the config, for its action size and default episode length."""
     from evosax.algorithms import Open_ES
     from evosax.problems.networks import MLP, tanh_output_fn
     from evosax.problems.rl.brax import BraxProblem
 
     settings = solver_settings(config)
-    probe, _, _ = runner.build(config)   # the task's action size and default episode length
     length = episode_length_of(config, probe)
     policy = MLP(layer_sizes=(*config["hidden"], probe.action_size), activation=jnp.tanh, output_fn=tanh_output_fn)
     problem = BraxProblem(config["task"], policy, episode_length=length, num_rollouts=config["episodes_per_candidate"],
@@ -223,10 +223,14 @@ def _loop(run: Run, config: dict, target: float, time_limit: float, began: float
 
 
 def run_worker(args) -> int:
-    began = time.perf_counter()   # both sides' clocks start before their environment is built
     impl, seed = args.worker[0], int(args.worker[1])
     config = load_config(args.config, overrides(args))
-    run = build_ours(config, seed, args.common_random_numbers) if impl == "ours" else build_evosax(config, seed)
+    # Building our task once first pays, for both sides alike, the process's one-time start-up (brax, MJX and
+    # XLA initialisation: ~20 s on a CPU) and gives evosax the action size; each clock then starts before
+    # that side builds its own environment.
+    probe = runner.build(config)[0]
+    began = time.perf_counter()
+    run = build_ours(config, seed, args.common_random_numbers) if impl == "ours" else build_evosax(config, seed, probe)
     saved = None
     if args.state_dir:
         os.makedirs(args.state_dir, exist_ok=True)
@@ -305,7 +309,9 @@ def main(argv: list[str] | None = None) -> int:
     if not seeds:
         parser.error("--seeds names no seed")
     timeout = args.timeout if args.timeout is not None else args.time_limit + 300
-    flags = [a for a in (argv if argv is not None else sys.argv[1:])]
+    flags = list(argv if argv is not None else sys.argv[1:])
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [os.path.dirname(HERE),
+                                                                    os.environ.get("PYTHONPATH")]))}
     print(f"# train_to_target {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}")
     print(f"device: {jax.devices()[0].device_kind}; jax {jax.__version__}")
     print("command: python experiments/train_to_target.py " + " ".join(flags))
@@ -317,8 +323,6 @@ def main(argv: list[str] | None = None) -> int:
     for impl in peers:
         for seed in seeds:
             command = [sys.executable, os.path.abspath(__file__), *flags, "--worker", impl, str(seed)]
-            env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [os.path.dirname(HERE),
-                                                                            os.environ.get("PYTHONPATH")]))}
             try:
                 done = subprocess.run(command, capture_output=True, text=True, timeout=timeout, env=env)
                 lines = [line for line in done.stdout.splitlines() if line.startswith("{")]
