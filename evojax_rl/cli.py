@@ -90,6 +90,10 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--eval-episodes", type=int, help="fresh episodes per evaluation (default: 20)")
     train.add_argument("--no-normalize-obs", action="store_const", const=False, dest="normalize_obs",
                        help="turn observation normalisation off")
+    train.add_argument("--survival-bonus", type=float,
+                       help="reward per alive step to remove from the fitness the solver sees, not from the reported "
+                            "returns (ARS's removal of the survival bonus: 1 for ant, hopper, walker2d, 5 for "
+                            "humanoid; default: 0)")
     train.add_argument("--seed", type=int, help="PRNG seed (default: 0)")
     train.add_argument("--seeds", help="a seed sweep, e.g. 0-9 or 0,3,5: the seeds run vmapped in one compiled "
                                        "program; --out gets one seed_<k>/ run directory per seed and summary.json")
@@ -386,7 +390,7 @@ def run_train(args) -> int:
                  "generations": args.generations, "episodes_per_candidate": args.episodes_per_candidate,
                  "normalize_obs": args.normalize_obs, "eval_every": args.eval_every,
                  "eval_episodes": args.eval_episodes, "seed": args.seed, "seeds_per_call": args.seeds_per_call,
-                 "block_size": args.block_size}
+                 "block_size": args.block_size, "survival_bonus": args.survival_bonus}
         if args.hidden is not None:
             try:
                 flags["hidden"] = [int(h) for h in args.hidden.split(",") if h.strip()]
@@ -419,7 +423,8 @@ def run_train(args) -> int:
             ("--episodes-per-candidate", args.episodes_per_candidate), ("--eval-every", args.eval_every),
             ("--eval-episodes", args.eval_episodes), ("--no-normalize-obs", args.normalize_obs),
             ("--seed", args.seed), ("--seeds", args.seeds), ("--seeds-per-call", args.seeds_per_call),
-            ("--block-size", args.block_size), ("--out", args.out)) if value is not None]
+            ("--block-size", args.block_size), ("--survival-bonus", args.survival_bonus),
+            ("--out", args.out)) if value is not None]
         if ignored:
             _fail(f"--resume {run_dir} continues the run as its config.json says; {', '.join(ignored)} cannot "
                   "change it (only --generations N, to extend the run to N generations in total)")

@@ -89,6 +89,7 @@ def make_generation(
     episodes_per_candidate: int = 1,
     fitness: str = "return",
     discount: float = 0.99,
+    survival_bonus: float = 0.0,
     normalize_obs: bool = True,
     common_random_numbers: bool = False,
     early_exit: bool = True,
@@ -103,6 +104,9 @@ def make_generation(
       episodes_per_candidate: episodes averaged into each candidate's fitness (>= 1). Default 1.
       fitness: a variant of :data:`evojax_rl.rollout.FITNESS_VARIANTS`. Default ``"return"``.
       discount: gamma for ``fitness="discounted"``. Default 0.99.
+      survival_bonus: reward per alive step removed from the fitness the solver sees, not from the reported
+        returns (ARS's removal of the locomotion tasks' survival bonus; see :mod:`evojax_rl.rollout`).
+        Default 0.
       normalize_obs: normalise observations with running statistics (ARS V2). Default True.
       common_random_numbers: every candidate sees the same ``episodes_per_candidate`` reset keys within a
         generation. Default False.
@@ -125,7 +129,8 @@ def make_generation(
         raise ValueError(f"pop_size {pop_size} must be divisible by the number of devices ({mesh.size}) "
                          f"to shard the population; use a multiple of {mesh.size}")
     rollout = make_rollout(task, policy, episode_length=episode_length, fitness=fitness, discount=discount,
-                           normalize_obs=normalize_obs, early_exit=early_exit, block_size=block_size)
+                           survival_bonus=survival_bonus, normalize_obs=normalize_obs, early_exit=early_exit,
+                           block_size=block_size)
     if block_size is not None:   # its type is checked by make_rollout; what it must divide is known here
         if (pop_size * episodes) % block_size:
             raise ValueError(f"block_size {block_size} must divide the batch of {pop_size * episodes} episodes "
@@ -310,6 +315,7 @@ def evolve(
     early_exit: bool = True,
     block_size: int | None = None,
     discount: float = 0.99,
+    survival_bonus: float = 0.0,
     callback: Callable[[dict], None] | None = None,
     carry: GenerationCarry | None = None,
     seeds_per_call: int | None = None,
@@ -357,7 +363,7 @@ def evolve(
         raise ValueError(f"seeds_per_call must be None (automatic) or an int >= 1, got {seeds_per_call!r}")
     init, step = make_generation(task, policy, solver, episode_length=episode_length,
                                  episodes_per_candidate=episodes_per_candidate, fitness=fitness,
-                                 discount=discount, normalize_obs=normalize_obs,
+                                 discount=discount, survival_bonus=survival_bonus, normalize_obs=normalize_obs,
                                  common_random_numbers=common_random_numbers, early_exit=early_exit,
                                  block_size=block_size)
     batched = seeds is not None

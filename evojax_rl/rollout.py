@@ -25,10 +25,20 @@ Fitness variants (the plain return is always reported too — it is the real obj
   ``sum_t (t + 1) r_t / T``;
 - ``"standardized"``: ``sum_t (r_t - mu) / sigma`` with the running reward statistics ``mu, sigma`` of earlier
   generations (raw rewards until they exist), i.e. ``(R - T mu) / sigma``.
+
+Survival bonus (``survival_bonus=b``): the solver's fitness sees ``r_t - b`` on every alive step, the reported
+return keeps ``r_t``. Mania et al. (2018, ARS; their code's ``shift``) removed the MuJoCo locomotion
+tasks' survival bonus this way during training (1 per step for hopper, walker2d and ant, 5 for humanoid):
+with the bonus in the fitness, standing still for the whole episode is a local optimum worth ``b T``, which
+a population finds long before it finds a gait. The shift is applied in closed form after the episode (``R - b T``,
+``D - b sum_{t<T} gamma^t``, ``W / T - b (T + 1) / 2``); ``"standardized"`` subtracts the running reward mean,
+which absorbs any constant, so it is left unchanged.
 """
 
 from __future__ import annotations
 
+import math
+import numbers
 from typing import Callable, NamedTuple
 
 import jax
@@ -70,6 +80,15 @@ def check_fitness_variant(fitness: str) -> str:
     return fitness
 
 
+def check_survival_bonus(survival_bonus) -> float:
+    """``survival_bonus`` as a float; a ValueError naming it unless it is a finite real number."""
+    if isinstance(survival_bonus, bool) or not isinstance(survival_bonus, numbers.Real) \
+            or not math.isfinite(survival_bonus):
+        raise ValueError(f"survival_bonus must be a finite number (the reward per alive step to remove from the "
+                         f"fitness, e.g. 1.0 for ant, 5.0 for humanoid; 0 for none), got {survival_bonus!r}")
+    return float(survival_bonus)
+
+
 def make_rollout(
     task: Task,
     policy: Policy,
@@ -77,6 +96,7 @@ def make_rollout(
     episode_length: int | None = None,
     fitness: str = "return",
     discount: float = 0.99,
+    survival_bonus: float = 0.0,
     normalize_obs: bool = True,
     obs_clip: float | None = 10.0,
     early_exit: bool = True,
@@ -91,6 +111,8 @@ def make_rollout(
       episode_length: steps per episode (the time limit). Default: the task's.
       fitness: one of :data:`FITNESS_VARIANTS`. Default ``"return"``.
       discount: gamma of the ``"discounted"`` variant, in (0, 1]. Default 0.99.
+      survival_bonus: subtracted from every alive step's reward in the fitness (not in ``total_return``); see
+        the module docstring. Default 0 (the fitness is the task's reward as it is).
       normalize_obs: feed the policy ``(obs - mean) / std`` with the frozen statistics ``obs_norm``.
         Default True.
       obs_clip: bound on normalised observations (None: no bound). Default 10.
@@ -116,6 +138,7 @@ def make_rollout(
     check_fitness_variant(fitness)
     if not (0 < discount <= 1):
         raise ValueError(f"discount must lie in (0, 1], got {discount}")
+    survival_bonus = check_survival_bonus(survival_bonus)
     if isinstance(chunk_size, bool) or not isinstance(chunk_size, int) or chunk_size < 1:
         raise ValueError(f"chunk_size must be a positive int, got {chunk_size!r}")
     if block_size is not None and (isinstance(block_size, bool) or not isinstance(block_size, int)
@@ -202,12 +225,16 @@ def make_rollout(
             steps_simulated = jnp.sum(steps)
 
         length = acc.length.astype(jnp.float32)
+        bonus = survival_bonus
         if fitness == "return":
-            value = acc.total_return
+            value = acc.total_return - bonus * length if bonus else acc.total_return
         elif fitness == "discounted":
-            value = acc.discounted
+            # sum_{t<T} gamma^t, the discounted count of alive steps (T itself when gamma = 1)
+            steps = length if discount == 1 else (1.0 - jnp.power(discount, length)) / (1.0 - discount)
+            value = acc.discounted - bonus * steps if bonus else acc.discounted
         elif fitness == "reward_to_go":
             value = acc.weighted / jnp.maximum(length, 1.0)
+            value = value - bonus * (length + 1.0) / 2.0 if bonus else value
         else:
             ready = reward_norm.count >= 2
             mu = jnp.where(ready, reward_norm.mean, 0.0)

@@ -33,6 +33,7 @@ import numpy as np
 
 from evojax_rl import checkpoint, policies, solvers, tasks
 from evojax_rl.evolve import GenerationMetrics, Result, evolve, make_generation
+from evojax_rl.rollout import check_survival_bonus
 
 DEFAULTS: dict[str, Any] = {
     "task": "inverted_pendulum", "backend": "mjx", "episode_length": None, "solver": "snes", "pop_size": 32,
@@ -42,6 +43,9 @@ DEFAULTS: dict[str, Any] = {
     "seeds_per_call": None,
     # Episodes per rollout block (evolve's block_size); None: the whole population at once.
     "block_size": None,
+    # Reward per alive step removed from the fitness the solver sees (ARS's removal of a locomotion task's
+    # survival bonus, e.g. 1.0 for ant, 5.0 for humanoid); the reported returns keep it. 0: the plain reward.
+    "survival_bonus": 0.0,
     # Further keyword arguments of the solver's factory, e.g. {"learning_rate": 0.05} for openai_es.
     "solver_options": {},
 }
@@ -88,6 +92,7 @@ def resolve(config: dict) -> dict:
     per_call = resolved["seeds_per_call"]
     if per_call is not None and (isinstance(per_call, bool) or not isinstance(per_call, int) or per_call < 1):
         raise ValueError(f"seeds_per_call must be an int >= 1 (or absent for automatic), got {per_call!r}")
+    resolved["survival_bonus"] = check_survival_bonus(resolved["survival_bonus"])
     block = resolved["block_size"]
     if block is not None and (isinstance(block, bool) or not isinstance(block, int) or block < 1):
         raise ValueError("block_size must be an int >= 1 (or absent for the whole population at once), "
@@ -98,8 +103,10 @@ def resolve(config: dict) -> dict:
 def checkpoint_config(config: dict) -> dict:
     """The part of a config that decides a run's numbers: a checkpoint resumes under another seeds_per_call
     (a memory setting) or generation count (keys derive from the generation index, not from the total; a run
-    can be extended), never under another task, solver or seed."""
-    return {key: value for key, value in config.items() if key not in ("seeds_per_call", "generations")}
+    can be extended), never under another task, solver or seed. ``survival_bonus`` at its default 0 is left
+    out, so that checkpoints written before the key existed still resume."""
+    return {key: value for key, value in config.items() if key not in ("seeds_per_call", "generations")
+            and not (key == "survival_bonus" and value == 0.0)}
 
 
 def _extend_recorded_generations(run_dir: str, seed_dirs: list[str], generations: int) -> None:
@@ -366,7 +373,8 @@ def train(config: dict, run_dir: str | None = None, *, resume: bool = False, gen
         result = evolve(task, policy, solver, generations=config["generations"], seed=config["seed"],
                         seeds=config["seeds"],
                         episodes_per_candidate=config["episodes_per_candidate"],
-                        normalize_obs=config["normalize_obs"], eval_every=config["eval_every"],
+                        normalize_obs=config["normalize_obs"], survival_bonus=config["survival_bonus"],
+                        eval_every=config["eval_every"],
                         eval_episodes=config["eval_episodes"], callback=after_chunk, carry=carry,
                         seeds_per_call=config["seeds_per_call"], block_size=config["block_size"],
                         on_generation=on_generation if live is not None else None)

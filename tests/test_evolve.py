@@ -195,6 +195,20 @@ def test_episodes_per_candidate_and_common_random_numbers(cartpole):
     assert 0 < int(metrics.env_steps) <= 8 * 3 * 500
 
 
+def test_survival_bonus_reaches_the_solver_and_spares_the_returns(cartpole):
+    """CartPole pays 1 per alive step, so with survival_bonus=1 every candidate's fitness is 0 while its return
+    is its length: the solver sees the shifted fitness, the metrics' returns stay the task's."""
+    metrics = []
+    for bonus in (0.0, 1.0):
+        init, step = make_generation(cartpole, small_policy(), solvers.openai_es(8, sigma=0.1), survival_bonus=bonus)
+        key = jax.random.PRNGKey(4)
+        metrics.append(jax.jit(step)(init(key), key)[1])
+    plain, shifted = metrics
+    assert float(plain.max_return) > 1 and float(plain.max_fitness) == float(plain.max_return)
+    assert float(shifted.max_fitness) == 0.0 and float(shifted.mean_fitness) == 0.0
+    assert float(shifted.max_return) == float(plain.max_return)     # same keys, same episodes
+
+
 def test_bad_input_fails_before_compilation(cartpole):
     with pytest.raises(ValueError, match="pop_size 6 must be divisible by the number of devices"):
         fake = type("FakeMesh", (), {"size": 4})()

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -96,6 +98,30 @@ def test_fitness_variants(batch, early_exit):
     np.testing.assert_allclose(standardized.total_return, scales * limits * (limits + 1) / 2, rtol=1e-6)
 
 
+@pytest.mark.parametrize("early_exit", [True, False])
+def test_survival_bonus_shifts_every_alive_reward_in_the_fitness_only(batch, early_exit):
+    """Each variant's fitness equals the variant computed step by step on r_t - b (the reference); the
+    reported return keeps r_t, and the standardized variant (which subtracts the running mean) is unchanged."""
+    _, limits, scales, _ = batch
+    bonus, gamma = 2.5, 0.9
+    shifted = [[a * (t + 1) - bonus for t in range(L)] for a, L in zip(scales, limits)]
+    plain = run(batch, normalize_obs=False, survival_bonus=bonus, early_exit=early_exit)
+    np.testing.assert_allclose(plain.fitness, [sum(r) for r in shifted], rtol=1e-6)
+    np.testing.assert_allclose(plain.total_return, scales * limits * (limits + 1) / 2, rtol=1e-6)
+    for discount in (gamma, 1.0):
+        discounted = run(batch, fitness="discounted", discount=discount, normalize_obs=False,
+                         survival_bonus=bonus, early_exit=early_exit)
+        expected = [sum(discount**t * r_t for t, r_t in enumerate(r)) for r in shifted]
+        np.testing.assert_allclose(discounted.fitness, expected, rtol=1e-5)
+    to_go = run(batch, fitness="reward_to_go", normalize_obs=False, survival_bonus=bonus, early_exit=early_exit)
+    expected = [np.mean([sum(r[t:]) for t in range(len(r))]) for r in shifted]
+    np.testing.assert_allclose(to_go.fitness, expected, rtol=1e-5)
+    reward_norm = normalize.update(normalize.update(normalize.init(()), jnp.float32(-2.0)), jnp.float32(6.0))
+    standardized = [run(batch, fitness="standardized", normalize_obs=False, reward_norm=reward_norm,
+                        survival_bonus=b, early_exit=early_exit).fitness for b in (0.0, bonus)]
+    np.testing.assert_array_equal(standardized[0], standardized[1])
+
+
 def test_statistics_cover_exactly_the_alive_steps(batch):
     _, limits, scales, _ = batch
     result = run(batch, normalize_obs=False)
@@ -175,3 +201,7 @@ def test_bad_arguments_fail_before_tracing():
         make_rollout(scripted_task(), constant_policy(), discount=1.5)
     with pytest.raises(ValueError, match="block_size must be None or a positive int, got 0"):
         make_rollout(scripted_task(), constant_policy(), block_size=0)
+    for bad in (float("nan"), "1", True):
+        with pytest.raises(ValueError, match=r"survival_bonus must be a finite number \(the reward per alive step"
+                                             rf".*got {re.escape(repr(bad))}$"):
+            make_rollout(scripted_task(), constant_policy(), survival_bonus=bad)

@@ -93,6 +93,19 @@ def test_refuses_to_overwrite_and_reports_bad_config(uninterrupted, tmp_path):
         runner.resolve({"pop": 8})
     with pytest.raises(ValueError, match="unknown solver 'cmaes'.*did you mean 'cma_es'"):
         runner.resolve({"solver": "cmaes"})
+    with pytest.raises(ValueError, match=r"survival_bonus must be a finite number .*got 'one'"):
+        runner.resolve({"survival_bonus": "one"})
+
+
+def test_survival_bonus_is_in_the_checkpoint_identity_unless_zero():
+    """A run resumes only under its own survival bonus; at 0 the key is left out, so that checkpoints written
+    before the key existed still match."""
+    plain, shifted = runner.resolve({}), runner.resolve({"survival_bonus": 1})
+    assert shifted["survival_bonus"] == 1.0 and isinstance(shifted["survival_bonus"], float)
+    assert "survival_bonus" not in runner.checkpoint_config(plain)
+    assert runner.checkpoint_config(shifted)["survival_bonus"] == 1.0
+    older = {key: value for key, value in plain.items() if key != "survival_bonus"}
+    assert runner.checkpoint_config(plain) == runner.checkpoint_config(older)
 
 
 def test_config_file_flags_override_and_eval(tmp_path, capsys):
