@@ -16,7 +16,10 @@ solver must be ``openai_es``; they map onto evosax 0.3.2 as follows (both maximi
 * learning_rate, weight_decay: ``optax.chain(optax.add_decayed_weights(weight_decay), optax.adam(lr))``: the
   optimiser sees ``-g + weight_decay * mean`` on both sides;
 * hidden: evosax's ``MLP(hidden + [actions], tanh hidden layers, tanh output)``, ours ``policies.mlp`` (tanh);
-* episodes_per_candidate, normalize_obs: ``BraxProblem(num_rollouts=..., use_normalize_obs=...)``.
+* episodes_per_candidate, normalize_obs: ``BraxProblem(num_rollouts=..., use_normalize_obs=...)``;
+* survival_bonus ``b`` (ARS's removal of the survival bonus from the fitness, not from the reported returns):
+  ours ``make_generation(survival_bonus=b)``; evosax's fitness minus ``b`` times each candidate's alive steps,
+  counted from the ``done`` flags of the states its ``eval`` returns (the same ``R - b T`` as ours).
 
 What differs by design of each library, not by setting: evosax's ``BraxProblem`` gives every candidate of a
 generation the same rollout keys (ours draws independent ones unless ``--common-random-numbers``), keeps every
@@ -29,6 +32,10 @@ Usage (on a GPU; a first MJX compile on a fresh machine takes a minute or more, 
     python experiments/train_to_target.py --target 6000 --seeds 0-2 --time-limit 600
     python experiments/train_to_target.py --config experiments/configs/humanoid_openai_es.toml --target 6000
     python experiments/train_to_target.py --peers ours --seeds 0 --target 6000 --time-limit 520 --state-dir runs/t2t
+
+A run also stops, after the chunk that would otherwise run past it, before its process's timeout
+(``--timeout``), so a run killed for time is rare; if one is, the record keeps the curve saved in
+``--state-dir`` up to the kill.
 
 With ``--state-dir DIR`` every run saves its state and record after each chunk (evojax_rl.checkpoint: atomic,
 no pickle) and continues from DIR when started again with the same settings, drawing the numbers of an
@@ -119,7 +126,8 @@ def build_ours(config: dict, seed: int, crn: bool) -> Run:
     length = episode_length_of(config, task)
     init, step = make_generation(task, policy, solver, episode_length=length,
                                  episodes_per_candidate=config["episodes_per_candidate"],
-                                 normalize_obs=config["normalize_obs"], common_random_numbers=crn)
+                                 normalize_obs=config["normalize_obs"], common_random_numbers=crn,
+                                 survival_bonus=config["survival_bonus"])
     chunk = make_chunk(step, config["eval_every"])
     evaluate = make_evaluation(task, policy, episodes=config["eval_episodes"], episode_length=length,
                                normalize_obs=config["normalize_obs"])
@@ -132,6 +140,16 @@ def build_ours(config: dict, seed: int, crn: bool) -> Run:
         return carry, int(np.sum(np.asarray(metrics.env_steps), dtype=np.int64))
 
     return Run(carry, advance, _keyed_by_generation(score, eval_key), lambda: jax.eval_shape(chunk, carry, run_key)[0])
+
+
+def alive_steps(done):
+    """``done`` flags [pop, rollouts, steps] of evosax's states -> [pop] mean steps alive per rollout, the
+    terminating step included: the steps whose reward BraxProblem sums (those with no earlier step done; its
+    environment resets itself after a done, so later flags say nothing)."""
+    done = jnp.asarray(done, jnp.float32)
+    none_done_yet = jnp.cumprod(1.0 - done, axis=-1)
+    alive = jnp.concatenate([jnp.ones_like(none_done_yet[..., :1]), none_done_yet[..., :-1]], axis=-1)
+    return jnp.mean(jnp.sum(alive, axis=-1), axis=-1)
 
 
 def build_evosax(config: dict, seed: int, probe) -> Run:
@@ -153,7 +171,7 @@ def build_evosax(config: dict, seed: int, probe) -> Run:
                                                                      settings["sigma_limit"]))
     params = es.default_params
     carry = (es.init(key, solution, params), problem.init(key))
-    episodes = config["eval_episodes"]
+    episodes, bonus = config["eval_episodes"], config["survival_bonus"]
 
     @jax.jit
     def generations(carry, key):
@@ -161,7 +179,9 @@ def build_evosax(config: dict, seed: int, probe) -> Run:
             es_state, problem_state = carry
             k_ask, k_eval, k_tell = jax.random.split(k, 3)
             population, es_state = es.ask(k_ask, es_state, params)
-            fitness, problem_state, _ = problem.eval(k_eval, population, problem_state)
+            fitness, problem_state, info = problem.eval(k_eval, population, problem_state)
+            if bonus:
+                fitness = fitness - bonus * alive_steps(info["env_states"].done)
             es_state, _ = es.tell(k_tell, population, -fitness, es_state, params)   # evosax minimises
             return (es_state, problem_state), None
 
@@ -185,12 +205,16 @@ def build_evosax(config: dict, seed: int, probe) -> Run:
 
 
 def _loop(run: Run, config: dict, target: float, time_limit: float, began: float, saved: str | None,
-          identity: dict) -> dict:
+          identity: dict, deadline: float | None = None) -> dict:
     """Runs chunks until the target, the time limit or the config's generations; returns the run's record.
 
     With ``saved`` (a checkpoint path), the carry and the record so far are written there after every chunk,
     and a run that finds one continues from it: its wall times go on from the saved total (this process's
-    start-up and compilation are counted again, as they would be by a user resuming)."""
+    start-up and compilation are counted again, as they would be by a user resuming).
+
+    ``deadline`` (a ``time.time()``, e.g. the moment the parent kills this process): the run also stops after
+    a chunk when one more chunk as long as the last would end past it. The record's ``stopped`` says why the
+    run stopped: ``"target"``, ``"time limit"``, ``"deadline"`` or ``"generations"``."""
     carry, curve, generation, steps, offset, processes = run.carry, [], 0, 0, 0.0, 1
     if saved and os.path.exists(saved):
         carry, meta = checkpoint.load(saved, run.template(), config=identity)
@@ -198,9 +222,11 @@ def _loop(run: Run, config: dict, target: float, time_limit: float, began: float
         curve, generation, steps = extra["curve"], meta["generation"], extra["env_steps"]
         offset, processes = extra["wall_s"], extra["processes"] + 1
         if extra["reached"] is not None:
-            return {"reached": extra["reached"], "curve": curve, "device": extra["device"], "processes": processes - 1}
-    reached, elapsed = None, offset
+            return {"reached": extra["reached"], "curve": curve, "device": extra["device"],
+                    "processes": processes - 1, "stopped": "target"}
+    reached, elapsed, stopped = None, offset, "generations"
     while generation < config["generations"]:
+        chunk_began = time.time()
         generation += config["eval_every"]
         carry, chunk_steps = run.advance(carry, generation)
         steps += chunk_steps
@@ -217,9 +243,16 @@ def _loop(run: Run, config: dict, target: float, time_limit: float, began: float
             checkpoint.save(saved, carry, generation=generation, config=identity, extra={
                 "curve": curve, "env_steps": int(steps), "wall_s": elapsed, "processes": processes,
                 "reached": reached, "device": jax.devices()[0].device_kind})
-        if reached is not None or time.perf_counter() - began >= time_limit:
+        if reached is not None:
+            stopped = "target"
+        elif time.perf_counter() - began >= time_limit:
+            stopped = "time limit"
+        elif deadline is not None and 2 * time.time() - chunk_began > deadline:
+            stopped = "deadline"
+        if stopped != "generations":
             break
-    return {"reached": reached, "curve": curve, "device": jax.devices()[0].device_kind, "processes": processes}
+    return {"reached": reached, "curve": curve, "device": jax.devices()[0].device_kind, "processes": processes,
+            "stopped": stopped}
 
 
 def run_worker(args) -> int:
@@ -236,10 +269,12 @@ def run_worker(args) -> int:
         os.makedirs(args.state_dir, exist_ok=True)
         saved = os.path.join(args.state_dir, f"{impl}_seed{seed}.msgpack")
     # What a saved run must agree on to be continued: everything but the generation count and time limits.
+    # (survival_bonus at 0 is left out, so that states saved before the key existed still continue.)
     identity = {"impl": impl, "seed": seed, "target": args.target, "crn": args.common_random_numbers,
-                "config": {k: v for k, v in config.items() if k != "generations"}}
+                "config": {k: v for k, v in config.items()
+                           if k != "generations" and not (k == "survival_bonus" and v == 0.0)}}
     try:
-        record = _loop(run, config, args.target, args.time_limit, began, saved, identity)
+        record = _loop(run, config, args.target, args.time_limit, began, saved, identity, args.worker_deadline)
     except checkpoint.CheckpointError as error:   # another run's state, or a damaged file: left untouched
         print(f"--state-dir {args.state_dir}: {error}", file=sys.stderr)
         return 1
@@ -247,9 +282,35 @@ def run_worker(args) -> int:
     return 0
 
 
+def outcome(record: dict) -> str:
+    """One line on how a run ended: reached, not reached (and why it stopped), or its error."""
+    reached, curve = record.get("reached"), record.get("curve")
+    if reached:
+        text = f"reached {reached['mean']:.1f} at generation {reached['generation']}, {reached['wall_s']:.0f} s"
+    elif curve:
+        text = (f"not reached: last {curve[-1]['mean']:.1f} at generation {curve[-1]['generation']}, "
+                f"{curve[-1]['wall_s']:.0f} s" + (f" (stopped: {record['stopped']})" if record.get("stopped") else ""))
+    else:
+        return record.get("error", "failed")
+    return f"{record['error']}; saved: {text}" if record.get("error") else text
+
+
+def saved_progress(state_dir: str | None, impl: str, seed: int) -> dict:
+    """What a killed run saved in ``state_dir`` (its curve up to the last chunk), or nothing."""
+    path = os.path.join(state_dir, f"{impl}_seed{seed}.msgpack") if state_dir else None
+    if not path or not os.path.exists(path):
+        return {}
+    try:
+        extra = checkpoint.read_metadata(path)["extra"]
+    except checkpoint.CheckpointError:
+        return {}
+    return {"reached": extra["reached"], "curve": extra["curve"], "processes": extra["processes"]}
+
+
 def overrides(args) -> dict:
     return {"backend": args.backend, "pop_size": args.pop_size, "episode_length": args.episode_length,
-            "eval_every": args.eval_every, "eval_episodes": args.eval_episodes, "generations": args.max_generations}
+            "eval_every": args.eval_every, "eval_episodes": args.eval_episodes, "generations": args.max_generations,
+            "survival_bonus": args.survival_bonus}
 
 
 def summarize(impl: str, runs: list[dict], target: float) -> str:
@@ -260,8 +321,8 @@ def summarize(impl: str, runs: list[dict], target: float) -> str:
     median = (lambda key: f"{statistics.median(h[key] for h in hits):,.0f}") if hits else (lambda key: "—")
     final = f"{np.mean(last):.1f} ± {np.std(last):.1f}" if last else "—"
     best = f"{max(max(p['mean'] for p in run['curve']) for run in finished):.1f}" if finished else "—"
-    gens = ", ".join(str(run["curve"][-1]["generation"]) if run.get("curve") else run.get("error", "failed")
-                     for run in runs)
+    gens = ", ".join((str(run["curve"][-1]["generation"]) + (f" ({run['error']})" if run.get("error") else ""))
+                     if run.get("curve") else run.get("error", "failed") for run in runs)
     return (f"| {impl} | {len(hits)}/{len(runs)} | {median('wall_s')} | {median('generation')} | "
             f"{median('env_steps')} | {final} | {best} | {gens} |")
 
@@ -285,6 +346,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--eval-episodes", type=int, help="override the config's eval_episodes")
     parser.add_argument("--max-generations", type=int,
                         help="override the config's generations (the most a run does, in whole chunks)")
+    parser.add_argument("--survival-bonus", type=float,
+                        help="override the config's survival_bonus (reward per alive step removed from the fitness "
+                             "on both sides, not from the reported returns)")
     parser.add_argument("--common-random-numbers", action="store_true",
                         help="ours: the same rollout keys for the whole population, as evosax's BraxProblem does")
     parser.add_argument("--state-dir", metavar="DIR",
@@ -292,6 +356,7 @@ def main(argv: list[str] | None = None) -> int:
                              "run longer than one device call spans several (carry DIR from call to call)")
     parser.add_argument("--json", metavar="PATH", help="also write every run's record (curves included) here")
     parser.add_argument("--worker", nargs=2, metavar=("IMPL", "SEED"), help=argparse.SUPPRESS)
+    parser.add_argument("--worker-deadline", type=float, help=argparse.SUPPRESS)   # time.time() of the kill
     args = parser.parse_args(argv)
     if args.worker:
         return run_worker(args)
@@ -318,24 +383,24 @@ def main(argv: list[str] | None = None) -> int:
     print(f"config: {args.config}: {config['task']} ({config['backend']}), pop {config['pop_size']}, "
           f"MLP {config['hidden']}, {solver_settings(config)}, eval every {config['eval_every']} generations on "
           f"{config['eval_episodes']} episodes, at most {config['generations']} generations or {args.time_limit:.0f} s"
-          f"; target {args.target}", flush=True)
+          f"; survival bonus {config['survival_bonus']:g}; target {args.target}", flush=True)
     records = []
     for impl in peers:
         for seed in seeds:
-            command = [sys.executable, os.path.abspath(__file__), *flags, "--worker", impl, str(seed)]
+            # The worker stops early enough to report before the kill (a margin for writing its record).
+            deadline = time.time() + timeout - min(30.0, 0.1 * timeout)
+            command = [sys.executable, os.path.abspath(__file__), *flags, "--worker", impl, str(seed),
+                       "--worker-deadline", repr(deadline)]
             try:
                 done = subprocess.run(command, capture_output=True, text=True, timeout=timeout, env=env)
                 lines = [line for line in done.stdout.splitlines() if line.startswith("{")]
                 record = json.loads(lines[-1]) if done.returncode == 0 and lines else {
                     "impl": impl, "seed": seed, "error": f"exit {done.returncode}: {done.stderr.strip()[-300:]}"}
             except subprocess.TimeoutExpired:
-                record = {"impl": impl, "seed": seed, "error": f"killed after {timeout:.0f} s"}
+                record = {"impl": impl, "seed": seed, "error": f"killed after {timeout:.0f} s",
+                          **saved_progress(args.state_dir, impl, seed)}
             records.append(record)
-            reached = record.get("reached")
-            print(f"[{impl} seed {seed}] " + (record["error"] if "error" in record else
-                  (f"reached {reached['mean']:.1f} at generation {reached['generation']}, {reached['wall_s']:.0f} s"
-                   if reached else f"not reached: last {record['curve'][-1]['mean']:.1f} at generation "
-                   f"{record['curve'][-1]['generation']}, {record['curve'][-1]['wall_s']:.0f} s")), flush=True)
+            print(f"[{impl} seed {seed}] {outcome(record)}", flush=True)
     print(f"\n| implementation | seeds at ≥ {args.target:g} | median wall s to it | median generations to it | "
           "median env steps to it | last evaluation (mean ± std over seeds) | best evaluation | generations run |")
     print("| --- | ---: | ---: | ---: | ---: | ---: | ---: | --- |")

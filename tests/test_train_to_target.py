@@ -81,7 +81,8 @@ def test_an_unreachable_target_runs_the_generations_out(four_generations):
     assert all(0 <= point["mean"] <= 20 for point in curve)   # at most one reward per step of 20
     row = table_row(out, "ours")
     assert row[1] == "0/1" and row[2] == "—" and row[-1] == "4"
-    assert "[ours seed 0] not reached: last" in out
+    assert "[ours seed 0] not reached: last" in out and "(stopped: generations)" in out
+    assert "; survival bonus 0; target 1000000000.0" in out and record["stopped"] == "generations"
 
 
 def test_a_run_continued_from_its_state_gives_the_uninterrupted_numbers(four_generations, tmp_path):
@@ -124,6 +125,7 @@ def test_evosax_runs_the_same_protocol(tmp_path):
     (["--peers", "ours,pycma"], "unknown peer 'pycma' in --peers; choose from ours, evosax"),
     (["--time-limit", "0"], "--time-limit must be > 0 seconds, got 0.0"),
     (["--seeds", "3-1"], "seeds must look like 0-9 or 0,3,5, got '3-1'"),
+    (["--survival-bonus", "nan"], "survival_bonus must be a finite number (the reward per alive step"),
 ])
 def test_refuses_what_it_cannot_compare_naming_the_flag(flags, message):
     done = run("--target", "1", *flags)
@@ -137,3 +139,68 @@ def test_solver_options_without_an_evosax_counterpart_are_refused(tmp_path):
     assert done.returncode == 2, done.stderr[-2000:]
     assert "solver_options antithetic have no evosax counterpart here; allowed: learning_rate, sigma_decay, " \
            "sigma_limit, weight_decay" in done.stderr
+
+
+def load_script():
+    """The script as a module, for its pieces that need no process of their own."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("train_to_target", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_evosax_alive_steps_count_up_to_the_first_done_only():
+    script = load_script()
+    # Two candidates x two rollouts x six steps; after a done the environment resets itself (later flags vary).
+    done = [[[0, 0, 1, 0, 1, 1], [0, 0, 0, 0, 0, 0]],
+            [[1, 0, 0, 0, 0, 0], [0, 1, 0, 1, 0, 0]]]
+    assert script.alive_steps(done).tolist() == [(3 + 6) / 2, (1 + 2) / 2]
+
+
+def fake_run(script, seconds_per_chunk):
+    """A Run whose chunks only sleep: _loop's stopping rules without compiling anything."""
+    import time
+
+    import numpy as np
+
+    def advance(carry, generation):
+        time.sleep(seconds_per_chunk)
+        return carry + 1, 10
+
+    return script.Run(0, advance, lambda carry, generation: np.array([float(carry)]), lambda: 0)
+
+
+def test_a_run_stops_before_its_deadline_and_says_why():
+    import time
+
+    script = load_script()
+    config = {"generations": 20, "eval_every": 1}
+    whole = script._loop(fake_run(script, 0.0), config, 1e9, 1e9, time.perf_counter(), None, {})
+    assert whole["stopped"] == "generations" and len(whole["curve"]) == 20
+    # Chunks of 0.3 s and a deadline 0.75 s away: another chunk after the second would end past it.
+    cut = script._loop(fake_run(script, 0.3), config, 1e9, 1e9, time.perf_counter(), None, {},
+                       deadline=time.time() + 0.75)
+    assert cut["stopped"] == "deadline" and 1 <= len(cut["curve"]) <= 2
+    timed = script._loop(fake_run(script, 0.0), config, 1e9, 0.0, time.perf_counter(), None, {})
+    assert timed["stopped"] == "time limit" and len(timed["curve"]) == 1
+    reached = script._loop(fake_run(script, 0.0), config, 3.0, 1e9, time.perf_counter(), None, {})
+    assert reached["stopped"] == "target" and reached["reached"]["generation"] == 3
+
+
+def test_a_killed_run_reports_the_curve_it_saved(tmp_path):
+    from evojax_rl import checkpoint
+
+    script = load_script()
+    curve = [{"generation": 10, "wall_s": 60.0, "env_steps": 1000, "mean": 53.2, "std": 4.0},
+             {"generation": 20, "wall_s": 83.3, "env_steps": 2000, "mean": 567.6, "std": 9.0}]
+    checkpoint.save(tmp_path / "ours_seed0.msgpack", {"x": 1.0}, generation=20, config={}, extra={
+        "curve": curve, "env_steps": 2000, "wall_s": 83.3, "processes": 1, "reached": None, "device": "cpu"})
+    record = {"impl": "ours", "seed": 0, "error": "killed after 520 s",
+              **script.saved_progress(str(tmp_path), "ours", 0)}
+    assert record["curve"] == curve and record["reached"] is None and record["processes"] == 1
+    assert script.outcome(record) == ("killed after 520 s; saved: not reached: last 567.6 at generation 20, 83 s")
+    row = script.summarize("ours", [record], 6000.0)
+    assert row == "| ours | 0/1 | — | — | — | 567.6 ± 0.0 | 567.6 | 20 (killed after 520 s) |"
+    assert script.saved_progress(str(tmp_path), "ours", 1) == {} and script.saved_progress(None, "ours", 0) == {}
