@@ -404,7 +404,6 @@ def run_train(args) -> int:
         config.update({key: value for key, value in flags.items() if value is not None})
         try:
             config = runner.resolve(config)
-            runner.build(config)       # builds nothing heavy: a bad task, backend or size fails here
         except (ValueError, TypeError) as error:
             _fail(_as_flags(error))
         run_dir = args.out
@@ -428,7 +427,14 @@ def run_train(args) -> int:
         if ignored:
             _fail(f"--resume {run_dir} continues the run as its config.json says; {', '.join(ignored)} cannot "
                   "change it (only --generations N, to extend the run to N generations in total)")
+    # The split must come before anything runs on JAX, and building a brax task does (MJX puts its model on
+    # the device): split first, then build.
     _split_cpu(args.cpu_devices, config, run_dir if args.resume is not None else None)
+    if config is not None:
+        try:
+            runner.build(config)       # builds nothing heavy: a bad task, backend or size fails here
+        except (ValueError, TypeError) as error:
+            _fail(_as_flags(error))
 
     device = jax.devices()[0]
     if config is not None:

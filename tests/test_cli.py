@@ -57,6 +57,20 @@ def test_train_prints_progress_and_the_evaluation(capsys):
     assert "evaluation: mean return" in out and "over 5 fresh episodes after 4 generations" in out
 
 
+def test_cpu_devices_split_before_a_brax_task_is_built(tmp_path):
+    """Building a brax task runs JAX (MJX and spring put their model on the device), so the CPU split must
+    come first: this run failed with 'must run before the first JAX computation' when the flags' check built
+    the task before splitting."""
+    result = subprocess.run(
+        [sys.executable, "-m", "evojax_rl", "train", "--task", "inverted_pendulum", "--backend", "spring",
+         "--episode-length", "10", "--pop-size", "4", "--generations", "1", "--eval-every", "1",
+         "--eval-episodes", "2", "--hidden", "4", "--cpu-devices", "2", "--out", str(tmp_path / "run")],
+        capture_output=True, text=True, timeout=600)
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert "on cpu (cpu) x2, population sharded" in result.stdout
+    assert "evaluation: mean return" in result.stdout
+
+
 def test_train_errors_before_compiling():
     with pytest.raises(SystemExit, match="unknown task 'cartpol'.*did you mean 'cartpole'"):
         main(["train", "--task", "cartpol"])
