@@ -31,7 +31,14 @@ Usage (on a GPU; a first MJX compile on a fresh machine takes a minute or more, 
 
     python experiments/train_to_target.py --target 6000 --seeds 0-2 --time-limit 600
     python experiments/train_to_target.py --config experiments/configs/humanoid_openai_es.toml --target 6000
-    python experiments/train_to_target.py --peers ours --seeds 0 --target 6000 --time-limit 520 --state-dir runs/t2t
+    python experiments/train_to_target.py --peers ours --seeds 0 --target 6000 --time-limit 440 --timeout 540 \
+        --state-dir runs/t2t
+    python experiments/train_to_target.py --peers ours --seeds 0 --target 6000 --time-limit 150 \
+        --set sigma=0.02 --set solver_options.learning_rate=0.01 --state-dir runs/t2t_sigma002
+
+``--set KEY=VALUE`` (repeatable) overrides one key of the config, or one of its solver options, so that a
+variant needs no file of its own; give each variant its own ``--state-dir`` (a state is only continued
+under the settings it was saved with).
 
 A run also stops, after the chunk that would otherwise run past it, before its process's timeout
 (``--timeout``), so a run killed for time is rare; if one is, the record keeps the curve saved in
@@ -79,9 +86,42 @@ DEFAULT_CONFIG = os.path.join(HERE, "configs", "ant_openai_es.toml")
 MAPPED_OPTIONS = ("learning_rate", "sigma_decay", "sigma_limit", "weight_decay")
 
 
-def load_config(path: str, overrides: dict) -> dict:
-    """The resolved config, checked for what the comparison needs; ValueError names the key."""
-    config = runner.resolve({**cli.read_config_file(path), **{k: v for k, v in overrides.items() if v is not None}})
+def parse_settings(items: list[str]) -> dict:
+    """``["sigma=0.02", "solver_options.learning_rate=0.01"]`` -> config overrides (values read as TOML, so
+    ``hidden=[32, 32]`` and ``backend="spring"`` work; a bare word is a string). ValueError names the item."""
+    import tomllib
+
+    settings: dict = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise ValueError(f"--set takes KEY=VALUE (e.g. sigma=0.02 or solver_options.learning_rate=0.01), "
+                             f"got {item!r}")
+        try:
+            value = tomllib.loads(f"v = {text.strip()}")["v"]
+        except tomllib.TOMLDecodeError:
+            value = text.strip()
+        head, _, option = key.partition(".")
+        if option:
+            if head != "solver_options":
+                raise ValueError(f"--set {item!r}: only solver_options.NAME takes a dotted key")
+            settings.setdefault("solver_options", {})[option] = value
+        else:
+            settings[key] = value
+    return settings
+
+
+def load_config(path: str, overrides: dict, settings: dict | None = None) -> dict:
+    """The resolved config, checked for what the comparison needs; ValueError names the key.
+
+    ``settings`` (from ``--set``) override the file's keys, its solver options one by one; ``overrides``
+    (the dedicated flags) come last."""
+    raw = cli.read_config_file(path)
+    settings = dict(settings or {})
+    options = {**raw.get("solver_options", {}), **settings.pop("solver_options", {})}
+    raw = {**raw, **settings, **({"solver_options": options} if options else {})}
+    config = runner.resolve({**raw, **{k: v for k, v in overrides.items() if v is not None}})
     if config["solver"] != "openai_es":
         raise ValueError(f"{path}: solver {config['solver']!r}; train_to_target compares openai_es with evosax's "
                          "Open_ES, so the config's solver must be openai_es")
@@ -257,7 +297,7 @@ def _loop(run: Run, config: dict, target: float, time_limit: float, began: float
 
 def run_worker(args) -> int:
     impl, seed = args.worker[0], int(args.worker[1])
-    config = load_config(args.config, overrides(args))
+    config = load_config(args.config, overrides(args), parse_settings(args.set))
     # Building our task once first pays, for both sides alike, the process's one-time start-up (brax, MJX and
     # XLA initialisation: ~20 s on a CPU) and gives evosax the action size; each clock then starts before
     # that side builds its own environment.
@@ -349,6 +389,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--survival-bonus", type=float,
                         help="override the config's survival_bonus (reward per alive step removed from the fitness "
                              "on both sides, not from the reported returns)")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help="override one config key, e.g. --set sigma=0.02 --set solver_options.learning_rate=0.01 "
+                             "(repeatable; a variant of the config without a file of its own)")
     parser.add_argument("--common-random-numbers", action="store_true",
                         help="ours: the same rollout keys for the whole population, as evosax's BraxProblem does")
     parser.add_argument("--state-dir", metavar="DIR",
@@ -368,7 +411,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"--time-limit must be > 0 seconds, got {args.time_limit}")
     try:
         seeds = runner.parse_seeds(args.seeds)
-        config = load_config(args.config, overrides(args))
+        config = load_config(args.config, overrides(args), parse_settings(args.set))
     except ValueError as error:
         parser.error(str(error))
     if not seeds:

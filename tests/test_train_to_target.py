@@ -204,3 +204,30 @@ def test_a_killed_run_reports_the_curve_it_saved(tmp_path):
     row = script.summarize("ours", [record], 6000.0)
     assert row == "| ours | 0/1 | — | — | — | 567.6 ± 0.0 | 567.6 | 20 (killed after 520 s) |"
     assert script.saved_progress(str(tmp_path), "ours", 1) == {} and script.saved_progress(None, "ours", 0) == {}
+
+
+def test_set_overrides_one_key_or_one_solver_option():
+    script = load_script()
+    settings = script.parse_settings(["sigma=0.07", "solver_options.learning_rate=0.03", "hidden=[8, 8]",
+                                      'backend="spring"', "task=ant"])
+    assert settings == {"sigma": 0.07, "solver_options": {"learning_rate": 0.03}, "hidden": [8, 8],
+                        "backend": "spring", "task": "ant"}
+    path = str(CONFIGS / "ant_openai_es.toml")          # four solver options: the other three are kept
+    base = script.load_config(path, {})
+    assert len(base["solver_options"]) == 4
+    config = script.load_config(path, {"pop_size": 32}, script.parse_settings(
+        ["sigma=0.07", "solver_options.learning_rate=0.03", "pop_size=8"]))
+    assert config["sigma"] == 0.07 and config["pop_size"] == 32          # the dedicated flag comes last
+    assert config["solver_options"] == {**base["solver_options"], "learning_rate": 0.03}
+    for bad, message in (("sigma", "--set takes KEY=VALUE"), ("policy.x=1", "only solver_options.NAME")):
+        with pytest.raises(ValueError, match=message):
+            script.parse_settings([bad])
+
+
+@pytest.mark.parametrize("item, message", [
+    ("pop=8", "unknown config key 'pop'"),
+    ("solver_options.antithetic=false", "solver_options antithetic have no evosax counterpart here"),
+])
+def test_set_is_checked_like_the_config_file(item, message):
+    done = run("--target", "1", "--set", item)
+    assert done.returncode == 2 and message in done.stderr, done.stderr[-2000:]
