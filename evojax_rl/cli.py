@@ -81,6 +81,8 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--solver", help=f"one of {', '.join(solvers.NAMES)} (default: snes)")
     train.add_argument("--pop-size", type=int, help="population size (default: 32)")
     train.add_argument("--sigma", type=float, help="initial noise scale (default: 0.5)")
+    train.add_argument("--policy", help="mlp, linear (zero start, as ARS; no --hidden), gru or lstm (one layer of "
+                                        "--hidden units) (default: mlp)")
     train.add_argument("--hidden", help="comma-separated hidden sizes of the MLP (default: 16)")
     train.add_argument("--generations", type=int, help="generations (default: 20); with --resume, the new total: "
                                                       "extends the run, finished or not")
@@ -90,6 +92,9 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--eval-episodes", type=int, help="fresh episodes per evaluation (default: 20)")
     train.add_argument("--no-normalize-obs", action="store_const", const=False, dest="normalize_obs",
                        help="turn observation normalisation off")
+    train.add_argument("--fitness", help="what the solver maximises: return, discounted, reward_to_go or "
+                                         "standardized (default: return; the plain return is always reported)")
+    train.add_argument("--discount", type=float, help="gamma of --fitness discounted, in (0, 1] (default: 0.99)")
     train.add_argument("--survival-bonus", type=float,
                        help="reward per alive step to remove from the fitness the solver sees, not from the reported "
                             "returns (ARS's removal of the survival bonus: 1 for ant, hopper, walker2d, 5 for "
@@ -390,7 +395,8 @@ def run_train(args) -> int:
                  "generations": args.generations, "episodes_per_candidate": args.episodes_per_candidate,
                  "normalize_obs": args.normalize_obs, "eval_every": args.eval_every,
                  "eval_episodes": args.eval_episodes, "seed": args.seed, "seeds_per_call": args.seeds_per_call,
-                 "block_size": args.block_size, "survival_bonus": args.survival_bonus}
+                 "block_size": args.block_size, "survival_bonus": args.survival_bonus, "policy": args.policy,
+                 "fitness": args.fitness, "discount": args.discount}
         if args.hidden is not None:
             try:
                 flags["hidden"] = [int(h) for h in args.hidden.split(",") if h.strip()]
@@ -423,6 +429,7 @@ def run_train(args) -> int:
             ("--eval-episodes", args.eval_episodes), ("--no-normalize-obs", args.normalize_obs),
             ("--seed", args.seed), ("--seeds", args.seeds), ("--seeds-per-call", args.seeds_per_call),
             ("--block-size", args.block_size), ("--survival-bonus", args.survival_bonus),
+            ("--policy", args.policy), ("--fitness", args.fitness), ("--discount", args.discount),
             ("--out", args.out)) if value is not None]
         if ignored:
             _fail(f"--resume {run_dir} continues the run as its config.json says; {', '.join(ignored)} cannot "
@@ -438,8 +445,8 @@ def run_train(args) -> int:
 
     device = jax.devices()[0]
     if config is not None:
-        print(f"evojax_rl train: {config['task']}, {config['solver']} pop {config['pop_size']}, MLP "
-              f"{tuple(config['hidden'])}, {config['generations']} generations, seed {config['seed']}, on "
+        print(f"evojax_rl train: {config['task']}, {config['solver']} pop {config['pop_size']}, "
+              f"{runner.describe_policy(config)}, {config['generations']} generations, seed {config['seed']}, on "
               f"{device.platform} ({device.device_kind})"
               + (f" x{len(jax.devices())}, population sharded" if len(jax.devices()) > 1 else "")
               + (f", run directory {run_dir}" if run_dir else ""),

@@ -33,11 +33,14 @@ import numpy as np
 
 from evojax_rl import checkpoint, policies, solvers, tasks
 from evojax_rl.evolve import GenerationMetrics, Result, evolve, make_generation
-from evojax_rl.rollout import check_survival_bonus
+from evojax_rl.rollout import check_fitness_variant, check_survival_bonus
 
 DEFAULTS: dict[str, Any] = {
     "task": "inverted_pendulum", "backend": "mjx", "episode_length": None, "solver": "snes", "pop_size": 32,
-    "sigma": 0.5, "hidden": [16], "generations": 20, "episodes_per_candidate": 1, "normalize_obs": True,
+    "sigma": 0.5,
+    # The policy: "mlp" (tanh hidden layers of the sizes in hidden), "linear" (no hidden layer, all-zero start
+    # as in ARS; hidden must be absent or []), "gru" or "lstm" (one recurrent layer of hidden[0] units).
+    "policy": "mlp", "hidden": [16], "generations": 20, "episodes_per_candidate": 1, "normalize_obs": True,
     "eval_every": 5, "eval_episodes": 20, "seed": 0, "seeds": None,
     # Seeds per compiled call of a sweep; None: all at once when the program fits the device's memory.
     "seeds_per_call": None,
@@ -46,9 +49,15 @@ DEFAULTS: dict[str, Any] = {
     # Reward per alive step removed from the fitness the solver sees (ARS's removal of a locomotion task's
     # survival bonus, e.g. 1.0 for ant, 5.0 for humanoid); the reported returns keep it. 0: the plain reward.
     "survival_bonus": 0.0,
+    # The fitness the solver maximises (evojax_rl.rollout.FITNESS_VARIANTS) and the "discounted" variant's gamma.
+    "fitness": "return", "discount": 0.99,
     # Further keyword arguments of the solver's factory, e.g. {"learning_rate": 0.05} for openai_es.
     "solver_options": {},
 }
+# Keys that came after the first checkpoints, with their defaults (see checkpoint_config).
+LATER_KEYS = {"survival_bonus": 0.0, "policy": "mlp", "fitness": "return", "discount": 0.99}
+# The policies a config can name (constant is for benchmark functions, from_flax needs Python).
+RUNNER_POLICIES = ("mlp", "linear", "gru", "lstm")
 CHECKPOINT = "checkpoint.msgpack"
 METRICS = "metrics.jsonl"
 CONFIG = "config.json"
@@ -74,12 +83,28 @@ def resolve(config: dict) -> dict:
         value = resolved[key]
         if isinstance(value, bool) or not isinstance(value, int) or value < low:
             raise ValueError(f"{key} must be an int >= {low}, got {value!r}")
+    if resolved["policy"] not in RUNNER_POLICIES:
+        raise ValueError(f"unknown policy {resolved['policy']!r}: choose from {', '.join(RUNNER_POLICIES)}"
+                         + closest_hint(str(resolved["policy"]), RUNNER_POLICIES))
     hidden = resolved["hidden"]
+    if resolved["policy"] == "linear":
+        if config.get("hidden", []) not in ([], ()):
+            raise ValueError(f"policy 'linear' has no hidden layers, got hidden {config['hidden']!r}; drop hidden "
+                             "or set hidden = []")
+        hidden = []
     if isinstance(hidden, int):
         hidden = [hidden]
     if not isinstance(hidden, (list, tuple)) or not all(isinstance(h, int) and h > 0 for h in hidden):
         raise ValueError(f"hidden must be a list of positive ints, got {resolved['hidden']!r}")
     resolved["hidden"] = list(hidden)
+    if resolved["policy"] in ("gru", "lstm") and len(hidden) != 1:
+        raise ValueError(f"policy {resolved['policy']!r} takes one recurrent layer: hidden must be one size, e.g. "
+                         f"[32], got {resolved['hidden']!r}")
+    resolved["fitness"] = check_fitness_variant(resolved["fitness"])
+    discount = resolved["discount"]
+    if isinstance(discount, bool) or not isinstance(discount, (int, float)) or not 0 < discount <= 1:
+        raise ValueError(f"discount must be a number in (0, 1], got {discount!r}")
+    resolved["discount"] = float(discount)
     if not isinstance(resolved["solver_options"], dict):
         raise ValueError(f"solver_options must be a table of the solver's keyword arguments, got "
                          f"{resolved['solver_options']!r}")
@@ -100,13 +125,23 @@ def resolve(config: dict) -> dict:
     return resolved
 
 
+def describe_policy(config: dict) -> str:
+    """``"MLP (64, 64)"``, ``"linear"``, ``"GRU 32"``: the policy of a resolved config, for headers and reports."""
+    kind = config.get("policy", "mlp")
+    if kind == "linear":
+        return "linear"
+    if kind in ("gru", "lstm"):
+        return f"{kind.upper()} {config['hidden'][0]}"
+    return f"MLP {tuple(config['hidden'])}"
+
+
 def checkpoint_config(config: dict) -> dict:
     """The part of a config that decides a run's numbers: a checkpoint resumes under another seeds_per_call
     (a memory setting) or generation count (keys derive from the generation index, not from the total; a run
-    can be extended), never under another task, solver or seed. ``survival_bonus`` at its default 0 is left
-    out, so that checkpoints written before the key existed still resume."""
+    can be extended), never under another task, solver or seed. Keys added after the first checkpoints were
+    written are left out at their defaults, so that those checkpoints still resume."""
     return {key: value for key, value in config.items() if key not in ("seeds_per_call", "generations")
-            and not (key == "survival_bonus" and value == 0.0)}
+            and not (key in LATER_KEYS and value == LATER_KEYS[key])}
 
 
 def _extend_recorded_generations(run_dir: str, seed_dirs: list[str], generations: int) -> None:
@@ -151,7 +186,13 @@ def build(config: dict):
     else:
         task = tasks.make(name, **task_kwargs)
     head = policies.argmax() if task.discrete else policies.continuous()
-    policy = policies.mlp(hidden_sizes=tuple(config["hidden"]), head=head)
+    kind = config.get("policy", "mlp")
+    if kind == "linear":
+        policy = policies.linear(head=head)
+    elif kind in ("gru", "lstm"):
+        policy = policies.make(kind, hidden_size=config["hidden"][0], head=head)
+    else:
+        policy = policies.mlp(hidden_sizes=tuple(config["hidden"]), head=head)
     factory = solvers.get(config["solver"])
     options = {"pop_size": config["pop_size"], "sigma": config["sigma"], **config["solver_options"]}
     try:
@@ -374,6 +415,7 @@ def train(config: dict, run_dir: str | None = None, *, resume: bool = False, gen
                         seeds=config["seeds"],
                         episodes_per_candidate=config["episodes_per_candidate"],
                         normalize_obs=config["normalize_obs"], survival_bonus=config["survival_bonus"],
+                        fitness=config["fitness"], discount=config["discount"],
                         eval_every=config["eval_every"],
                         eval_episodes=config["eval_episodes"], callback=after_chunk, carry=carry,
                         seeds_per_call=config["seeds_per_call"], block_size=config["block_size"],

@@ -128,6 +128,10 @@ def load_config(path: str, overrides: dict, settings: dict | None = None) -> dic
     if not runner.is_brax_task(config["task"]):
         raise ValueError(f"{path}: task {config['task']!r} is not a brax environment; evosax's BraxProblem "
                          "needs one (e.g. ant, humanoid, halfcheetah)")
+    for key, needed in (("policy", "mlp"), ("fitness", "return")):
+        if config[key] != needed:
+            raise ValueError(f"{path}: {key} {config[key]!r}; evosax's side here is an MLP maximising the return, "
+                             f"so {key} must be {needed!r}")
     unmapped = sorted(set(config["solver_options"]) - set(MAPPED_OPTIONS))
     if unmapped:
         raise ValueError(f"{path}: solver_options {', '.join(unmapped)} have no evosax counterpart here; "

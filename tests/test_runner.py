@@ -9,6 +9,8 @@ import subprocess
 import sys
 import time
 
+import jax
+import numpy as np
 import pytest
 
 from evojax_rl import cpu, runner
@@ -95,6 +97,43 @@ def test_refuses_to_overwrite_and_reports_bad_config(uninterrupted, tmp_path):
         runner.resolve({"solver": "cmaes"})
     with pytest.raises(ValueError, match=r"survival_bonus must be a finite number .*got 'one'"):
         runner.resolve({"survival_bonus": "one"})
+
+
+def test_policy_fitness_and_discount_keys_are_checked_and_built():
+    from evojax_rl import policies
+
+    with pytest.raises(ValueError, match="unknown policy 'lienar': choose from mlp, linear, gru, lstm.*did you mean "
+                                         "'linear'"):
+        runner.resolve({"policy": "lienar"})
+    with pytest.raises(ValueError, match=r"policy 'linear' has no hidden layers, got hidden \[8\]"):
+        runner.resolve({"policy": "linear", "hidden": [8]})
+    with pytest.raises(ValueError, match=r"policy 'gru' takes one recurrent layer: hidden must be one size"):
+        runner.resolve({"policy": "gru", "hidden": [8, 8]})
+    with pytest.raises(ValueError, match="fitness must be one of .*did you mean 'discounted'"):
+        runner.resolve({"fitness": "discount"})
+    with pytest.raises(ValueError, match=r"discount must be a number in \(0, 1\], got 1.5"):
+        runner.resolve({"discount": 1.5})
+    # ARS's linear policy starts at zero (M_0 = 0), not at a random affine map as an MLP without hidden layers.
+    config = runner.resolve({"task": "cartpole", "policy": "linear"})
+    assert config["hidden"] == [] and runner.describe_policy(config) == "linear"
+    _, policy, _ = runner.build(config)
+    params = policy.init(jax.random.PRNGKey(0), 4, 2)
+    assert all(not np.any(np.asarray(leaf)) for leaf in jax.tree_util.tree_leaves(params))
+    gru = runner.resolve({"task": "cartpole", "policy": "gru", "hidden": [8]})
+    assert runner.describe_policy(gru) == "GRU 8" and runner.build(gru)[1].name == policies.gru(8).name
+
+
+def test_the_fitness_keys_reach_the_solver(tmp_path):
+    """CartPole pays 1 per alive step: reward_to_go is then (T + 1) / 2 per episode, so the mean fitness is
+    (mean length + 1) / 2; with survival_bonus = 1 the plain return fitness is 0 (returns stay T)."""
+    base = {"task": "cartpole", "solver": "openai_es", "pop_size": 8, "hidden": [4], "generations": 2,
+            "eval_every": 2, "eval_episodes": 2}
+    runner.train(runner.resolve({**base, "fitness": "reward_to_go"}), str(tmp_path / "to_go"), log=lambda line: None)
+    runner.train(runner.resolve({**base, "survival_bonus": 1}), str(tmp_path / "bonus"), log=lambda line: None)
+    for line in metrics(str(tmp_path / "to_go")):
+        assert line["mean_fitness"] == pytest.approx((line["mean_length"] + 1) / 2, rel=1e-5)
+    for line in metrics(str(tmp_path / "bonus")):
+        assert line["max_fitness"] == 0.0 and line["max_return"] > 1
 
 
 def test_survival_bonus_is_in_the_checkpoint_identity_unless_zero():

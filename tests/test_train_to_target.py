@@ -224,10 +224,13 @@ def test_set_overrides_one_key_or_one_solver_option():
             script.parse_settings([bad])
 
 
-@pytest.mark.parametrize("item, message", [
-    ("pop=8", "unknown config key 'pop'"),
-    ("solver_options.antithetic=false", "solver_options antithetic have no evosax counterpart here"),
+@pytest.mark.parametrize("items, message", [
+    (["pop=8"], "unknown config key 'pop'"),
+    (["solver_options.antithetic=false"], "solver_options antithetic have no evosax counterpart here"),
+    (["policy=linear", "hidden=[]"],
+     "policy 'linear'; evosax's side here is an MLP maximising the return, so policy must be 'mlp'"),
+    (["fitness=discounted"], "fitness 'discounted'; evosax's side here is an MLP maximising the return"),
 ])
-def test_set_is_checked_like_the_config_file(item, message):
-    done = run("--target", "1", "--set", item)
+def test_set_is_checked_like_the_config_file(items, message):
+    done = run("--target", "1", *[flag for item in items for flag in ("--set", item)])
     assert done.returncode == 2 and message in done.stderr, done.stderr[-2000:]
