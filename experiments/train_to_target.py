@@ -299,6 +299,14 @@ def _loop(run: Run, config: dict, target: float, time_limit: float, began: float
             "stopped": stopped}
 
 
+def run_identity(impl: str, seed: int, target: float, crn: bool, config: dict) -> dict:
+    """What a saved run must agree on to be continued: everything but the generation count and time limits.
+    Config keys added later are left out at their defaults, so that states saved before them continue."""
+    return {"impl": impl, "seed": seed, "target": target, "crn": crn,
+            "config": {k: v for k, v in config.items() if k != "generations"
+                       and not (k in runner.LATER_KEYS and v == runner.LATER_KEYS[k])}}
+
+
 def run_worker(args) -> int:
     impl, seed = args.worker[0], int(args.worker[1])
     config = load_config(args.config, overrides(args), parse_settings(args.set))
@@ -312,11 +320,7 @@ def run_worker(args) -> int:
     if args.state_dir:
         os.makedirs(args.state_dir, exist_ok=True)
         saved = os.path.join(args.state_dir, f"{impl}_seed{seed}.msgpack")
-    # What a saved run must agree on to be continued: everything but the generation count and time limits.
-    # (survival_bonus at 0 is left out, so that states saved before the key existed still continue.)
-    identity = {"impl": impl, "seed": seed, "target": args.target, "crn": args.common_random_numbers,
-                "config": {k: v for k, v in config.items()
-                           if k != "generations" and not (k == "survival_bonus" and v == 0.0)}}
+    identity = run_identity(impl, seed, args.target, args.common_random_numbers, config)
     try:
         record = _loop(run, config, args.target, args.time_limit, began, saved, identity, args.worker_deadline)
     except checkpoint.CheckpointError as error:   # another run's state, or a damaged file: left untouched

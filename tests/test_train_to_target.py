@@ -234,3 +234,17 @@ def test_set_overrides_one_key_or_one_solver_option():
 def test_set_is_checked_like_the_config_file(items, message):
     done = run("--target", "1", *[flag for item in items for flag in ("--set", item)])
     assert done.returncode == 2 and message in done.stderr, done.stderr[-2000:]
+
+
+def test_states_saved_before_later_config_keys_still_continue():
+    """A config resolved today has keys (survival_bonus, policy, fitness, discount) that a state saved
+    earlier never saw; at their defaults they must not change the run's identity."""
+    from evojax_rl import checkpoint, runner
+
+    script = load_script()
+    config = script.load_config(script.DEFAULT_CONFIG, {})
+    older = {k: v for k, v in config.items() if k not in runner.LATER_KEYS}
+    now, before = (script.run_identity("ours", 0, 6000.0, False, c) for c in (config, older))
+    assert checkpoint.config_fingerprint(now) == checkpoint.config_fingerprint(before)
+    shifted = script.run_identity("ours", 0, 6000.0, False, {**config, "survival_bonus": 1.0})
+    assert checkpoint.config_fingerprint(shifted) != checkpoint.config_fingerprint(now)
