@@ -80,6 +80,13 @@ def check_fitness_variant(fitness: str) -> str:
     return fitness
 
 
+def check_discount(discount) -> float:
+    """``discount`` as a float; a ValueError naming it unless it is a number in (0, 1]."""
+    if isinstance(discount, bool) or not isinstance(discount, numbers.Real) or not 0 < discount <= 1:
+        raise ValueError(f"discount must lie in (0, 1], got {discount!r}")
+    return float(discount)
+
+
 def check_survival_bonus(survival_bonus) -> float:
     """``survival_bonus`` as a float; a ValueError naming it unless it is a finite real number."""
     if isinstance(survival_bonus, bool) or not isinstance(survival_bonus, numbers.Real) \
@@ -136,8 +143,7 @@ def make_rollout(
     if isinstance(episode_length, bool) or not isinstance(episode_length, int) or episode_length < 1:
         raise ValueError(f"episode_length must be a positive int, got {episode_length!r}")
     check_fitness_variant(fitness)
-    if not (0 < discount <= 1):
-        raise ValueError(f"discount must lie in (0, 1], got {discount}")
+    discount = check_discount(discount)
     survival_bonus = check_survival_bonus(survival_bonus)
     if isinstance(chunk_size, bool) or not isinstance(chunk_size, int) or chunk_size < 1:
         raise ValueError(f"chunk_size must be a positive int, got {chunk_size!r}")
@@ -225,16 +231,14 @@ def make_rollout(
             steps_simulated = jnp.sum(steps)
 
         length = acc.length.astype(jnp.float32)
-        bonus = survival_bonus
         if fitness == "return":
-            value = acc.total_return - bonus * length if bonus else acc.total_return
+            value = acc.total_return - survival_bonus * length
         elif fitness == "discounted":
             # sum_{t<T} gamma^t, the discounted count of alive steps (T itself when gamma = 1)
             steps = length if discount == 1 else (1.0 - jnp.power(discount, length)) / (1.0 - discount)
-            value = acc.discounted - bonus * steps if bonus else acc.discounted
+            value = acc.discounted - survival_bonus * steps
         elif fitness == "reward_to_go":
-            value = acc.weighted / jnp.maximum(length, 1.0)
-            value = value - bonus * (length + 1.0) / 2.0 if bonus else value
+            value = acc.weighted / jnp.maximum(length, 1.0) - survival_bonus * (length + 1.0) / 2.0
         else:
             ready = reward_norm.count >= 2
             mu = jnp.where(ready, reward_norm.mean, 0.0)

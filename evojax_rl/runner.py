@@ -33,7 +33,7 @@ import numpy as np
 
 from evojax_rl import checkpoint, policies, solvers, tasks
 from evojax_rl.evolve import GenerationMetrics, Result, evolve, make_generation
-from evojax_rl.rollout import check_fitness_variant, check_survival_bonus
+from evojax_rl.rollout import check_discount, check_fitness_variant, check_survival_bonus
 
 DEFAULTS: dict[str, Any] = {
     "task": "inverted_pendulum", "backend": "mjx", "episode_length": None, "solver": "snes", "pop_size": 32,
@@ -54,8 +54,8 @@ DEFAULTS: dict[str, Any] = {
     # Further keyword arguments of the solver's factory, e.g. {"learning_rate": 0.05} for openai_es.
     "solver_options": {},
 }
-# Keys that came after the first checkpoints, with their defaults (see checkpoint_config).
-LATER_KEYS = {"survival_bonus": 0.0, "policy": "mlp", "fitness": "return", "discount": 0.99}
+# Keys that came after the first checkpoints, with their defaults (see without_later_defaults).
+LATER_KEYS = {key: DEFAULTS[key] for key in ("survival_bonus", "policy", "fitness", "discount")}
 # The policies a config can name (constant is for benchmark functions, from_flax needs Python).
 RUNNER_POLICIES = ("mlp", "linear", "gru", "lstm")
 CHECKPOINT = "checkpoint.msgpack"
@@ -101,10 +101,7 @@ def resolve(config: dict) -> dict:
         raise ValueError(f"policy {resolved['policy']!r} takes one recurrent layer: hidden must be one size, e.g. "
                          f"[32], got {resolved['hidden']!r}")
     resolved["fitness"] = check_fitness_variant(resolved["fitness"])
-    discount = resolved["discount"]
-    if isinstance(discount, bool) or not isinstance(discount, (int, float)) or not 0 < discount <= 1:
-        raise ValueError(f"discount must be a number in (0, 1], got {discount!r}")
-    resolved["discount"] = float(discount)
+    resolved["discount"] = check_discount(resolved["discount"])
     if not isinstance(resolved["solver_options"], dict):
         raise ValueError(f"solver_options must be a table of the solver's keyword arguments, got "
                          f"{resolved['solver_options']!r}")
@@ -135,13 +132,19 @@ def describe_policy(config: dict) -> str:
     return f"MLP {tuple(config['hidden'])}"
 
 
+def without_later_defaults(config: dict) -> dict:
+    """``config`` less the keys added after the first checkpoints were written, where they hold their
+    defaults: identities computed from it match those of checkpoints written before the keys existed."""
+    return {key: value for key, value in config.items() if not (key in LATER_KEYS and value == LATER_KEYS[key])}
+
+
 def checkpoint_config(config: dict) -> dict:
     """The part of a config that decides a run's numbers: a checkpoint resumes under another seeds_per_call
     (a memory setting) or generation count (keys derive from the generation index, not from the total; a run
     can be extended), never under another task, solver or seed. Keys added after the first checkpoints were
     written are left out at their defaults, so that those checkpoints still resume."""
-    return {key: value for key, value in config.items() if key not in ("seeds_per_call", "generations")
-            and not (key in LATER_KEYS and value == LATER_KEYS[key])}
+    return {key: value for key, value in without_later_defaults(config).items()
+            if key not in ("seeds_per_call", "generations")}
 
 
 def _extend_recorded_generations(run_dir: str, seed_dirs: list[str], generations: int) -> None:

@@ -303,8 +303,12 @@ def run_identity(impl: str, seed: int, target: float, crn: bool, config: dict) -
     """What a saved run must agree on to be continued: everything but the generation count and time limits.
     Config keys added later are left out at their defaults, so that states saved before them continue."""
     return {"impl": impl, "seed": seed, "target": target, "crn": crn,
-            "config": {k: v for k, v in config.items() if k != "generations"
-                       and not (k in runner.LATER_KEYS and v == runner.LATER_KEYS[k])}}
+            "config": {k: v for k, v in runner.without_later_defaults(config).items() if k != "generations"}}
+
+
+def state_path(state_dir: str, impl: str, seed: int) -> str:
+    """Where a run's state lives in ``--state-dir``."""
+    return os.path.join(state_dir, f"{impl}_seed{seed}.msgpack")
 
 
 def run_worker(args) -> int:
@@ -319,7 +323,7 @@ def run_worker(args) -> int:
     saved = None
     if args.state_dir:
         os.makedirs(args.state_dir, exist_ok=True)
-        saved = os.path.join(args.state_dir, f"{impl}_seed{seed}.msgpack")
+        saved = state_path(args.state_dir, impl, seed)
     identity = run_identity(impl, seed, args.target, args.common_random_numbers, config)
     try:
         record = _loop(run, config, args.target, args.time_limit, began, saved, identity, args.worker_deadline)
@@ -345,7 +349,7 @@ def outcome(record: dict) -> str:
 
 def saved_progress(state_dir: str | None, impl: str, seed: int) -> dict:
     """What a killed run saved in ``state_dir`` (its curve up to the last chunk), or nothing."""
-    path = os.path.join(state_dir, f"{impl}_seed{seed}.msgpack") if state_dir else None
+    path = state_path(state_dir, impl, seed) if state_dir else None
     if not path or not os.path.exists(path):
         return {}
     try:

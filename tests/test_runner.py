@@ -111,7 +111,7 @@ def test_policy_fitness_and_discount_keys_are_checked_and_built():
         runner.resolve({"policy": "gru", "hidden": [8, 8]})
     with pytest.raises(ValueError, match="fitness must be one of .*did you mean 'discounted'"):
         runner.resolve({"fitness": "discount"})
-    with pytest.raises(ValueError, match=r"discount must be a number in \(0, 1\], got 1.5"):
+    with pytest.raises(ValueError, match=r"discount must lie in \(0, 1\], got 1.5"):
         runner.resolve({"discount": 1.5})
     # ARS's linear policy starts at zero (M_0 = 0), not at a random affine map as an MLP without hidden layers.
     config = runner.resolve({"task": "cartpole", "policy": "linear"})
