@@ -16,6 +16,8 @@ solver must be ``openai_es``; they map onto evosax 0.3.2 as follows (both maximi
 * learning_rate, weight_decay: ``optax.chain(optax.add_decayed_weights(weight_decay), optax.adam(lr))``: the
   optimiser sees ``-g + weight_decay * mean`` on both sides;
 * hidden: evosax's ``MLP(hidden + [actions], tanh hidden layers, tanh output)``, ours ``policies.mlp`` (tanh);
+  policy ``linear``: evosax's ``MLP([actions], tanh output)`` with its mean started at zero, ours
+  ``policies.linear`` (``tanh(obs @ w + b)``, zero start);
 * episodes_per_candidate, normalize_obs: ``BraxProblem(num_rollouts=..., use_normalize_obs=...)``;
 * survival_bonus ``b`` (ARS's removal of the survival bonus from the fitness, not from the reported returns):
   ours ``make_generation(survival_bonus=b)``; evosax's fitness minus ``b`` times each candidate's alive steps,
@@ -81,6 +83,9 @@ from evojax_rl import checkpoint, cli, runner, solvers  # noqa: E402
 from evojax_rl.evolve import make_chunk, make_evaluation, make_generation  # noqa: E402
 
 IMPLEMENTATIONS = ("ours", "evosax")
+# Policies with an evosax counterpart: mlp (its MLP with the same hidden layers) and linear (its MLP without
+# hidden layers, started at zero as ours).
+COMPARABLE_POLICIES = ("mlp", "linear")
 DEFAULT_CONFIG = os.path.join(HERE, "configs", "ant_openai_es.toml")
 # openai_es keyword arguments that evosax's Open_ES can be given the same way (see the module docstring).
 MAPPED_OPTIONS = ("learning_rate", "sigma_decay", "sigma_limit", "weight_decay")
@@ -128,10 +133,10 @@ def load_config(path: str, overrides: dict, settings: dict | None = None) -> dic
     if not runner.is_brax_task(config["task"]):
         raise ValueError(f"{path}: task {config['task']!r} is not a brax environment; evosax's BraxProblem "
                          "needs one (e.g. ant, humanoid, halfcheetah)")
-    for key, needed in (("policy", "mlp"), ("fitness", "return")):
-        if config[key] != needed:
-            raise ValueError(f"{path}: {key} {config[key]!r}; evosax's side here is an MLP maximising the return, "
-                             f"so {key} must be {needed!r}")
+    for key, allowed in (("policy", COMPARABLE_POLICIES), ("fitness", ("return",))):
+        if config[key] not in allowed:
+            raise ValueError(f"{path}: {key} {config[key]!r}; evosax's side here is an MLP (or a zero-start linear "
+                             f"policy) maximising the return, so {key} must be one of: {', '.join(allowed)}")
     unmapped = sorted(set(config["solver_options"]) - set(MAPPED_OPTIONS))
     if unmapped:
         raise ValueError(f"{path}: solver_options {', '.join(unmapped)} have no evosax counterpart here; "
@@ -209,6 +214,8 @@ def build_evosax(config: dict, seed: int, probe) -> Run:
                           use_normalize_obs=config["normalize_obs"], env_kwargs={"backend": config["backend"]})
     key, eval_key = jax.random.key(seed), jax.random.key(10_000 + seed)
     solution = problem.sample(key)
+    if config["policy"] == "linear":   # ours starts at zero (ARS's M_0 = 0): so does evosax's mean
+        solution = jax.tree_util.tree_map(jnp.zeros_like, solution)
     optimizer = optax.chain(optax.add_decayed_weights(settings["weight_decay"]), optax.adam(settings["learning_rate"]))
     es = Open_ES(population_size=config["pop_size"], solution=solution, use_antithetic_sampling=True,
                  optimizer=optimizer, std_schedule=exponential_sigma(settings["sigma"], settings["sigma_decay"],

@@ -227,9 +227,10 @@ def test_set_overrides_one_key_or_one_solver_option():
 @pytest.mark.parametrize("items, message", [
     (["pop=8"], "unknown config key 'pop'"),
     (["solver_options.antithetic=false"], "solver_options antithetic have no evosax counterpart here"),
-    (["policy=linear", "hidden=[]"],
-     "policy 'linear'; evosax's side here is an MLP maximising the return, so policy must be 'mlp'"),
-    (["fitness=discounted"], "fitness 'discounted'; evosax's side here is an MLP maximising the return"),
+    (["policy=gru", "hidden=[8]"], "policy 'gru'; evosax's side here is an MLP (or a zero-start linear policy) "
+     "maximising the return, so policy must be one of: mlp, linear"),
+    (["fitness=discounted"], "fitness 'discounted'; evosax's side here is an MLP (or a zero-start linear policy) "
+     "maximising the return, so fitness must be one of: return"),
 ])
 def test_set_is_checked_like_the_config_file(items, message):
     done = run("--target", "1", *[flag for item in items for flag in ("--set", item)])
@@ -248,3 +249,27 @@ def test_states_saved_before_later_config_keys_still_continue():
     assert checkpoint.config_fingerprint(now) == checkpoint.config_fingerprint(before)
     shifted = script.run_identity("ours", 0, 6000.0, False, {**config, "survival_bonus": 1.0})
     assert checkpoint.config_fingerprint(shifted) != checkpoint.config_fingerprint(now)
+
+
+def test_a_linear_policy_starts_at_zero_on_both_sides():
+    """policy = "linear" maps onto evosax's MLP without hidden layers; ARS's zero start must hold on both sides,
+    or the two would start from different policies."""
+    pytest.importorskip("evosax")
+    import numpy as np
+
+    from evojax_rl import runner
+
+    script = load_script()
+    config = script.load_config(str(CONFIGS / "inverted_pendulum_openai_es.toml"), {"backend": "spring"},
+                                script.parse_settings(['policy="linear"', "hidden=[]"]))
+    ours = script.build_ours(config, 0, False)
+    centre = jax_leaves(runner.build(config)[2].center(ours.carry.solver_state))
+    assert [leaf.shape for leaf in centre] == [(1,), (4, 1)] and all(not np.any(leaf) for leaf in centre)
+    probe = runner.build(config)[0]
+    es_state = script.build_evosax(config, 0, probe).carry[0]
+    assert np.asarray(es_state.mean).shape == (5,) and not np.any(np.asarray(es_state.mean))
+
+
+def jax_leaves(tree):
+    import jax
+    return jax.tree_util.tree_leaves(tree)
