@@ -14,7 +14,8 @@ solver must be ``openai_es``; they map onto evosax 0.3.2 as follows (both maximi
 * sigma, sigma_decay, sigma_limit: ``std_schedule`` = estool's ``max(sigma * decay^t, limit)`` (evosax reads it
   one generation late, see ``bench_solvers.exponential_sigma``);
 * learning_rate, weight_decay: ``optax.chain(optax.add_decayed_weights(weight_decay), optax.adam(lr))``: the
-  optimiser sees ``-g + weight_decay * mean`` on both sides;
+  optimiser sees ``-g + weight_decay * mean`` on both sides; learning_rate_decay and learning_rate_limit: the
+  same optax schedule (``openai_es.decayed_learning_rate``) as ``lr`` on both sides;
 * hidden: evosax's ``MLP(hidden + [actions], tanh hidden layers, tanh output)``, ours ``policies.mlp`` (tanh);
   policy ``linear``: evosax's ``MLP([actions], tanh output)`` with its mean started at zero, ours
   ``policies.linear`` (``tanh(obs @ w + b)``, zero start);
@@ -81,6 +82,7 @@ from bench_solvers import exponential_sigma  # noqa: E402  (the sigma schedule t
 
 from evojax_rl import checkpoint, cli, runner, solvers  # noqa: E402
 from evojax_rl.evolve import make_chunk, make_evaluation, make_generation  # noqa: E402
+from evojax_rl.solvers.openai_es import decayed_learning_rate  # noqa: E402
 
 IMPLEMENTATIONS = ("ours", "evosax")
 # Policies with an evosax counterpart: mlp (its MLP with the same hidden layers) and linear (its MLP without
@@ -88,7 +90,8 @@ IMPLEMENTATIONS = ("ours", "evosax")
 COMPARABLE_POLICIES = ("mlp", "linear")
 DEFAULT_CONFIG = os.path.join(HERE, "configs", "ant_openai_es.toml")
 # openai_es keyword arguments that evosax's Open_ES can be given the same way (see the module docstring).
-MAPPED_OPTIONS = ("learning_rate", "sigma_decay", "sigma_limit", "weight_decay")
+MAPPED_OPTIONS = ("learning_rate", "learning_rate_decay", "learning_rate_limit", "sigma_decay", "sigma_limit",
+                  "weight_decay")
 
 
 def parse_settings(items: list[str]) -> dict:
@@ -216,7 +219,9 @@ def build_evosax(config: dict, seed: int, probe) -> Run:
     solution = problem.sample(key)
     if config["policy"] == "linear":   # ours starts at zero (ARS's M_0 = 0): so does evosax's mean
         solution = jax.tree_util.tree_map(jnp.zeros_like, solution)
-    optimizer = optax.chain(optax.add_decayed_weights(settings["weight_decay"]), optax.adam(settings["learning_rate"]))
+    step_size = decayed_learning_rate(settings["learning_rate"], settings["learning_rate_decay"],
+                                      settings["learning_rate_limit"])
+    optimizer = optax.chain(optax.add_decayed_weights(settings["weight_decay"]), optax.adam(step_size))
     es = Open_ES(population_size=config["pop_size"], solution=solution, use_antithetic_sampling=True,
                  optimizer=optimizer, std_schedule=exponential_sigma(settings["sigma"], settings["sigma_decay"],
                                                                      settings["sigma_limit"]))

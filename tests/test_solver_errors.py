@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import optax
 import pytest
 
 from evojax_rl import solvers
@@ -103,6 +104,14 @@ def test_other_hyperparameter_ranges():
         solvers.openai_es(8, sigma_limit=0.5)
     with pytest.raises(TypeError, match="openai_es: optimizer must be an optax.GradientTransformation"):
         solvers.openai_es(8, optimizer="adam")
+    with pytest.raises(ValueError, match=r"openai_es: learning_rate_decay must lie in \(0.0, 1.0\], got 0.0"):
+        solvers.openai_es(8, learning_rate_decay=0.0)
+    with pytest.raises(ValueError, match=r"openai_es: learning_rate_limit \(0.05\) must not exceed learning_rate "
+                                         r"\(0.01\)"):
+        solvers.openai_es(8, learning_rate_limit=0.05)
+    with pytest.raises(ValueError, match="openai_es: learning_rate, learning_rate_decay and learning_rate_limit set "
+                                         "the default Adam; with an optimizer of your own give it the step size"):
+        solvers.openai_es(8, optimizer=optax.sgd(0.1), learning_rate_decay=0.99)
     with pytest.raises(ValueError, match=r"pepg: sigma_max_change must lie in \(0.0, 1.0\), got 1.0"):
         solvers.pepg(8, sigma_max_change=1.0)
     with pytest.raises(ValueError, match=r"simple_ga: elite_ratio must lie in \[0.0, 1.0\), got 1.0"):

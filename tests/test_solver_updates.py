@@ -42,6 +42,22 @@ def test_openai_es_step_is_the_papers_gradient():
     assert float(state.sigma) == pytest.approx(0.1)
 
 
+def test_openai_es_learning_rate_decays_to_its_floor_as_estool():
+    """Adam (float64 by hand) with step sizes 0.01, 0.005, then the floor 0.003 (0.01 * 0.5^2 = 0.0025)."""
+    solver = solvers.openai_es(8, sigma=0.5, sigma_decay=1.0, sigma_limit=0.5, learning_rate=0.01,
+                               learning_rate_decay=0.5, learning_rate_limit=0.003, shaping=shaping.identity())
+    mean = np.array([0.5, -1.0, 2.0])
+    state = solver.init(KEY, jnp.asarray(mean, jnp.float32))
+    m, v = np.zeros(3), np.zeros(3)
+    for t, (key, step_size) in enumerate(zip(jax.random.split(KEY, 3), (0.01, 0.005, 0.003)), start=1):
+        population, state = solver.ask(key, state)
+        state = solver.tell(state, population, jnp.asarray(FITNESS, jnp.float32))
+        update = -((np.asarray(population, np.float64) - mean) / 0.5).T @ FITNESS / (8 * 0.5)
+        m, v = 0.9 * m + 0.1 * update, 0.999 * v + 0.001 * update ** 2
+        mean = mean - step_size * (m / (1 - 0.9 ** t)) / (np.sqrt(v / (1 - 0.999 ** t)) + 1e-8)
+        np.testing.assert_allclose(state.mean, mean, rtol=1e-5, atol=1e-6)
+
+
 def test_pepg_mean_and_sigma_updates():
     mean = jnp.array([1.0, 0.0, -1.0])
     solver = solvers.pepg(8, sigma=0.3, sigma_alpha=0.2, sigma_max_change=0.2, sigma_decay=1.0,

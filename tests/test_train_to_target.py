@@ -107,7 +107,9 @@ def test_a_run_continued_from_its_state_gives_the_uninterrupted_numbers(four_gen
 
 def test_evosax_runs_the_same_protocol(tmp_path):
     pytest.importorskip("evosax")
-    done = run(*TINY, "--target", "0", "--peers", "evosax", "--json", str(tmp_path / "runs.json"))
+    # A decaying step size maps onto evosax's optax optimiser too (the same schedule function).
+    done = run(*TINY, "--target", "0", "--peers", "evosax", "--json", str(tmp_path / "runs.json"),
+               "--set", "solver_options.learning_rate_decay=0.9", "--set", "solver_options.learning_rate_limit=0.001")
     assert done.returncode == 0, done.stderr[-3000:]
     record = json.loads((tmp_path / "runs.json").read_text())["runs"][0]
     assert record["impl"] == "evosax" and [p["generation"] for p in record["curve"]] == [2]
@@ -137,8 +139,8 @@ def test_solver_options_without_an_evosax_counterpart_are_refused(tmp_path):
     config.write_text('task = "ant"\nsolver = "openai_es"\n[solver_options]\nantithetic = false\n')
     done = run("--target", "1", "--config", str(config))
     assert done.returncode == 2, done.stderr[-2000:]
-    assert "solver_options antithetic have no evosax counterpart here; allowed: learning_rate, sigma_decay, " \
-           "sigma_limit, weight_decay" in done.stderr
+    assert "solver_options antithetic have no evosax counterpart here; allowed: learning_rate, " \
+           "learning_rate_decay, learning_rate_limit, sigma_decay, sigma_limit, weight_decay" in done.stderr
 
 
 def load_script():

@@ -12,10 +12,13 @@ gradient of the expected fitness is estimated as (Algorithm 1, line 5)::
 
 and the optimiser, which minimises, receives ``-g + weight_decay * mean`` (OpenAI's ``l2coeff``). After each
 tell ``sigma <- max(sigma * sigma_decay, sigma_limit)`` (estool's schedule; ``sigma_decay=1`` keeps it
-constant).
+constant). The default Adam's step size follows estool's schedule too: ``learning_rate * learning_rate_decay^t``
+at the ``t``-th update, floored at ``learning_rate_limit``; a noisy gradient estimate keeps a constant-step
+Adam moving by about ``learning_rate`` per coordinate per generation, so a decaying step lets the mean settle.
 
 Defaults (estool's OpenES): sigma 0.1 decaying by 0.999 per generation to 0.01, Adam with learning rate 0.01,
-antithetic sampling, centered ranks, no weight decay.
+antithetic sampling, centered ranks, no weight decay; the learning rate stays constant unless
+``learning_rate_decay < 1`` (estool's 0.9999 decays by 1 % in 100 generations).
 """
 
 from __future__ import annotations
@@ -28,6 +31,14 @@ import optax
 
 from evojax_rl import shaping as shaping_lib
 from evojax_rl.solvers import base
+
+
+def decayed_learning_rate(learning_rate: float, decay: float, limit: float):
+    """estool's step-size schedule as an optax schedule: ``count -> max(learning_rate * decay^count, limit)``,
+    ``count`` the number of updates before this one (0 at the first). ``decay == 1``: the constant float."""
+    if decay == 1.0:
+        return learning_rate
+    return lambda count: jnp.maximum(learning_rate * decay ** count, limit)
 
 
 class OpenAIESState(NamedTuple):
@@ -45,6 +56,8 @@ def openai_es(
     sigma_decay: float = 0.999,
     sigma_limit: float = 0.01,
     learning_rate: float = 0.01,
+    learning_rate_decay: float = 1.0,
+    learning_rate_limit: float = 0.0,
     optimizer: optax.GradientTransformation | None = None,
     weight_decay: float = 0.0,
     antithetic: bool = True,
@@ -58,8 +71,12 @@ def openai_es(
       sigma_decay: multiplicative decay of sigma per generation, in (0, 1]. Default 0.999.
       sigma_limit: floor for the decayed sigma (> 0, at most ``sigma``). Default 0.01.
       learning_rate: Adam's step size when ``optimizer`` is None. Default 0.01.
+      learning_rate_decay: multiplicative decay of that step size per generation, in (0, 1]. Default 1.0
+        (constant).
+      learning_rate_limit: floor for the decayed step size, in [0, learning_rate]. Default 0.0.
       optimizer: any optax transformation; it is fed the negated gradient estimate, so it minimises as usual.
-        Default ``optax.adam(learning_rate)``.
+        Default ``optax.adam(max(learning_rate * learning_rate_decay^t, learning_rate_limit))``; with an
+        optimizer of your own the learning-rate arguments must stay at their defaults (give it a schedule).
       weight_decay: L2 coefficient added to the optimiser's input, ``-g + weight_decay * mean`` (>= 0).
         Default 0.
       antithetic: mirrored sampling, ``mean +- sigma * eps``. Default True.
@@ -77,10 +94,21 @@ def openai_es(
     if sigma_limit > sigma:
         raise ValueError(f"{name}: sigma_limit ({sigma_limit}) must not exceed sigma ({sigma})")
     weight_decay = base.check_positive(weight_decay, "weight_decay", solver=name, allow_zero=True)
+    learning_rate_decay = base.check_fraction(learning_rate_decay, "learning_rate_decay", solver=name,
+                                              include_low=False)
+    learning_rate_limit = base.check_positive(learning_rate_limit, "learning_rate_limit", solver=name,
+                                              allow_zero=True)
     if optimizer is None:
-        optimizer = optax.adam(base.check_positive(learning_rate, "learning_rate", solver=name))
+        learning_rate = base.check_positive(learning_rate, "learning_rate", solver=name)
+        if learning_rate_limit > learning_rate:
+            raise ValueError(f"{name}: learning_rate_limit ({learning_rate_limit}) must not exceed learning_rate "
+                             f"({learning_rate})")
+        optimizer = optax.adam(decayed_learning_rate(learning_rate, learning_rate_decay, learning_rate_limit))
     elif not isinstance(optimizer, optax.GradientTransformation):
         raise TypeError(f"{name}: optimizer must be an optax.GradientTransformation, got {optimizer!r}")
+    elif (learning_rate, learning_rate_decay, learning_rate_limit) != (0.01, 1.0, 0.0):
+        raise ValueError(f"{name}: learning_rate, learning_rate_decay and learning_rate_limit set the default "
+                         "Adam; with an optimizer of your own give it the step size (or an optax schedule) instead")
     shaping = base.check_shaping(shaping_lib.centered_rank() if shaping is None else shaping, solver=name)
 
     def init(key: jax.Array, params) -> OpenAIESState:
