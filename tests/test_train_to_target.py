@@ -245,12 +245,15 @@ def test_states_saved_before_later_config_keys_still_continue():
     from evojax_rl import checkpoint, runner
 
     script = load_script()
-    config = script.load_config(script.DEFAULT_CONFIG, {})
+    config = script.load_config(str(CONFIGS / "humanoid_openai_es.toml"), {})   # an MLP: every later key at its default
     older = {k: v for k, v in config.items() if k not in runner.LATER_KEYS}
     now, before = (script.run_identity("ours", 0, 6000.0, False, c) for c in (config, older))
     assert checkpoint.config_fingerprint(now) == checkpoint.config_fingerprint(before)
     shifted = script.run_identity("ours", 0, 6000.0, False, {**config, "survival_bonus": 1.0})
     assert checkpoint.config_fingerprint(shifted) != checkpoint.config_fingerprint(now)
+    # The ant config names a later key away from its default (policy = "linear"): it is part of the identity.
+    ant = script.load_config(script.DEFAULT_CONFIG, {})
+    assert script.run_identity("ours", 0, 6000.0, False, ant)["config"]["policy"] == "linear"
 
 
 def test_a_linear_policy_starts_at_zero_on_both_sides():
