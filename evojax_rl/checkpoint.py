@@ -122,15 +122,17 @@ def _read(path):
     return meta, [leaves[str(i)] for i in range(len(leaves))]
 
 
-def load(path: str | os.PathLike, template: Any, *, config: Any = None) -> tuple[Any, dict]:
+def load(path: str | os.PathLike, template: Any, *, config: Any = None,
+         any_config: bool = False) -> tuple[Any, dict]:
     """Reads a checkpoint into the structure of ``template``; returns ``(tree, metadata)``.
 
     Raises :class:`CheckpointError` if the file is missing, corrupt or truncated, of another format version,
     written by a run with another configuration (fingerprint of ``config``), or of another structure, shape
-    or dtype than ``template`` (e.g. another solver or population size).
+    or dtype than ``template`` (e.g. another solver or population size). ``any_config=True`` skips the
+    configuration check only (to start a variant from another run's state; the structure is still checked).
     """
     meta, leaves = _read(path)
-    if meta["config_fingerprint"] != config_fingerprint(config):
+    if not any_config and meta["config_fingerprint"] != config_fingerprint(config):
         raise CheckpointError(f"checkpoint {os.fspath(path)} was written by a run with another configuration "
                               f"(fingerprint {meta['config_fingerprint']}, this run "
                               f"{config_fingerprint(config)}); resume with the same config")

@@ -41,7 +41,12 @@ Usage (on a GPU; a first MJX compile on a fresh machine takes a minute or more, 
 
 ``--set KEY=VALUE`` (repeatable) overrides one key of the config, or one of its solver options, so that a
 variant needs no file of its own; give each variant its own ``--state-dir`` (a state is only continued
-under the settings it was saved with).
+under the settings it was saved with). ``--branch-from DIR`` starts a variant from the state another run
+saved in DIR (its own ``--state-dir``) instead of from scratch — device time saved in a settings search. The
+state is taken as it stands (the mean, the optimiser's moments and step count — so a learning-rate schedule
+counts from that run's start — and the observation statistics) except sigma, which becomes the variant's
+schedule at that generation, ``max(sigma * sigma_decay^g, sigma_limit)``, as evosax's side computes it; the
+record's ``branched_from`` says where the curve forked.
 
 A run also stops, after the chunk that would otherwise run past it, before its process's timeout
 (``--timeout``), so a run killed for time is rare; if one is, the record keeps the curve saved in
@@ -166,6 +171,9 @@ class Run(NamedTuple):
     advance: Callable[[Any, int], tuple]         # (carry, generation at the chunk's end) -> (carry, env steps)
     score: Callable[[Any, int], np.ndarray]      # (carry, generation) -> the centre's returns [eval_episodes]
     template: Callable[[], Any]                  # shapes and dtypes of the carry after a chunk (for loading)
+    # (another run's carry, its generation) -> that carry under this run's settings, for --branch-from: what the
+    # settings fix and the state also holds (ours: sigma; evosax derives it from its schedule) is the settings'.
+    rebase: Callable[[Any, int], Any] = lambda carry, generation: carry
 
 
 def _keyed_by_generation(score, eval_key):
@@ -191,7 +199,19 @@ def build_ours(config: dict, seed: int, crn: bool) -> Run:
         carry, metrics = chunk(carry, run_key)
         return carry, int(np.sum(np.asarray(metrics.env_steps), dtype=np.int64))
 
-    return Run(carry, advance, _keyed_by_generation(score, eval_key), lambda: jax.eval_shape(chunk, carry, run_key)[0])
+    settings = solver_settings(config)
+
+    def rebase(carry, generation):   # estool's schedule at that generation, as the evosax side reads it
+        state = carry.solver_state
+        dtype = np.dtype(state.sigma.dtype)
+        # Step by step in the state's precision, as the solver's tell does: the same settings give the same bits.
+        sigma, decay, limit = (dtype.type(settings[k]) for k in ("sigma", "sigma_decay", "sigma_limit"))
+        for _ in range(generation):
+            sigma = max(sigma * decay, limit)
+        return carry._replace(solver_state=state._replace(sigma=jnp.asarray(sigma, dtype)))
+
+    return Run(carry, advance, _keyed_by_generation(score, eval_key), lambda: jax.eval_shape(chunk, carry, run_key)[0],
+               rebase)
 
 
 def alive_steps(done):
@@ -261,7 +281,7 @@ def build_evosax(config: dict, seed: int, probe) -> Run:
 
 
 def _loop(run: Run, config: dict, target: float, time_limit: float, began: float, saved: str | None,
-          identity: dict, deadline: float | None = None) -> dict:
+          identity: dict, deadline: float | None = None, branch: str | None = None) -> dict:
     """Runs chunks until the target, the time limit or the config's generations; returns the run's record.
 
     With ``saved`` (a checkpoint path), the carry and the record so far are written there after every chunk,
@@ -270,16 +290,24 @@ def _loop(run: Run, config: dict, target: float, time_limit: float, began: float
 
     ``deadline`` (a ``time.time()``, e.g. the moment the parent kills this process): the run also stops after
     a chunk when one more chunk as long as the last would end past it. The record's ``stopped`` says why the
-    run stopped: ``"target"``, ``"time limit"``, ``"deadline"`` or ``"generations"``."""
-    carry, curve, generation, steps, offset, processes = run.carry, [], 0, 0, 0.0, 1
-    if saved and os.path.exists(saved):
-        carry, meta = checkpoint.load(saved, run.template(), config=identity)
+    run stopped: ``"target"``, ``"time limit"``, ``"deadline"`` or ``"generations"``.
+
+    ``branch`` (another run's state file, used only when ``saved`` holds none yet): the run starts from that
+    state under its own settings — a variant tried from where another run got to. Its curve, generation count,
+    env steps and wall time go on from the other run's, and the record's ``branched_from`` says where from."""
+    carry, curve, generation, steps, offset, processes, branched_from = run.carry, [], 0, 0, 0.0, 1, None
+    resume = saved if saved and os.path.exists(saved) else None
+    if resume or branch:
+        carry, meta = checkpoint.load(resume or branch, run.template(), config=identity, any_config=not resume)
         extra = meta["extra"]
         curve, generation, steps = extra["curve"], meta["generation"], extra["env_steps"]
         offset, processes = extra["wall_s"], extra["processes"] + 1
-        if extra["reached"] is not None:
+        branched_from = extra.get("branched_from") if resume else {"state": branch, "generation": generation}
+        if not resume:
+            carry = run.rebase(carry, generation)
+        if resume and extra["reached"] is not None:
             return {"reached": extra["reached"], "curve": curve, "device": extra["device"],
-                    "processes": processes - 1, "stopped": "target"}
+                    "processes": processes - 1, "stopped": "target", "branched_from": branched_from}
     reached, elapsed, stopped = None, offset, "generations"
     while generation < config["generations"]:
         chunk_began = time.time()
@@ -298,7 +326,7 @@ def _loop(run: Run, config: dict, target: float, time_limit: float, began: float
         if saved:
             checkpoint.save(saved, carry, generation=generation, config=identity, extra={
                 "curve": curve, "env_steps": int(steps), "wall_s": elapsed, "processes": processes,
-                "reached": reached, "device": jax.devices()[0].device_kind})
+                "reached": reached, "device": jax.devices()[0].device_kind, "branched_from": branched_from})
         if reached is not None:
             stopped = "target"
         elif time.perf_counter() - began >= time_limit:
@@ -308,7 +336,7 @@ def _loop(run: Run, config: dict, target: float, time_limit: float, began: float
         if stopped != "generations":
             break
     return {"reached": reached, "curve": curve, "device": jax.devices()[0].device_kind, "processes": processes,
-            "stopped": stopped}
+            "stopped": stopped, "branched_from": branched_from}
 
 
 def run_identity(impl: str, seed: int, target: float, crn: bool, config: dict) -> dict:
@@ -337,8 +365,10 @@ def run_worker(args) -> int:
         os.makedirs(args.state_dir, exist_ok=True)
         saved = state_path(args.state_dir, impl, seed)
     identity = run_identity(impl, seed, args.target, args.common_random_numbers, config)
+    branch = state_path(args.branch_from, impl, seed) if args.branch_from else None
     try:
-        record = _loop(run, config, args.target, args.time_limit, began, saved, identity, args.worker_deadline)
+        record = _loop(run, config, args.target, args.time_limit, began, saved, identity, args.worker_deadline,
+                       branch)
     except checkpoint.CheckpointError as error:   # another run's state, or a damaged file: left untouched
         print(f"--state-dir {args.state_dir}: {error}", file=sys.stderr)
         return 1
@@ -356,6 +386,8 @@ def outcome(record: dict) -> str:
                 f"{curve[-1]['wall_s']:.0f} s" + (f" (stopped: {record['stopped']})" if record.get("stopped") else ""))
     else:
         return record.get("error", "failed")
+    if record.get("branched_from"):
+        text += f" (from generation {record['branched_from']['generation']} of {record['branched_from']['state']})"
     return f"{record['error']}; saved: {text}" if record.get("error") else text
 
 
@@ -368,7 +400,8 @@ def saved_progress(state_dir: str | None, impl: str, seed: int) -> dict:
         extra = checkpoint.read_metadata(path)["extra"]
     except checkpoint.CheckpointError:
         return {}
-    return {"reached": extra["reached"], "curve": extra["curve"], "processes": extra["processes"]}
+    return {"reached": extra["reached"], "curve": extra["curve"], "processes": extra["processes"],
+            "branched_from": extra.get("branched_from")}
 
 
 def overrides(args) -> dict:
@@ -421,6 +454,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--state-dir", metavar="DIR",
                         help="save each run's state here after every chunk, and continue the runs found here: a "
                              "run longer than one device call spans several (carry DIR from call to call)")
+    parser.add_argument("--branch-from", metavar="DIR",
+                        help="start each run that --state-dir does not hold yet from another run's state in DIR "
+                             "(a --state-dir of other settings): a variant tried from where that run got to; its "
+                             "curve, generations and wall time go on from there")
     parser.add_argument("--json", metavar="PATH", help="also write every run's record (curves included) here")
     parser.add_argument("--worker", nargs=2, metavar=("IMPL", "SEED"), help=argparse.SUPPRESS)
     parser.add_argument("--worker-deadline", type=float, help=argparse.SUPPRESS)   # time.time() of the kill
@@ -440,6 +477,14 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(str(error))
     if not seeds:
         parser.error("--seeds names no seed")
+    if args.branch_from:
+        if args.state_dir and os.path.abspath(args.branch_from) == os.path.abspath(args.state_dir):
+            parser.error("--branch-from names the --state-dir itself; a run found there continues anyway")
+        for impl in peers:
+            for seed in seeds:
+                if not os.path.exists(state_path(args.branch_from, impl, seed)):
+                    parser.error(f"--branch-from {args.branch_from} holds no state for {impl} seed {seed} "
+                                 f"({state_path(args.branch_from, impl, seed)})")
     timeout = args.timeout if args.timeout is not None else args.time_limit + 300
     flags = list(argv if argv is not None else sys.argv[1:])
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [os.path.dirname(HERE),
@@ -448,7 +493,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"device: {jax.devices()[0].device_kind}; jax {jax.__version__}")
     print("command: python experiments/train_to_target.py " + " ".join(flags))
     print(f"config: {args.config}: {config['task']} ({config['backend']}), pop {config['pop_size']}, "
-          f"MLP {config['hidden']}, {solver_settings(config)}, eval every {config['eval_every']} generations on "
+          f"{runner.describe_policy(config)}, {solver_settings(config)}, eval every {config['eval_every']} generations on "
           f"{config['eval_episodes']} episodes, at most {config['generations']} generations or {args.time_limit:.0f} s"
           f"; survival bonus {config['survival_bonus']:g}; target {args.target}", flush=True)
     records = []

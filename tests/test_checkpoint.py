@@ -65,6 +65,11 @@ def test_corrupt_truncated_and_mismatched_checkpoints_are_refused_without_damage
     other_init, _ = make_generation(task, policy, solvers.openai_es(16))   # another solver: another state
     with pytest.raises(checkpoint.CheckpointError, match="does not match this run's state"):
         checkpoint.load(path, jax.eval_shape(other_init, jax.random.PRNGKey(0)), config=CONFIG)
+    # any_config (a variant started from another run's state) skips only the configuration check.
+    loaded, _ = checkpoint.load(path, carry, config={**CONFIG, "pop_size": 32}, any_config=True)
+    assert all(np.array_equal(a, b) for a, b in zip(jax.tree_util.tree_leaves(loaded), jax.tree_util.tree_leaves(carry)))
+    with pytest.raises(checkpoint.CheckpointError, match="does not match this run's state"):
+        checkpoint.load(path, jax.eval_shape(other_init, jax.random.PRNGKey(0)), any_config=True)
     with pytest.raises(checkpoint.CheckpointError, match="no checkpoint at"):
         checkpoint.load(tmp_path / "missing.ckpt", carry, config=CONFIG)
     assert path.read_bytes() == good, "loading must never modify a checkpoint"

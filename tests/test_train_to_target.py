@@ -91,12 +91,32 @@ def test_a_run_continued_from_its_state_gives_the_uninterrupted_numbers(four_gen
     first = run(*TINY, "--target", "1e9", "--max-generations", "2", "--peers", "ours", "--state-dir", state)
     assert first.returncode == 0, first.stderr[-3000:]
     assert os.path.exists(os.path.join(state, "ours_seed0.msgpack"))
+    numbers = lambda curve: [(p["generation"], p["env_steps"], p["mean"], p["std"]) for p in curve]  # noqa: E731
+    # A run branched from the 2-generation state takes its carry as it stands: under the same settings it
+    # draws the uninterrupted numbers too, and its record says where it forked.
+    branched = run(*TINY, "--target", "1e9", "--max-generations", "4", "--peers", "ours", "--state-dir",
+                   str(tmp_path / "variant"), "--branch-from", state, "--json", str(tmp_path / "branch.json"))
+    assert branched.returncode == 0, branched.stderr[-3000:]
+    record = json.loads((tmp_path / "branch.json").read_text())["runs"][0]
+    assert numbers(record["curve"]) == numbers(whole["curve"])   # bitwise
+    assert record["branched_from"] == {"state": os.path.join(state, "ours_seed0.msgpack"), "generation": 2}
+    assert f"(from generation 2 of {os.path.join(state, 'ours_seed0.msgpack')})" in branched.stdout
+    # A variant (another sigma: its fingerprint differs) forks from the same point: the shared generation is
+    # copied, the next one is its own.
+    variant = run(*TINY, "--target", "1e9", "--max-generations", "4", "--peers", "ours", "--set", "sigma=0.3",
+                  "--state-dir", str(tmp_path / "sigma03"), "--branch-from", state,
+                  "--json", str(tmp_path / "variant.json"))
+    assert variant.returncode == 0, variant.stderr[-3000:]
+    curve = json.loads((tmp_path / "variant.json").read_text())["runs"][0]["curve"]
+    assert numbers(curve)[0] == numbers(whole["curve"])[0] and [p["generation"] for p in curve] == [2, 4]
+    missing = run(*TINY, "--target", "1", "--branch-from", str(tmp_path / "nowhere"))
+    assert missing.returncode == 2 and f"--branch-from {tmp_path / 'nowhere'} holds no state for ours seed 0" \
+        in missing.stderr, missing.stderr[-2000:]
     done = run(*TINY, "--target", "1e9", "--max-generations", "4", "--peers", "ours", "--state-dir", state,
                "--json", str(tmp_path / "runs.json"))
     assert done.returncode == 0, done.stderr[-3000:]
     record = json.loads((tmp_path / "runs.json").read_text())["runs"][0]
     assert record["processes"] == 2
-    numbers = lambda curve: [(p["generation"], p["env_steps"], p["mean"], p["std"]) for p in curve]  # noqa: E731
     assert numbers(record["curve"]) == numbers(whole["curve"])   # bitwise: the same floats
     # Another target is another run: its state is refused, naming the reason, and left as it was.
     before = open(os.path.join(state, "ours_seed0.msgpack"), "rb").read()
@@ -278,3 +298,16 @@ def test_a_linear_policy_starts_at_zero_on_both_sides():
 def jax_leaves(tree):
     import jax
     return jax.tree_util.tree_leaves(tree)
+
+
+def test_a_branch_takes_sigma_from_its_own_schedule():
+    """The carried mean and moments stay; sigma becomes the variant's max(sigma * decay^g, limit), as evosax's
+    side computes its std from the schedule."""
+    script = load_script()
+    config = script.load_config(str(CONFIGS / "inverted_pendulum_openai_es.toml"), {"backend": "spring"},
+                                script.parse_settings(["sigma=0.3", "solver_options.sigma_limit=0.25"]))
+    run = script.build_ours(config, 0, False)
+    rebased = run.rebase(run.carry, 4).solver_state
+    assert float(rebased.sigma) == pytest.approx(0.3 * 0.999 ** 4)
+    assert float(run.rebase(run.carry, 1000).solver_state.sigma) == pytest.approx(0.25)
+    assert rebased.mean is run.carry.solver_state.mean
