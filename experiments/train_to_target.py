@@ -493,9 +493,9 @@ def main(argv: list[str] | None = None) -> int:
     print(f"device: {jax.devices()[0].device_kind}; jax {jax.__version__}")
     print("command: python experiments/train_to_target.py " + " ".join(flags))
     print(f"config: {args.config}: {config['task']} ({config['backend']}), pop {config['pop_size']}, "
-          f"{runner.describe_policy(config)}, {solver_settings(config)}, eval every {config['eval_every']} generations on "
-          f"{config['eval_episodes']} episodes, at most {config['generations']} generations or {args.time_limit:.0f} s"
-          f"; survival bonus {config['survival_bonus']:g}; target {args.target}", flush=True)
+          f"{runner.describe_policy(config)}, {solver_settings(config)}, eval every {config['eval_every']} "
+          f"generations on {config['eval_episodes']} episodes, at most {config['generations']} generations or "
+          f"{args.time_limit:.0f} s; survival bonus {config['survival_bonus']:g}; target {args.target}", flush=True)
     records = []
     for impl in peers:
         for seed in seeds:

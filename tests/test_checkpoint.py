@@ -67,7 +67,8 @@ def test_corrupt_truncated_and_mismatched_checkpoints_are_refused_without_damage
         checkpoint.load(path, jax.eval_shape(other_init, jax.random.PRNGKey(0)), config=CONFIG)
     # any_config (a variant started from another run's state) skips only the configuration check.
     loaded, _ = checkpoint.load(path, carry, config={**CONFIG, "pop_size": 32}, any_config=True)
-    assert all(np.array_equal(a, b) for a, b in zip(jax.tree_util.tree_leaves(loaded), jax.tree_util.tree_leaves(carry)))
+    leaves = zip(jax.tree_util.tree_leaves(loaded), jax.tree_util.tree_leaves(carry))
+    assert all(np.array_equal(a, b) for a, b in leaves)
     with pytest.raises(checkpoint.CheckpointError, match="does not match this run's state"):
         checkpoint.load(path, jax.eval_shape(other_init, jax.random.PRNGKey(0)), any_config=True)
     with pytest.raises(checkpoint.CheckpointError, match="no checkpoint at"):
