@@ -432,8 +432,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seeds", default="0-2", help="e.g. 0-2 or 0,3 (default 0-2)")
     parser.add_argument("--peers", default=",".join(IMPLEMENTATIONS), help="comma list of ours,evosax")
     parser.add_argument("--time-limit", type=float, default=600.0,
-                        help="seconds per run, compile included; a run stops after the chunk then running "
-                             "(default 600)")
+                        help="seconds per run's process, compile included; a run stops after the chunk then "
+                             "running (a run continued from --state-dir gets them again; default 600)")
     parser.add_argument("--timeout", type=float, default=None,
                         help="seconds per run's process before it is killed (default: time limit + 300)")
     parser.add_argument("--backend", help="override the config's brax backend (mjx, spring, positional, generalized)")
