@@ -15,7 +15,7 @@ solver must be ``openai_es``; they map onto evosax 0.3.2 as follows (both maximi
   one generation late, see ``bench_solvers.exponential_sigma``);
 * learning_rate, weight_decay: ``optax.chain(optax.add_decayed_weights(weight_decay), optax.adam(lr))``: the
   optimiser sees ``-g + weight_decay * mean`` on both sides; learning_rate_decay and learning_rate_limit: the
-  same optax schedule (``openai_es.decayed_learning_rate``) as ``lr`` on both sides;
+  the same ``openai_es.decaying_adam`` in place of ``optax.adam`` on both sides;
 * hidden: evosax's ``MLP(hidden + [actions], tanh hidden layers, tanh output)``, ours ``policies.mlp`` (tanh);
   policy ``linear``: evosax's ``MLP([actions], tanh output)`` with its mean started at zero, ours
   ``policies.linear`` (``tanh(obs @ w + b)``, zero start);
@@ -87,7 +87,7 @@ from bench_solvers import exponential_sigma  # noqa: E402  (the sigma schedule t
 
 from evojax_rl import checkpoint, cli, runner, solvers  # noqa: E402
 from evojax_rl.evolve import make_chunk, make_evaluation, make_generation  # noqa: E402
-from evojax_rl.solvers.openai_es import decayed_learning_rate  # noqa: E402
+from evojax_rl.solvers.openai_es import decaying_adam  # noqa: E402
 
 IMPLEMENTATIONS = ("ours", "evosax")
 # Policies with an evosax counterpart: mlp (its MLP with the same hidden layers) and linear (its MLP without
@@ -239,9 +239,8 @@ def build_evosax(config: dict, seed: int, probe) -> Run:
     solution = problem.sample(key)
     if config["policy"] == "linear":   # ours starts at zero (ARS's M_0 = 0): so does evosax's mean
         solution = jax.tree_util.tree_map(jnp.zeros_like, solution)
-    step_size = decayed_learning_rate(settings["learning_rate"], settings["learning_rate_decay"],
-                                      settings["learning_rate_limit"])
-    optimizer = optax.chain(optax.add_decayed_weights(settings["weight_decay"]), optax.adam(step_size))
+    adam = decaying_adam(settings["learning_rate"], settings["learning_rate_decay"], settings["learning_rate_limit"])
+    optimizer = optax.chain(optax.add_decayed_weights(settings["weight_decay"]), adam)
     es = Open_ES(population_size=config["pop_size"], solution=solution, use_antithetic_sampling=True,
                  optimizer=optimizer, std_schedule=exponential_sigma(settings["sigma"], settings["sigma_decay"],
                                                                      settings["sigma_limit"]))

@@ -56,6 +56,10 @@ def test_openai_es_learning_rate_decays_to_its_floor_as_estool():
         m, v = 0.9 * m + 0.1 * update, 0.999 * v + 0.001 * update ** 2
         mean = mean - step_size * (m / (1 - 0.9 ** t)) / (np.sqrt(v / (1 - 0.999 ** t)) + 1e-8)
         np.testing.assert_allclose(state.mean, mean, rtol=1e-5, atol=1e-6)
+    # The state is optax.adam's own (no second counter), so constant- and decaying-step states load either way.
+    constant = solvers.openai_es(8, sigma=0.5, learning_rate=0.01, shaping=shaping.identity())
+    assert jax.tree_util.tree_structure(state) == jax.tree_util.tree_structure(
+        constant.init(KEY, jnp.asarray(mean, jnp.float32)))
 
 
 def test_pepg_mean_and_sigma_updates():

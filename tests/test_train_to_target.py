@@ -104,6 +104,7 @@ def test_a_run_continued_from_its_state_gives_the_uninterrupted_numbers(four_gen
     # A variant (another sigma: its fingerprint differs) forks from the same point: the shared generation is
     # copied, the next one is its own.
     variant = run(*TINY, "--target", "1e9", "--max-generations", "4", "--peers", "ours", "--set", "sigma=0.3",
+                  "--set", "solver_options.learning_rate_decay=0.99", "--survival-bonus", "0.5",
                   "--state-dir", str(tmp_path / "sigma03"), "--branch-from", state,
                   "--json", str(tmp_path / "variant.json"))
     assert variant.returncode == 0, variant.stderr[-3000:]

@@ -33,12 +33,24 @@ from evojax_rl import shaping as shaping_lib
 from evojax_rl.solvers import base
 
 
-def decayed_learning_rate(learning_rate: float, decay: float, limit: float):
-    """estool's step-size schedule as an optax schedule: ``count -> max(learning_rate * decay^count, limit)``,
-    ``count`` the number of updates before this one (0 at the first). ``decay == 1``: the constant float."""
+def decaying_adam(learning_rate: float, decay: float = 1.0, limit: float = 0.0) -> optax.GradientTransformation:
+    """Adam whose step size follows estool's schedule, ``max(learning_rate * decay^t, limit)`` at the ``t``-th
+    update (``t = 0`` at the first), with the very state of ``optax.adam(learning_rate)``.
+
+    The step count is Adam's own (``optax.adam(schedule)`` would add a second counter to the state), so that a
+    state saved under a constant step size loads under a decaying one and back: a variant can start from
+    another run's state. ``decay == 1`` is exactly ``optax.adam(learning_rate)``."""
     if decay == 1.0:
-        return learning_rate
-    return lambda count: jnp.maximum(learning_rate * decay ** count, limit)
+        return optax.adam(learning_rate)
+    base_adam = optax.adam(learning_rate)
+
+    def update(updates, state, params=None):
+        moments, rest = state
+        step_size = jnp.maximum(learning_rate * decay ** moments.count, limit)   # count before this update
+        directions, moments = optax.scale_by_adam().update(updates, moments, params)
+        return jax.tree_util.tree_map(lambda d: -step_size * d, directions), (moments, rest)
+
+    return optax.GradientTransformation(base_adam.init, update)
 
 
 class OpenAIESState(NamedTuple):
@@ -75,8 +87,9 @@ def openai_es(
         (constant).
       learning_rate_limit: floor for the decayed step size, in [0, learning_rate]. Default 0.0.
       optimizer: any optax transformation; it is fed the negated gradient estimate, so it minimises as usual.
-        Default ``optax.adam(max(learning_rate * learning_rate_decay^t, learning_rate_limit))``; with an
-        optimizer of your own the learning-rate arguments must stay at their defaults (give it a schedule).
+        Default :func:`decaying_adam` ``(learning_rate, learning_rate_decay, learning_rate_limit)`` (Adam with
+        step size ``max(learning_rate * learning_rate_decay^t, learning_rate_limit)``); with an optimizer of
+        your own the learning-rate arguments must stay at their defaults (give it a schedule).
       weight_decay: L2 coefficient added to the optimiser's input, ``-g + weight_decay * mean`` (>= 0).
         Default 0.
       antithetic: mirrored sampling, ``mean +- sigma * eps``. Default True.
@@ -103,7 +116,7 @@ def openai_es(
         if learning_rate_limit > learning_rate:
             raise ValueError(f"{name}: learning_rate_limit ({learning_rate_limit}) must not exceed learning_rate "
                              f"({learning_rate})")
-        optimizer = optax.adam(decayed_learning_rate(learning_rate, learning_rate_decay, learning_rate_limit))
+        optimizer = decaying_adam(learning_rate, learning_rate_decay, learning_rate_limit)
     elif not isinstance(optimizer, optax.GradientTransformation):
         raise TypeError(f"{name}: optimizer must be an optax.GradientTransformation, got {optimizer!r}")
     elif (learning_rate, learning_rate_decay, learning_rate_limit) != (0.01, 1.0, 0.0):
