@@ -14,7 +14,7 @@ solver must be ``openai_es``; they map onto evosax 0.3.2 as follows (both maximi
 * sigma, sigma_decay, sigma_limit: ``std_schedule`` = estool's ``max(sigma * decay^t, limit)`` (evosax reads it
   one generation late, see ``bench_solvers.exponential_sigma``);
 * learning_rate, weight_decay: ``optax.chain(optax.add_decayed_weights(weight_decay), optax.adam(lr))``: the
-  optimiser sees ``-g + weight_decay * mean`` on both sides; learning_rate_decay and learning_rate_limit: the
+  optimiser sees ``-g + weight_decay * mean`` on both sides; learning_rate_decay and learning_rate_limit:
   the same ``openai_es.decaying_adam`` in place of ``optax.adam`` on both sides;
 * hidden: evosax's ``MLP(hidden + [actions], tanh hidden layers, tanh output)``, ours ``policies.mlp`` (tanh);
   policy ``linear``: evosax's ``MLP([actions], tanh output)`` with its mean started at zero, ours

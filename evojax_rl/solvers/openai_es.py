@@ -42,15 +42,15 @@ def decaying_adam(learning_rate: float, decay: float = 1.0, limit: float = 0.0) 
     another run's state. ``decay == 1`` is exactly ``optax.adam(learning_rate)``."""
     if decay == 1.0:
         return optax.adam(learning_rate)
-    base_adam = optax.adam(learning_rate)
+    scale_by_adam = optax.scale_by_adam()   # optax.adam's first stage, with its defaults
 
     def update(updates, state, params=None):
         moments, rest = state
         step_size = jnp.maximum(learning_rate * decay ** moments.count, limit)   # count before this update
-        directions, moments = optax.scale_by_adam().update(updates, moments, params)
+        directions, moments = scale_by_adam.update(updates, moments, params)
         return jax.tree_util.tree_map(lambda d: -step_size * d, directions), (moments, rest)
 
-    return optax.GradientTransformation(base_adam.init, update)
+    return optax.GradientTransformation(optax.adam(learning_rate).init, update)
 
 
 class OpenAIESState(NamedTuple):
