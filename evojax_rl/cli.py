@@ -84,6 +84,9 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--policy", help="mlp, linear (zero start, as ARS; no --hidden), gru or lstm (one layer of "
                                         "--hidden units) (default: mlp)")
     train.add_argument("--hidden", help="comma-separated hidden sizes of the MLP (default: 16)")
+    train.add_argument("--output-init-scale", type=float,
+                       help="factor on the MLP output layer's initial weights; 0 starts at the zero policy, as ARS "
+                            "(default: 1)")
     train.add_argument("--generations", type=int, help="generations (default: 20); with --resume, the new total: "
                                                       "extends the run, finished or not")
     train.add_argument("--episodes-per-candidate", type=int, help="episodes averaged per candidate (default: 1)")
@@ -396,7 +399,7 @@ def run_train(args) -> int:
                  "normalize_obs": args.normalize_obs, "eval_every": args.eval_every,
                  "eval_episodes": args.eval_episodes, "seed": args.seed, "seeds_per_call": args.seeds_per_call,
                  "block_size": args.block_size, "survival_bonus": args.survival_bonus, "policy": args.policy,
-                 "fitness": args.fitness, "discount": args.discount}
+                 "fitness": args.fitness, "discount": args.discount, "output_init_scale": args.output_init_scale}
         if args.hidden is not None:
             try:
                 flags["hidden"] = [int(h) for h in args.hidden.split(",") if h.strip()]
@@ -424,7 +427,7 @@ def run_train(args) -> int:
         ignored = [flag for flag, value in (
             ("--config", args.config), ("--task", args.task), ("--backend", args.backend),
             ("--episode-length", args.episode_length), ("--solver", args.solver), ("--pop-size", args.pop_size),
-            ("--sigma", args.sigma), ("--hidden", args.hidden),
+            ("--sigma", args.sigma), ("--hidden", args.hidden), ("--output-init-scale", args.output_init_scale),
             ("--episodes-per-candidate", args.episodes_per_candidate), ("--eval-every", args.eval_every),
             ("--eval-episodes", args.eval_episodes), ("--no-normalize-obs", args.normalize_obs),
             ("--seed", args.seed), ("--seeds", args.seeds), ("--seeds-per-call", args.seeds_per_call),

@@ -40,7 +40,9 @@ DEFAULTS: dict[str, Any] = {
     "sigma": 0.5,
     # The policy: "mlp" (tanh hidden layers of the sizes in hidden), "linear" (no hidden layer, all-zero start
     # as in ARS; hidden must be absent or []), "gru" or "lstm" (one recurrent layer of hidden[0] units).
-    "policy": "mlp", "hidden": [16], "generations": 20, "episodes_per_candidate": 1, "normalize_obs": True,
+    "policy": "mlp", "hidden": [16],
+    # Factor on the MLP output layer's initial weights; 0 starts the policy at ARS's zero policy (policies.mlp).
+    "output_init_scale": 1.0, "generations": 20, "episodes_per_candidate": 1, "normalize_obs": True,
     "eval_every": 5, "eval_episodes": 20, "seed": 0, "seeds": None,
     # Seeds per compiled call of a sweep; None: all at once when the program fits the device's memory.
     "seeds_per_call": None,
@@ -55,7 +57,7 @@ DEFAULTS: dict[str, Any] = {
     "solver_options": {},
 }
 # Keys that came after the first checkpoints, with their defaults (see without_later_defaults).
-LATER_KEYS = {key: DEFAULTS[key] for key in ("survival_bonus", "policy", "fitness", "discount")}
+LATER_KEYS = {key: DEFAULTS[key] for key in ("survival_bonus", "policy", "fitness", "discount", "output_init_scale")}
 # The policies a config can name (constant is for benchmark functions, from_flax needs Python).
 RUNNER_POLICIES = ("mlp", "linear", "gru", "lstm")
 CHECKPOINT = "checkpoint.msgpack"
@@ -100,6 +102,13 @@ def resolve(config: dict) -> dict:
     if resolved["policy"] in ("gru", "lstm") and len(hidden) != 1:
         raise ValueError(f"policy {resolved['policy']!r} takes one recurrent layer: hidden must be one size, e.g. "
                          f"[32], got {resolved['hidden']!r}")
+    scale = resolved["output_init_scale"]
+    if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not 0.0 <= scale < float("inf"):
+        raise ValueError(f"output_init_scale must be a finite number >= 0, got {scale!r}")
+    resolved["output_init_scale"] = float(scale)
+    if scale != 1.0 and resolved["policy"] != "mlp":
+        raise ValueError(f"output_init_scale applies to policy 'mlp' only, got policy {resolved['policy']!r} with "
+                         f"output_init_scale {scale!r}; drop output_init_scale or set it to 1")
     resolved["fitness"] = check_fitness_variant(resolved["fitness"])
     resolved["discount"] = check_discount(resolved["discount"])
     if not isinstance(resolved["solver_options"], dict):
@@ -129,7 +138,8 @@ def describe_policy(config: dict) -> str:
         return "linear"
     if kind in ("gru", "lstm"):
         return f"{kind.upper()} {config['hidden'][0]}"
-    return f"MLP {tuple(config['hidden'])}"
+    scale = config.get("output_init_scale", 1.0)
+    return f"MLP {tuple(config['hidden'])}" + ("" if scale == 1.0 else f", output layer started at {scale:g}×")
 
 
 def without_later_defaults(config: dict) -> dict:
@@ -195,7 +205,8 @@ def build(config: dict):
     elif kind in ("gru", "lstm"):
         policy = policies.make(kind, hidden_size=config["hidden"][0], head=head)
     else:
-        policy = policies.mlp(hidden_sizes=tuple(config["hidden"]), head=head)
+        policy = policies.mlp(hidden_sizes=tuple(config["hidden"]), head=head,
+                              output_init_scale=config.get("output_init_scale", 1.0))
     factory = solvers.get(config["solver"])
     options = {"pop_size": config["pop_size"], "sigma": config["sigma"], **config["solver_options"]}
     try:

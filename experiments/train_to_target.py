@@ -18,7 +18,8 @@ solver must be ``openai_es``; they map onto evosax 0.3.2 as follows (both maximi
   the same ``openai_es.decaying_adam`` in place of ``optax.adam`` on both sides;
 * hidden: evosax's ``MLP(hidden + [actions], tanh hidden layers, tanh output)``, ours ``policies.mlp`` (tanh);
   policy ``linear``: evosax's ``MLP([actions], tanh output)`` with its mean started at zero, ours
-  ``policies.linear`` (``tanh(obs @ w + b)``, zero start);
+  ``policies.linear`` (``tanh(obs @ w + b)``, zero start); output_init_scale ``s``: evosax's last ``Dense``
+  kernel scaled by ``s`` at the start, as ours scales its output layer (0: both start at the zero policy);
 * episodes_per_candidate, normalize_obs: ``BraxProblem(num_rollouts=..., use_normalize_obs=...)``;
 * survival_bonus ``b`` (ARS's removal of the survival bonus from the fitness, not from the reported returns):
   ours ``make_generation(survival_bonus=b)``; evosax's fitness minus ``b`` times each candidate's alive steps,
@@ -239,6 +240,12 @@ def build_evosax(config: dict, seed: int, probe) -> Run:
     solution = problem.sample(key)
     if config["policy"] == "linear":   # ours starts at zero (ARS's M_0 = 0): so does evosax's mean
         solution = jax.tree_util.tree_map(jnp.zeros_like, solution)
+    scale = config["output_init_scale"]
+    if scale != 1.0:   # ours scales its output layer's initial weights (policies.mlp): so does evosax's start
+        last = f"Dense_{len(config['hidden'])}"
+        layers = dict(solution["params"])
+        layers[last] = {**layers[last], "kernel": scale * layers[last]["kernel"]}
+        solution = {**solution, "params": layers}
     adam = decaying_adam(settings["learning_rate"], settings["learning_rate_decay"], settings["learning_rate_limit"])
     optimizer = optax.chain(optax.add_decayed_weights(settings["weight_decay"]), adam)
     es = Open_ES(population_size=config["pop_size"], solution=solution, use_antithetic_sampling=True,

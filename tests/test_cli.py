@@ -82,6 +82,8 @@ def test_train_errors_before_compiling():
         main(["train", "--backend", "mjxx"])
     with pytest.raises(SystemExit, match="pop_size must be even with antithetic"):
         main(["train", "--solver", "openai_es", "--pop-size", "7"])
+    with pytest.raises(SystemExit, match="output_init_scale applies to policy 'mlp' only, got policy 'linear'"):
+        main(["train", "--policy", "linear", "--output-init-scale", "0"])
 
 
 def test_block_size_hint_only_where_blocks_were_measured_to_pay():

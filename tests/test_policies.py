@@ -186,6 +186,21 @@ def test_mlp_init_lecun_normal_zero_bias():
         np.testing.assert_array_equal(np.asarray(layer["b"]), np.zeros(shape[1]))
 
 
+def test_mlp_output_init_scale_scales_only_the_output_layer():
+    # The same draw as the default, the output layer's weights times the scale; 0 gives the zero policy.
+    _, default, _ = _built("mlp")
+    for scale in (0.0, 0.5):
+        params = P.mlp((HIDDEN, HIDDEN), output_init_scale=scale).init(KEY, OBS, ACT)
+        for k, (layer, ref) in enumerate(zip(params["layers"], default["layers"])):
+            factor = scale if k == len(default["layers"]) - 1 else 1.0
+            np.testing.assert_array_equal(np.asarray(layer["w"]), factor * np.asarray(ref["w"]))
+            np.testing.assert_array_equal(np.asarray(layer["b"]), np.asarray(ref["b"]))
+    zero = P.mlp((HIDDEN, HIDDEN), output_init_scale=0)
+    obs = jax.random.normal(KEY, (OBS,)) * 3.0
+    action, _ = zero.apply(zero.init(KEY, OBS, ACT), obs, (), None)
+    np.testing.assert_array_equal(np.asarray(action), np.zeros(ACT))
+
+
 def test_mlp_empty_hidden_is_affine():
     params = _shapes(P.mlp(()), OBS, ACT)
     assert len(params["layers"]) == 1 and params["layers"][0]["w"].shape == (OBS, ACT)
@@ -519,6 +534,10 @@ def test_factory_argument_errors():
     with pytest.raises(ValueError, match=r"mlp: unknown activation 'tanhh': choose one of tanh, relu, elu, gelu, "
                                          r"sigmoid, identity; did you mean 'tanh'\?"):
         P.mlp(activation="tanhh")
+    with pytest.raises(ValueError, match=r"mlp: output_init_scale must be a finite number >= 0, got -1"):
+        P.mlp(output_init_scale=-1)
+    with pytest.raises(ValueError, match=r"mlp: output_init_scale must be a finite number >= 0, got nan"):
+        P.mlp(output_init_scale=float("nan"))
     with pytest.raises(ValueError, match=r"gru: hidden_size must be a positive int, got -1"):
         P.gru(-1)
     with pytest.raises(ValueError, match=r"lstm: hidden_size must be a positive int, got 1.5"):

@@ -119,6 +119,17 @@ def test_policy_fitness_and_discount_keys_are_checked_and_built():
     _, policy, _ = runner.build(config)
     params = policy.init(jax.random.PRNGKey(0), 4, 2)
     assert all(not np.any(np.asarray(leaf)) for leaf in jax.tree_util.tree_leaves(params))
+    # An MLP's output layer can start at zero (ARS's zero policy) with random hidden features.
+    zero_out = runner.resolve({"task": "cartpole", "hidden": [8], "output_init_scale": 0})
+    assert runner.describe_policy(zero_out) == "MLP (8,), output layer started at 0×"
+    layers = runner.build(zero_out)[1].init(jax.random.PRNGKey(0), 4, 2)["layers"]
+    assert not np.any(np.asarray(layers[-1]["w"])) and np.any(np.asarray(layers[0]["w"]))
+    with pytest.raises(ValueError, match=r"output_init_scale applies to policy 'mlp' only, got policy 'linear'"):
+        runner.resolve({"policy": "linear", "output_init_scale": 0.0})
+    with pytest.raises(ValueError, match=r"output_init_scale must be a finite number >= 0, got -0.5"):
+        runner.resolve({"output_init_scale": -0.5})
+    with pytest.raises(ValueError, match=r"output_init_scale must be a finite number >= 0, got 'zero'"):
+        runner.resolve({"output_init_scale": "zero"})
     gru = runner.resolve({"task": "cartpole", "policy": "gru", "hidden": [8]})
     assert runner.describe_policy(gru) == "GRU 8" and runner.build(gru)[1].name == policies.gru(8).name
 

@@ -296,6 +296,26 @@ def test_a_linear_policy_starts_at_zero_on_both_sides():
     assert np.asarray(es_state.mean).shape == (5,) and not np.any(np.asarray(es_state.mean))
 
 
+def test_an_output_layer_started_at_zero_is_so_on_both_sides():
+    """output_init_scale = 0: ours and evosax's MLPs both start at the zero policy, hidden layers random."""
+    pytest.importorskip("evosax")
+    import numpy as np
+
+    from evojax_rl import runner
+
+    script = load_script()
+    config = script.load_config(str(CONFIGS / "inverted_pendulum_openai_es.toml"), {"backend": "spring"},
+                                script.parse_settings(["hidden=[8]", "output_init_scale=0"]))
+    ours = runner.build(config)[2].center(script.build_ours(config, 0, False).carry.solver_state)["layers"]
+    assert not np.any(np.asarray(ours[1]["w"])) and np.any(np.asarray(ours[0]["w"]))
+    probe = runner.build(config)[0]
+    es = script.build_evosax(config, 0, probe)
+    mean = np.asarray(es.carry[0].mean)
+    # evosax ravels {Dense_0: {bias [8], kernel [4, 8]}, Dense_1: {bias [1], kernel [8, 1]}} in key order.
+    assert mean.shape == (8 + 32 + 1 + 8,)
+    assert np.any(mean[8:40]) and not np.any(mean[40:])
+
+
 def jax_leaves(tree):
     import jax
     return jax.tree_util.tree_leaves(tree)

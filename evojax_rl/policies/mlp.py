@@ -5,7 +5,10 @@
 
 Parameters: ``{"layers": [{"w": [in, out], "b": [out]}, ...]}``, float32, one entry per hidden layer plus the
 output layer (``out = head.units(action_size)``). Weights start LeCun-normal (truncated normal with variance
-``1 / fan_in``, the same initializer as flax's ``nn.Dense`` default), biases at zero.
+``1 / fan_in``, the same initializer as flax's ``nn.Dense`` default), biases at zero; ``output_init_scale``
+scales the output layer's start, and 0 starts it at zero: the policy then begins as ARS's zero policy (Mania
+et al. 2018 start their linear map at ``M_0 = 0``; the solver's noise breaks the symmetry) while its hidden
+layers start as random features.
 """
 
 from __future__ import annotations
@@ -31,6 +34,7 @@ def mlp(
     hidden_sizes: Sequence[int] = (64, 64),
     activation: str | Callable[[jax.Array], jax.Array] = "tanh",
     head: heads_lib.Head | str = heads_lib.continuous(),
+    output_init_scale: float = 1.0,
 ) -> Policy:
     """Builds an MLP policy.
 
@@ -41,6 +45,9 @@ def mlp(
         approximation), ``"sigmoid"``, ``"identity"``, or any elementwise jnp callable. Default ``"tanh"``.
       head: output head (a :class:`~evojax_rl.policies.heads.Head` or a name). Default
         :func:`~evojax_rl.policies.heads.continuous`.
+      output_init_scale: factor on the output layer's initial weights, a finite number >= 0. Default 1.0
+        (LeCun-normal like the other layers); 0.0 starts the output layer at zero, so every action starts at
+        the head's value for raw 0 (0 for the tanh head) whatever the observation.
 
     Returns:
       ``Policy("mlp", init, initial_carry, apply)``:
@@ -53,13 +60,17 @@ def mlp(
     hidden_sizes = _check_hidden_sizes(hidden_sizes, owner=owner)
     act_fn = _common.activation(activation, owner=owner)
     head = heads_lib.get(head, owner=owner)
+    output_init_scale = _common.finite_nonnegative(output_init_scale, "output_init_scale", owner=owner)
 
     def init(key: jax.Array, obs_size: int, action_size: int) -> dict[str, list[dict[str, jax.Array]]]:
         obs_size = _common.positive_int(obs_size, "obs_size", owner=owner)
         _common.positive_int(action_size, "action_size", owner=owner)
         sizes = (obs_size, *hidden_sizes, head.units(action_size))
         keys = jax.random.split(key, len(sizes) - 1)
-        return {"layers": [_common.dense_params(k, n_in, n_out) for k, n_in, n_out in zip(keys, sizes[:-1], sizes[1:])]}
+        layers = [_common.dense_params(k, n_in, n_out) for k, n_in, n_out in zip(keys, sizes[:-1], sizes[1:])]
+        if output_init_scale != 1.0:   # exactly the default's draw otherwise
+            layers[-1] = {**layers[-1], "w": output_init_scale * layers[-1]["w"]}
+        return {"layers": layers}
 
     def initial_carry(params: Any) -> tuple:
         del params  # feed-forward: no state
