@@ -75,12 +75,18 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--config", default=os.path.join(HERE, "configs", "ant_openai_es.toml"))
     parser.add_argument("--state", required=True, help="a train_to_target.py state file of the ours side")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help="a config override the state was trained with, as train_to_target.py's --set "
+                             "(e.g. policy=mlp); repeatable")
     parser.add_argument("--episodes", type=int, default=32)
     parser.add_argument("--seed", type=int, default=0, help="seed of the episodes' reset and policy keys")
     args = parser.parse_args(argv)
     if args.episodes < 1:
         parser.error(f"--episodes must be >= 1, got {args.episodes}")
-    config = train_to_target.load_config(args.config, {}, {})
+    try:
+        config = train_to_target.load_config(args.config, {}, train_to_target.parse_settings(args.set))
+    except ValueError as error:
+        parser.error(str(error))
     if not runner.is_brax_task(config["task"]):
         parser.error(f"--config: task {config['task']!r} is not a brax task (no reward terms to break down)")
     if not os.path.exists(args.state):
