@@ -5,8 +5,9 @@ start, or a slow walker every time; the mean cannot say which, and the two want 
 script loads the centre and observation statistics from a ``train_to_target.py`` state file (the ours side,
 e.g. ``.baseline/v_lin002/ours_seed0.msgpack``), plays ``--episodes`` fresh episodes with the evaluation's
 policy input (observations standardised by the frozen statistics and clipped to ±10, as in the rollout), and
-prints, per episode, its length, return and the sum of every ``reward_*`` metric the brax environment
-reports, then a summary (episodes ended early, the full-length ones' mean terms). The episodes are stored
+prints, per episode, its length, return, the sum of every ``reward_*`` metric the brax environment
+reports and the root body's height where it ended (below or above a healthy range: a fall or a jump), then a
+summary (episodes ended early, the full-length ones' mean terms). The episodes are stored
 whole here (a diagnostic of a few dozen episodes, not the training path).
 
     python experiments/episode_breakdown.py --state .baseline/v_lin002/ours_seed0.msgpack --episodes 32
@@ -43,7 +44,8 @@ def load_centre(config: dict, state_file: str):
 
 def play(task, policy, params, obs_stats, key, episodes: int, length: int) -> dict[str, np.ndarray]:
     """[episodes] arrays: ``length``, ``return``, ``mean_abs_action`` and each ``reward_*`` term summed over
-    the steps alive (the terminating step included, as the rollout counts it)."""
+    the steps alive (the terminating step included, as the rollout counts it), and ``end_height``, the root
+    body's height after the last step alive."""
     shift, scale = normalize.standardizer(obs_stats)
 
     def episode(key):
@@ -58,13 +60,18 @@ def play(task, policy, params, obs_stats, key, episodes: int, length: int) -> di
             state = task.step(state, action)
             row = {k: state.env.metrics[k] * alive for k in terms}
             row.update({"return": state.reward * alive, "length": alive,
-                        "mean_abs_action": jnp.mean(jnp.abs(action)) * alive})
+                        "mean_abs_action": jnp.mean(jnp.abs(action)) * alive,
+                        "height": state.env.pipeline_state.x.pos[0, 2]})
             return (state, carry, alive * (1.0 - state.done)), row
 
         _, rows = jax.lax.scan(one_step, (state, policy.initial_carry(params), jnp.float32(1.0)),
                                jnp.arange(length))
+        height = rows.pop("height")
         sums = {k: jnp.sum(v) for k, v in rows.items()}
         sums["mean_abs_action"] = sums["mean_abs_action"] / jnp.maximum(sums["length"], 1.0)
+        # After the last step alive (the terminating one, where the episode ended early): a height outside a
+        # task's healthy range says whether it fell or jumped.
+        sums["end_height"] = height[jnp.maximum(sums["length"].astype(jnp.int32) - 1, 0)]
         return sums
 
     out = jax.jit(jax.vmap(episode))(jax.random.split(key, episodes))
@@ -94,19 +101,20 @@ def main(argv: list[str] | None = None) -> int:
     task, policy, params, obs_stats, generation = load_centre(config, args.state)
     length = train_to_target.episode_length_of(config, task)
     out = play(task, policy, params, obs_stats, jax.random.PRNGKey(args.seed), args.episodes, length)
-    columns = ["length", "return", *sorted(k for k in out if k.startswith("reward_")), "mean_abs_action"]
+    columns = ["length", "return", *sorted(k for k in out if k.startswith("reward_")), "mean_abs_action",
+               "end_height"]
     print(f"# {args.state}: centre after generation {generation}, {args.episodes} episodes of up to {length} "
           f"steps, {config['task']} ({config.get('backend', runner.DEFAULTS.get('backend'))})")
     print("| episode | " + " | ".join(columns) + " |\n| ---: |" + " ---: |" * len(columns))
     for i in range(args.episodes):
-        print(f"| {i} | " + " | ".join(f"{out[c][i]:.3f}" if c == "mean_abs_action" else f"{out[c][i]:.1f}"
-                                       for c in columns) + " |")
+        cells = (f"{out[c][i]:.3f}" if c in ("mean_abs_action", "end_height") else f"{out[c][i]:.1f}" for c in columns)
+        print(f"| {i} | " + " | ".join(cells) + " |")
     full = out["length"] >= length
     print(f"\nreturn {out['return'].mean():.1f} ± {out['return'].std():.1f}; {int((~full).sum())} of "
           f"{args.episodes} episodes ended early (lengths {sorted(int(n) for n in out['length'][~full])})")
     if full.any():
         print(f"full-length episodes ({int(full.sum())}): " + ", ".join(
-            f"{c} {out[c][full].mean():.1f}" for c in columns[1:-1]))
+            f"{c} {out[c][full].mean():.1f}" for c in columns[1:-2]))
     return 0
 
 

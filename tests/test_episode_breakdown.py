@@ -57,6 +57,7 @@ def test_every_episode_is_its_reward_terms(saved_state, capsys):
         assert abs(row["return"] - sum(row[t] for t in terms)) <= 0.25
         # The zero policy outputs zero actions: no control cost, and the survival bonus of 1 per step alive.
         assert row["mean_abs_action"] == 0.0 and row["reward_ctrl"] == 0.0 and row["reward_survive"] == row["length"]
+        assert 0.0 < row["end_height"] < 2.0   # the torso, metres above the floor
     assert "centre after generation 0, 3 episodes of up to 20 steps, ant (spring)" in out
     assert "episodes ended early" in out
 
