@@ -104,7 +104,7 @@ def main(argv: list[str] | None = None) -> int:
     columns = ["length", "return", *sorted(k for k in out if k.startswith("reward_")), "mean_abs_action",
                "end_height"]
     print(f"# {args.state}: centre after generation {generation}, {args.episodes} episodes of up to {length} "
-          f"steps, {config['task']} ({config.get('backend', runner.DEFAULTS.get('backend'))})")
+          f"steps, {config['task']} ({config['backend']})")
     print("| episode | " + " | ".join(columns) + " |\n| ---: |" + " ---: |" * len(columns))
     for i in range(args.episodes):
         cells = (f"{out[c][i]:.3f}" if c in ("mean_abs_action", "end_height") else f"{out[c][i]:.1f}" for c in columns)
