@@ -13,10 +13,11 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 EXPERIMENTS = ROOT / "experiments"
 # brax ant on spring, 20-step episodes: a task with reward terms that compiles in seconds on a CPU.
 SETTINGS = ["backend=spring", "episode_length=20"]
+if str(EXPERIMENTS) not in sys.path:   # episode_breakdown imports train_to_target as a sibling module
+    sys.path.insert(0, str(EXPERIMENTS))
 
 
 def load(name: str):
-    sys.path.insert(0, str(EXPERIMENTS))
     spec = importlib.util.spec_from_file_location(name, EXPERIMENTS / f"{name}.py")
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
