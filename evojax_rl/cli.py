@@ -387,6 +387,18 @@ def _split_cpu(requested: str | None, config: dict | None, resumed_dir: str | No
         # main() called from a process whose JAX already runs (a notebook, a test): keep its devices.
 
 
+def _recorded_config(run_dir: str) -> dict:
+    """A resumed run's config.json settings, for its progress lines (empty if unreadable: train says why)."""
+    from evojax_rl import runner
+
+    try:
+        with open(os.path.join(run_dir, runner.CONFIG)) as file:
+            recorded = json.load(file).get("config", {})
+    except (OSError, ValueError, AttributeError):
+        return {}
+    return recorded if isinstance(recorded, dict) else {}
+
+
 def run_train(args) -> int:
     """Resolves the flags into a config (every check before anything compiles) and runs it."""
     from evojax_rl import runner
@@ -458,7 +470,7 @@ def run_train(args) -> int:
         hint = block_size_hint(config, device.platform, len(jax.devices()))
         if hint:
             print(hint, flush=True)
-    eval_episodes = (config or {}).get("eval_episodes", 0)
+    eval_episodes = (config or _recorded_config(run_dir)).get("eval_episodes", 0)
 
     def bar(status, chunk_done=True):
         """On a terminal: one line redrawn in place, with a bar; elsewhere plain lines."""
