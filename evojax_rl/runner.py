@@ -116,8 +116,9 @@ def resolve(config: dict) -> dict:
                          f"{resolved['solver_options']!r}")
     seeds = resolved["seeds"]
     if seeds is not None:
-        if not isinstance(seeds, (list, tuple)) or not seeds or not all(
-                isinstance(k, int) and not isinstance(k, bool) and k >= 0 for k in seeds) or len(set(seeds)) != len(seeds):
+        all_ints = all(isinstance(k, int) and not isinstance(k, bool) and k >= 0 for k in seeds) \
+            if isinstance(seeds, (list, tuple)) else False
+        if not all_ints or not seeds or len(set(seeds)) != len(seeds):
             raise ValueError(f"seeds must be a non-empty list of distinct ints >= 0, got {seeds!r}")
         resolved["seeds"] = list(seeds)
     per_call = resolved["seeds_per_call"]
@@ -449,6 +450,9 @@ def train(config: dict, run_dir: str | None = None, *, resume: bool = False, gen
         log(f"evaluation: mean return {float(np.mean(final['mean'])):.1f} ± {float(np.mean(final['std'])):.1f} over "
             f"{config['eval_episodes']} fresh episodes after {final['generation']} generations; "
             f"{result.env_steps:,} env steps in {result.wall_seconds:.0f} s (compilation included)"
+            # evolve counts this process only: a resumed run says so, and gives the run's clock as well
+            + (f" in this process, from generation {start_generation}; "
+               f"{time.perf_counter() - began:.0f} s on the run's clock" if resume else "")
             + (f"; run directory {run_dir}, evaluate with: evojax-rl eval {run_dir}" if run_dir else "")
             + (f" (or report: evojax-rl report {run_dir}/seed_* --out REPORT_DIR)" if run_dir and sweep else ""))
         return result

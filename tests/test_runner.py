@@ -86,6 +86,7 @@ def test_sigint_then_resume_gives_the_uninterrupted_metrics(uninterrupted, tmp_p
     # The resumed process's progress lines describe the run's own evaluation (config.json), not a default.
     progress = [line for line in out.splitlines() if line.startswith("generation ")]
     assert progress and all("centre on 4 fresh episodes" in line for line in progress), out
+    assert f"in this process, from generation {stopped_at}; " in out and "s on the run's clock" in out
     assert metrics(run_dir) == metrics(reference)
 
 
