@@ -459,10 +459,17 @@ def run_train(args) -> int:
             _fail(_as_flags(error))
 
     device = jax.devices()[0]
-    if config is not None:
-        print(f"evojax_rl train: {config['task']}, {config['solver']} pop {config['pop_size']}, "
-              f"{runner.describe_policy(config)}, {config['generations']} generations, seed {config['seed']}, on "
-              f"{device.platform} ({device.device_kind})"
+    # A resumed run is described by its config.json (with the new total of --generations N, if given).
+    shown = config if config is not None else _recorded_config(run_dir)
+    if config is None and args.generations is not None and shown:
+        shown = {**shown, "generations": args.generations}
+    try:
+        header = (f"{shown['task']}, {shown['solver']} pop {shown['pop_size']}, {runner.describe_policy(shown)}, "
+                  f"{shown['generations']} generations, seed {shown['seed']}")
+    except (KeyError, TypeError, IndexError):
+        header = None              # an unreadable record: train's own checks say what is wrong with it
+    if header is not None:
+        print(f"evojax_rl train: {header}, on {device.platform} ({device.device_kind})"
               + (f" x{len(jax.devices())}, population sharded" if len(jax.devices()) > 1 else "")
               + (f", run directory {run_dir}" if run_dir else ""),
               flush=True)
@@ -470,7 +477,7 @@ def run_train(args) -> int:
         hint = block_size_hint(config, device.platform, len(jax.devices()))
         if hint:
             print(hint, flush=True)
-    eval_episodes = (config or _recorded_config(run_dir)).get("eval_episodes", 0)
+    eval_episodes = shown.get("eval_episodes", 0)
 
     def bar(status, chunk_done=True):
         """On a terminal: one line redrawn in place, with a bar; elsewhere plain lines."""

@@ -83,6 +83,7 @@ def test_sigint_then_resume_gives_the_uninterrupted_metrics(uninterrupted, tmp_p
     out, _ = resumed.communicate(timeout=600)
     assert resumed.returncode == 0, out
     assert f"resuming {run_dir} at generation {stopped_at}" in out
+    assert "evojax_rl train: cartpole, cma_es pop 16, MLP (8,), 12 generations, seed 3, on cpu" in out
     # The resumed process's progress lines describe the run's own evaluation (config.json), not a default.
     progress = [line for line in out.splitlines() if line.startswith("generation ")]
     assert progress and all("centre on 4 fresh episodes" in line for line in progress), out
