@@ -351,20 +351,31 @@ def _fail(message: str):
     raise SystemExit(f"evojax-rl: error: {message}")
 
 
+def _run_record(run_dir: str) -> dict:
+    """RUN_DIR/config.json of a run being resumed: its "config" plus versions, device and CPU split; {} when
+    unreadable or without a config table (runner.train then reports the broken run directory itself)."""
+    from evojax_rl import runner
+
+    try:
+        with open(os.path.join(run_dir, runner.CONFIG)) as file:
+            record = json.load(file)
+    except (OSError, ValueError):
+        return {}
+    return record if isinstance(record, dict) and isinstance(record.get("config"), dict) else {}
+
+
 def _split_cpu(requested: str | None, config: dict | None, resumed_dir: str | None) -> None:
     """Splits the CPU into devices before anything runs on JAX (see :mod:`evojax_rl.cpu`).
 
     A resumed run takes the count its config.json recorded, so that it continues bit for bit."""
-    from evojax_rl import cpu, runner
+    from evojax_rl import cpu
 
     recorded = None
     if resumed_dir is not None:
-        try:
-            with open(os.path.join(resumed_dir, runner.CONFIG)) as file:
-                saved = json.load(file)
-            config, recorded = saved["config"], saved.get("cpu_devices")
-        except (OSError, ValueError, KeyError):
+        saved = _run_record(resumed_dir)
+        if not saved:
             return  # runner.train reports the broken run directory with its own message
+        config, recorded = saved["config"], saved.get("cpu_devices")
     pop_size = config["pop_size"]
     if requested is not None:
         if requested == "auto":
@@ -385,18 +396,6 @@ def _split_cpu(requested: str | None, config: dict | None, resumed_dir: str | No
         if requested is not None:
             _fail(f"--cpu-devices {requested}: {error}")
         # main() called from a process whose JAX already runs (a notebook, a test): keep its devices.
-
-
-def _recorded_config(run_dir: str) -> dict:
-    """A resumed run's config.json settings, for its progress lines (empty if unreadable: train says why)."""
-    from evojax_rl import runner
-
-    try:
-        with open(os.path.join(run_dir, runner.CONFIG)) as file:
-            recorded = json.load(file).get("config", {})
-    except (OSError, ValueError, AttributeError):
-        return {}
-    return recorded if isinstance(recorded, dict) else {}
 
 
 def run_train(args) -> int:
@@ -460,7 +459,7 @@ def run_train(args) -> int:
 
     device = jax.devices()[0]
     # A resumed run is described by its config.json (with the new total of --generations N, if given).
-    shown = config if config is not None else _recorded_config(run_dir)
+    shown = config if config is not None else _run_record(run_dir).get("config", {})
     if config is None and args.generations is not None and shown:
         shown = {**shown, "generations": args.generations}
     try:

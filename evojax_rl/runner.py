@@ -116,9 +116,9 @@ def resolve(config: dict) -> dict:
                          f"{resolved['solver_options']!r}")
     seeds = resolved["seeds"]
     if seeds is not None:
-        all_ints = all(isinstance(k, int) and not isinstance(k, bool) and k >= 0 for k in seeds) \
-            if isinstance(seeds, (list, tuple)) else False
-        if not all_ints or not seeds or len(set(seeds)) != len(seeds):
+        valid = isinstance(seeds, (list, tuple)) and len(seeds) > 0 and all(
+            isinstance(k, int) and not isinstance(k, bool) and k >= 0 for k in seeds) and len(set(seeds)) == len(seeds)
+        if not valid:
             raise ValueError(f"seeds must be a non-empty list of distinct ints >= 0, got {seeds!r}")
         resolved["seeds"] = list(seeds)
     per_call = resolved["seeds_per_call"]
