@@ -244,24 +244,29 @@ def make_chunk(step: Callable, generations: int, *, seeds: int | None = None,
     jit-compiled; with ``seeds``, vmapped over carries and run keys with a leading seed axis.
 
     ``on_generation``: a host function called with each generation's :class:`GenerationMetrics` (numpy
-    scalars; once per seed in a sweep) while the chunk runs, through ``jax.debug.callback`` -- live progress
-    between the chunk's results. Default ``None``: no callback in the program."""
+    scalars; in a sweep, once per generation with arrays of one entry per seed) while the chunk runs, through
+    ``jax.debug.callback`` -- live progress between the chunk's results. Default ``None``: no callback in the
+    program."""
     if isinstance(generations, bool) or not isinstance(generations, int) or generations < 1:
         raise ValueError(f"generations per chunk must be an int >= 1, got {generations!r}")
+    # A sweep scans over generations with the seeds vmapped inside each (what vmap of the scan compiles to
+    # anyway), so that a generation's callback sees every seed at once rather than one call per seed.
+    batched_step = step if seeds is None else jax.vmap(step)
+    fold_in = jax.random.fold_in if seeds is None else jax.vmap(jax.random.fold_in)
 
     def chunk(carry, run_key):
         def body(carry, _):
-            key = jax.random.fold_in(run_key, carry.generation)
-            carry, metrics = step(carry, key)
+            carry, metrics = batched_step(carry, fold_in(run_key, carry.generation))
             if on_generation is not None:
                 jax.debug.callback(lambda *fields: on_generation(GenerationMetrics(*map(np.asarray, fields))),
                                    *metrics)
             return carry, metrics
 
-        return jax.lax.scan(body, carry, None, length=generations)
+        carry, metrics = jax.lax.scan(body, carry, None, length=generations)
+        if seeds is not None:   # [generations, seeds] -> [seeds, generations], as vmap of the scan returns
+            metrics = jax.tree_util.tree_map(lambda leaf: jnp.swapaxes(leaf, 0, 1), metrics)
+        return carry, metrics
 
-    if seeds is not None:
-        chunk = jax.vmap(chunk)
     return jax.jit(chunk)
 
 

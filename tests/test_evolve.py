@@ -126,12 +126,12 @@ def test_on_generation_reports_every_generation_while_the_chunk_runs(cartpole, s
                     callback=lambda report: seen.append({"chunk": report["generation"]}))
     chunk_marks = [i for i, item in enumerate(seen) if isinstance(item, dict)]
     assert [seen[i] for i in chunk_marks] == [{"chunk": 2}, {"chunk": 4}]
-    assert chunk_marks[0] == 6               # 2 generations x 3 seeds reported before the first chunk returned
+    assert chunk_marks[0] == 2               # 2 generations, each with its 3 seeds, before the first chunk returned
     live = [item for item in seen if not isinstance(item, dict)]
-    assert all(isinstance(m.mean_return, np.ndarray) for m in live)
-    assert sorted(int(m.generation) for m in live) == [0, 0, 0, 1, 1, 1, 2, 2, 2, 3, 3, 3]
-    np.testing.assert_allclose(sorted(float(m.mean_return) for m in live),
-                               np.sort(sweep_all_at_once.history["mean_return"].ravel()), rtol=1e-5)
+    assert all(m.mean_return.shape == (3,) for m in live)     # one call per generation, every seed in it
+    assert [m.generation.tolist() for m in live] == [[0] * 3, [1] * 3, [2] * 3, [3] * 3]
+    np.testing.assert_allclose(np.stack([m.mean_return for m in live], axis=1),
+                               sweep_all_at_once.history["mean_return"], rtol=1e-5)
     np.testing.assert_allclose(result.history["mean_return"], sweep_all_at_once.history["mean_return"], rtol=1e-5)
 
 
