@@ -91,6 +91,10 @@ def optimize(
     if not callable(fitness_fn):
         raise TypeError(f"optimize: fitness_fn must be callable, got {fitness_fn!r}")
     if state is None:
+        if start:
+            raise ValueError(f"optimize: start={start} continues a run, which needs the state it continues from: "
+                             "pass state=result.state of the earlier call as well (without it the run would "
+                             "restart from solver.init on later generations' random numbers)")
         state = solver.init(key, params)
     return _run(solver, fitness_fn, int(generations))(state, key, jnp.asarray(start, jnp.int32))
 
