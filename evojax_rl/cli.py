@@ -82,7 +82,8 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--pop-size", type=int, help="population size (default: 32)")
     train.add_argument("--sigma", type=float, help="initial noise scale (default: 0.5)")
     train.add_argument("--policy", help="mlp, linear (zero start, as ARS; no --hidden), gru or lstm (one layer of "
-                                        "--hidden units) (default: mlp)")
+                                        "--hidden units), or constant (the parameters are the action: function:* "
+                                        "tasks) (default: mlp; constant for function:* tasks)")
     train.add_argument("--hidden", help="comma-separated hidden sizes of the MLP (default: 16)")
     train.add_argument("--output-init-scale", type=float,
                        help="factor on the MLP output layer's initial weights; 0 starts at the zero policy, as ARS "
@@ -244,16 +245,20 @@ def run_list() -> int:
 
 def load_run(run_dir: str):
     """(config, task, policy, solver, carry, metadata) of a run directory's last checkpoint."""
-    import json
-
     from evojax_rl import checkpoint, runner
     from evojax_rl.evolve import make_generation
 
-    config_path = os.path.join(run_dir, runner.CONFIG)
-    if not os.path.exists(config_path):
-        _fail(f"{run_dir}: no {runner.CONFIG}; is it a run directory written by evojax-rl train --out?")
-    with open(config_path) as file:
-        config = runner.resolve(json.load(file)["config"])
+    try:
+        record = runner.read_run_config(run_dir)
+        config = runner.resolve(record["config"])
+    except ValueError as error:
+        _fail(str(error))
+    checkpoint_path = os.path.join(run_dir, runner.CHECKPOINT)
+    sweep = record.get("sweep")
+    if sweep is not None and not os.path.exists(checkpoint_path):
+        # One seed of a sweep: its carry is in the sweep's checkpoint, with every other seed's.
+        _fail(f"{run_dir} is seed {config['seed']} of the sweep {sweep}, whose checkpoint holds every seed: "
+              f"run the command on {sweep} (eval scores each seed; render replays its first)")
     task, policy, solver = runner.build(config)
     init, _ = make_generation(task, policy, solver, episodes_per_candidate=config["episodes_per_candidate"],
                               normalize_obs=config["normalize_obs"])
@@ -263,8 +268,7 @@ def load_run(run_dir: str):
     else:
         template = jax.eval_shape(init, jax.random.PRNGKey(0))
     try:
-        carry, meta = checkpoint.load(os.path.join(run_dir, runner.CHECKPOINT), template,
-                                      config=runner.checkpoint_config(config))
+        carry, meta = checkpoint.load(checkpoint_path, template, config=runner.checkpoint_config(config))
     except checkpoint.CheckpointError as error:
         _fail(str(error))
     return config, task, policy, solver, carry, meta
@@ -274,8 +278,10 @@ def run_render(args) -> int:
     from evojax_rl import render
 
     config, task, policy, solver, carry, meta = load_run(args.run_dir)
+    which = ""
     if config["seeds"] is not None:   # a sweep: replay its first seed
         carry = jax.tree_util.tree_map(lambda leaf: leaf[0], carry)
+        which = f" (seed {config['seeds'][0]}, the first of the sweep's {len(config['seeds'])})"
     params = solver.best(carry.solver_state)[0] if args.best else solver.center(carry.solver_state)
     states, steps, total = render.record_episode(task, policy, params, carry.obs_stats,
                                                  jax.random.PRNGKey(args.seed), normalize_obs=config["normalize_obs"])
@@ -288,13 +294,11 @@ def run_render(args) -> int:
             file.write(render.brax_html(config["task"].split(":")[-1], config["backend"], states))
     else:
         _fail(f"no replay for task {task.name!r}: brax and classic-control tasks can be rendered")
-    print(f"{args.run_dir}: replayed one episode of {steps} steps, return {total:.1f}; wrote {path}")
+    print(f"{args.run_dir}{which}: replayed one episode of {steps} steps, return {total:.1f}; wrote {path}")
     return 0
 
 
 def run_eval(args) -> int:
-    import json
-
     from evojax_rl.evolve import make_evaluation
 
     if args.episodes < 1:
@@ -341,10 +345,20 @@ def block_size_hint(config: dict, platform: str, devices: int) -> str | None:
             "results then agree with the unblocked run up to float rounding")
 
 
-def _as_flags(error: Exception) -> str:
-    """A runner config error in the words of the command line."""
-    return (str(error).replace("pop_size must be an int >= 2", "--pop-size must be >= 2")
-            .replace("generations must be an int >= 1", "--generations must be >= 1"))
+def _as_flags(error: Exception, flag_keys=()) -> str:
+    """A runner config error in the words of the command line, for the keys whose values came from flags
+    (``flag_keys``; a value from ``--config`` keeps its key's name): ``pop_size must be ...`` becomes
+    ``--pop-size must be ...``, and ``drop hidden`` ``drop --hidden``."""
+    import re
+
+    message = str(error)
+    for key in flag_keys:
+        flag = "--" + key.replace("_", "-")
+        # The key as the subject of the error ("block_size 3 must divide ...") and in its advice ("drop hidden").
+        message = re.sub(rf"^{key}(?=( \S+)? (must|applies|and) )", flag, message)
+        message = message.replace(f" or set {key} = []", "")
+        message = re.sub(rf"\bdrop {key}\b", f"drop {flag}", message)
+    return message
 
 
 def _fail(message: str):
@@ -352,16 +366,14 @@ def _fail(message: str):
 
 
 def _run_record(run_dir: str) -> dict:
-    """RUN_DIR/config.json of a run being resumed: its "config" plus versions, device and CPU split; {} when
-    unreadable or without a config table (runner.train then reports the broken run directory itself)."""
+    """RUN_DIR/config.json of a run being resumed: its "config" plus versions, device and CPU split; a
+    missing, unreadable or config-less file stops the command with a message naming it."""
     from evojax_rl import runner
 
     try:
-        with open(os.path.join(run_dir, runner.CONFIG)) as file:
-            record = json.load(file)
-    except (OSError, ValueError):
-        return {}
-    return record if isinstance(record, dict) and isinstance(record.get("config"), dict) else {}
+        return runner.read_run_config(run_dir)
+    except ValueError as error:
+        _fail(f"--resume {error}")
 
 
 def _split_cpu(requested: str | None, config: dict | None, resumed_dir: str | None) -> None:
@@ -373,10 +385,10 @@ def _split_cpu(requested: str | None, config: dict | None, resumed_dir: str | No
     recorded = None
     if resumed_dir is not None:
         saved = _run_record(resumed_dir)
-        if not saved:
-            return  # runner.train reports the broken run directory with its own message
         config, recorded = saved["config"], saved.get("cpu_devices")
-    pop_size = config["pop_size"]
+    pop_size = config.get("pop_size")
+    if isinstance(pop_size, bool) or not isinstance(pop_size, int) or pop_size < 1:
+        return  # a broken record: runner.resolve names the bad value
     if requested is not None:
         if requested == "auto":
             count = cpu.devices_for(pop_size)
@@ -421,16 +433,26 @@ def run_train(args) -> int:
                 flags["seeds"] = runner.parse_seeds(args.seeds)
             except ValueError as error:
                 _fail(f"--{error}")
-        config.update({key: value for key, value in flags.items() if value is not None})
+        if args.seeds is not None and args.seed is not None:
+            _fail(f"--seed {args.seed} and --seeds {args.seeds} exclude each other: a sweep runs the seeds of "
+                  "--seeds; drop --seed")
+        given = {key: value for key, value in flags.items() if value is not None}
+        flag_keys = set(given)
+        config.update(given)
         try:
             config = runner.resolve(config)
         except (ValueError, TypeError) as error:
-            _fail(_as_flags(error))
+            _fail(_as_flags(error, flag_keys))
         run_dir = args.out
         if args.main_job:
             run_dir = main_job_dir()
+        if run_dir is not None:
+            try:
+                runner.check_new_run_dir(run_dir)
+            except ValueError as error:
+                _fail(str(error))
     else:
-        config, run_dir = None, args.resume
+        config, run_dir, flag_keys = None, args.resume, set()
         if not os.path.isdir(run_dir):
             _fail(f"--resume {run_dir}: no such run directory")
         # A resumed run takes its settings from its config.json: a flag that would change them is an error,
@@ -448,14 +470,16 @@ def run_train(args) -> int:
         if ignored:
             _fail(f"--resume {run_dir} continues the run as its config.json says; {', '.join(ignored)} cannot "
                   "change it (only --generations N, to extend the run to N generations in total)")
+        if args.generations is not None and args.generations < 1:
+            _fail(f"--generations must be an int >= 1, got {args.generations}")
     # The split must come before anything runs on JAX, and building a brax task does (MJX puts its model on
     # the device): split first, then build.
     _split_cpu(args.cpu_devices, config, run_dir if args.resume is not None else None)
     if config is not None:
         try:
-            runner.build(config)       # builds nothing heavy: a bad task, backend or size fails here
+            runner.prepare(config)     # compiles nothing: a bad task, backend, size or block size fails here
         except (ValueError, TypeError) as error:
-            _fail(_as_flags(error))
+            _fail(_as_flags(error, flag_keys))
 
     device = jax.devices()[0]
     # A resumed run is described by its config.json (with the new total of --generations N, if given).
@@ -463,8 +487,10 @@ def run_train(args) -> int:
     if config is None and args.generations is not None and shown:
         shown = {**shown, "generations": args.generations}
     try:
+        seeds = (f"seeds {runner.format_seeds(shown['seeds'])}" if shown.get("seeds") is not None
+                 else f"seed {shown['seed']}")
         header = (f"{shown['task']}, {shown['solver']} pop {shown['pop_size']}, {runner.describe_policy(shown)}, "
-                  f"{shown['generations']} generations, seed {shown['seed']}")
+                  f"{shown['generations']} generations, {seeds}")
     except (KeyError, TypeError, IndexError):
         header = None              # an unreadable record: train's own checks say what is wrong with it
     if header is not None:
@@ -506,7 +532,7 @@ def run_train(args) -> int:
     except ValueError as error:   # a resumed run's config is checked inside train (e.g. --generations 0)
         if args.resume is None:
             raise
-        _fail(_as_flags(error))
+        _fail(_as_flags(error, {"generations"} if args.generations is not None else ()))
     if args.main_job:
         print(write_main_job_report(run_dir), flush=True)
     return 0
@@ -563,6 +589,7 @@ def run_functions(args) -> int:
               "| --- | --- | ---: | ---: | ---: | ---: | ---: |")
     print(header, flush=True)
     key = jax.random.PRNGKey(args.seed)
+    below = []   # functions on which a solver went below the known minimum (left a box outside which f drops)
     for objective in objectives:
         low, high = objective.bounds
         # The start is drawn from the function's usual box; a --shift moves the optimum, not the box.
@@ -575,8 +602,16 @@ def run_functions(args) -> int:
             best = -float(result.metrics.best_fitness[-1]) - objective.optimum_value
             center = -float(result.metrics.center_fitness[-1]) - objective.optimum_value
             seconds = time.perf_counter() - began
+            # f - f* < 0 is no gap: the solver found points below the box's minimum, outside the box.
+            mark = lambda gap: f"{gap:.3g}" + ("†" if gap < 0 else "")  # noqa: E731
+            if min(best, center) < 0 and objective.name not in below:
+                below.append(objective.name)
             print(f"| {solver_name} | {objective.name} | {solver.pop_size} | {solver.pop_size * args.generations} | "
-                  f"{best:.3g} | {center:.3g} | {seconds:.1f} |", flush=True)
+                  f"{mark(best)} | {mark(center)} | {seconds:.1f} |", flush=True)
+    for name in below:
+        low, high = next(o.bounds for o in objectives if o.name == name)
+        print(f"\n† below {name}'s known minimum: the solver left its box [{low:g}, {high:g}] (per coordinate), "
+              f"outside which {name} is lower still (schwefel is unbounded below there); not a gap to the optimum")
     return 0
 
 

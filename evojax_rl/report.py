@@ -1,8 +1,9 @@
 """Reports over run directories: a markdown table and PNG learning curves across seeds.
 
 Runs are grouped by (task, backend, solver): each run directory written by ``evojax-rl train --out`` is one
-seed. The table gives, per group, the final evaluation of the deployed centre (mean ± std across seeds of the
-per-seed means), the median env steps and wall time at which the evaluation first reached ``--threshold``
+seed, and the runs of a group must be distinct seeds of one configuration (generation counts aside). The
+table gives, per group, the final evaluation of the deployed centre (mean ± std across seeds of the per-seed
+means), the median env steps and wall time at which the evaluation first reached ``--threshold``
 (columns present only when a threshold is given), the total env steps and the device. The curves show the
 evaluation's mean across seeds with a 95 % interval (mean ± 1.96 standard errors; the band is omitted for a
 single seed) against env steps and against wall time.
@@ -10,26 +11,26 @@ single seed) against env steps and against wall time.
 
 from __future__ import annotations
 
-import json
 import math
 import os
 from collections import defaultdict
 
 import numpy as np
 
-from evojax_rl.runner import CONFIG, METRICS
+from evojax_rl.runner import CONFIG, METRICS, is_brax_task, read_metrics, read_run_config
 
 
 def read_run(run_dir: str) -> dict:
     """One run: its config, device and the per-generation lines with cumulative env steps."""
     config_path, metrics_path = os.path.join(run_dir, CONFIG), os.path.join(run_dir, METRICS)
     if not (os.path.exists(config_path) and os.path.exists(metrics_path)):
+        seeds = sorted(name for name in os.listdir(run_dir) if name.startswith("seed_")) \
+            if os.path.isdir(run_dir) else []
         raise ValueError(f"{run_dir} is not a run directory: it needs {CONFIG} and {METRICS} "
-                         "(written by evojax-rl train --out)")
-    with open(config_path) as file:
-        written = json.load(file)
-    with open(metrics_path) as file:
-        lines = [json.loads(line) for line in file if line.strip()]
+                         "(written by evojax-rl train --out)"
+                         + (f"; it holds a sweep's seeds: report {os.path.join(run_dir, 'seed_*')}" if seeds else ""))
+    written = read_run_config(run_dir)
+    lines = read_metrics(metrics_path)
     if not lines:
         raise ValueError(f"{run_dir} has no metrics yet")
     steps = np.cumsum([line["env_steps"] for line in lines])
@@ -41,9 +42,34 @@ def read_run(run_dir: str) -> dict:
 
 def _group_key(run: dict) -> tuple[str, str, str]:
     config = run["config"]
-    backend = config["backend"] if config["task"] not in ("cartpole", "cartpole_swingup", "pendulum", "acrobot",
-                                                          "mountain_car_continuous") else "jax"
+    backend = config["backend"] if is_brax_task(config["task"]) else "jax"   # the others are pure JAX
     return config["task"], backend, config["solver"]
+
+
+def _check_group(key: tuple, members: list[dict]) -> None:
+    """The runs of one row must be distinct seeds of one configuration: a directory given twice, a seed
+    repeated or settings that differ (other than the seed and the generation count) make the row's mean ± std
+    over seeds meaningless, so they are refused, naming the runs."""
+    task, backend, solver = key
+    where = f"the runs of {task} ({backend}), {solver}"
+    paths = [os.path.realpath(run["dir"]) for run in members]
+    for path in set(paths):
+        if paths.count(path) > 1:
+            raise ValueError(f"{where}: {path} is given {paths.count(path)} times; give each run directory once")
+    seeds = [run["config"].get("seed") for run in members]
+    for seed in set(seeds):
+        if seeds.count(seed) > 1:
+            dirs = ", ".join(run["dir"] for run in members if run["config"].get("seed") == seed)
+            raise ValueError(f"{where}: seed {seed} appears in more than one run ({dirs}); a row averages distinct "
+                             "seeds of one configuration")
+    settings = lambda run: {k: v for k, v in run["config"].items() if k not in ("seed", "seeds", "generations",  # noqa: E731
+                                                                                  "seeds_per_call")}
+    first = settings(members[0])
+    for run in members[1:]:
+        differ = sorted(k for k in set(first) | set(settings(run)) if first.get(k) != settings(run).get(k))
+        if differ:
+            raise ValueError(f"{where}: {members[0]['dir']} and {run['dir']} differ in {', '.join(differ)}; a row "
+                             "averages seeds of one configuration (report them separately)")
 
 
 def matplotlib_available() -> bool:
@@ -74,6 +100,8 @@ def write_report(run_dirs: list[str], out_dir: str, *, threshold: float | None =
     rows = ["| task | backend | solver | seeds | final evaluation (mean ± std over seeds) | "
             f"{reach_header}total env steps | device |",
             "| --- | --- | --- | ---: | ---: | " + ("---: | ---: | " if reach else "") + "---: | --- |"]
+    for key, members in groups.items():
+        _check_group(key, members)
     for (task, backend, solver), members in sorted(groups.items()):
         finals = np.array([run["evaluations"][-1][2] for run in members])
         reach_steps, reach_seconds = [], []

@@ -58,8 +58,9 @@ DEFAULTS: dict[str, Any] = {
 }
 # Keys that came after the first checkpoints, with their defaults (see without_later_defaults).
 LATER_KEYS = {key: DEFAULTS[key] for key in ("survival_bonus", "policy", "fitness", "discount", "output_init_scale")}
-# The policies a config can name (constant is for benchmark functions, from_flax needs Python).
-RUNNER_POLICIES = ("mlp", "linear", "gru", "lstm")
+# The policies a config can name (constant, whose parameters are the action, only for benchmark functions, where
+# it is the default; from_flax needs Python).
+RUNNER_POLICIES = ("mlp", "linear", "gru", "lstm", "constant")
 CHECKPOINT = "checkpoint.msgpack"
 METRICS = "metrics.jsonl"
 CONFIG = "config.json"
@@ -77,6 +78,17 @@ def resolve(config: dict) -> dict:
         raise ValueError(f"unknown config key {key!r}: allowed keys are {', '.join(DEFAULTS)}"
                          + closest_hint(key, DEFAULTS, cutoff=0.5))
     resolved = {**DEFAULTS, **config}
+    if not isinstance(resolved["task"], str) or not resolved["task"]:
+        raise ValueError(f"task must be a task name (evojax-rl list names them), got {resolved['task']!r}")
+    function_task = resolved["task"].startswith("function:")
+    if function_task and not {"policy", "hidden", "output_init_scale"} & set(config):
+        # A benchmark function's action is the point itself, unbounded: the constant policy, whose parameters
+        # are the action, searches it directly (an MLP's tanh head would confine it to [-1, 1]). A config that
+        # sizes an MLP keeps it.
+        resolved["policy"] = "constant"
+    if resolved["backend"] not in tasks.BACKENDS:   # checked for every task: a typo must not pass silently
+        raise ValueError(f"backend must be one of {tasks.BACKENDS}, got {resolved['backend']!r}"
+                         + closest_hint(str(resolved["backend"]), tasks.BACKENDS))
     if resolved["solver"] not in solvers.NAMES:
         raise ValueError(f"unknown solver {resolved['solver']!r}: choose from {', '.join(solvers.NAMES)}"
                          + closest_hint(resolved["solver"], solvers.NAMES))
@@ -85,14 +97,23 @@ def resolve(config: dict) -> dict:
         value = resolved[key]
         if isinstance(value, bool) or not isinstance(value, int) or value < low:
             raise ValueError(f"{key} must be an int >= {low}, got {value!r}")
+    if not isinstance(resolved["normalize_obs"], bool):
+        raise ValueError(f"normalize_obs must be true or false, got {resolved['normalize_obs']!r}")
+    seed = resolved["seed"]
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ValueError(f"seed must be an int >= 0, got {seed!r}")
     if resolved["policy"] not in RUNNER_POLICIES:
         raise ValueError(f"unknown policy {resolved['policy']!r}: choose from {', '.join(RUNNER_POLICIES)}"
                          + closest_hint(str(resolved["policy"]), RUNNER_POLICIES))
+    if resolved["policy"] == "constant" and not function_task:
+        raise ValueError(f"policy 'constant' ignores the observation (its parameters are the action): it is for "
+                         f"function:* tasks, got task {resolved['task']!r}; choose from "
+                         f"{', '.join(p for p in RUNNER_POLICIES if p != 'constant')}")
     hidden = resolved["hidden"]
-    if resolved["policy"] == "linear":
+    if resolved["policy"] in ("linear", "constant"):
         if config.get("hidden", []) not in ([], ()):
-            raise ValueError(f"policy 'linear' has no hidden layers, got hidden {config['hidden']!r}; drop hidden "
-                             "or set hidden = []")
+            raise ValueError(f"policy {resolved['policy']!r} has no hidden layers, got hidden {config['hidden']!r}; "
+                             "drop hidden or set hidden = []")
         hidden = []
     if isinstance(hidden, int):
         hidden = [hidden]
@@ -111,6 +132,9 @@ def resolve(config: dict) -> dict:
                          f"output_init_scale {scale!r}; drop output_init_scale or set it to 1")
     resolved["fitness"] = check_fitness_variant(resolved["fitness"])
     resolved["discount"] = check_discount(resolved["discount"])
+    if resolved["discount"] != DEFAULTS["discount"] and resolved["fitness"] != "discounted":
+        raise ValueError(f"discount applies to fitness 'discounted' only, got fitness {resolved['fitness']!r} with "
+                         f"discount {resolved['discount']!r}; drop discount or choose fitness 'discounted'")
     if not isinstance(resolved["solver_options"], dict):
         raise ValueError(f"solver_options must be a table of the solver's keyword arguments, got "
                          f"{resolved['solver_options']!r}")
@@ -120,6 +144,9 @@ def resolve(config: dict) -> dict:
             isinstance(k, int) and not isinstance(k, bool) and k >= 0 for k in seeds) and len(set(seeds)) == len(seeds)
         if not valid:
             raise ValueError(f"seeds must be a non-empty list of distinct ints >= 0, got {seeds!r}")
+        if seed != DEFAULTS["seed"]:
+            raise ValueError(f"seed {seed!r} and seeds {list(seeds)!r} exclude each other: a sweep runs the seeds in "
+                             "seeds; drop seed")
         resolved["seeds"] = list(seeds)
     per_call = resolved["seeds_per_call"]
     if per_call is not None and (isinstance(per_call, bool) or not isinstance(per_call, int) or per_call < 1):
@@ -135,8 +162,8 @@ def resolve(config: dict) -> dict:
 def describe_policy(config: dict) -> str:
     """``"MLP (64, 64)"``, ``"linear"``, ``"GRU 32"``: the policy of a resolved config, for headers and reports."""
     kind = config.get("policy", "mlp")
-    if kind == "linear":
-        return "linear"
+    if kind in ("linear", "constant"):
+        return kind
     if kind in ("gru", "lstm"):
         return f"{kind.upper()} {config['hidden'][0]}"
     scale = config.get("output_init_scale", 1.0)
@@ -186,9 +213,64 @@ def parse_seeds(text: str) -> list[int]:
     return seeds
 
 
+def format_seeds(seeds: list[int]) -> str:
+    """``[0, 1, 2, 5]`` -> ``"0-2,5"``: the inverse of :func:`parse_seeds`, for headers."""
+    parts, start = [], None
+    for index, seed in enumerate(seeds):
+        if start is None:
+            start = seed
+        if index + 1 < len(seeds) and seeds[index + 1] == seed + 1:
+            continue
+        parts.append(str(seed) if seed == start else f"{start}-{seed}")
+        start = None
+    return ",".join(parts)
+
+
 def is_brax_task(name: str) -> bool:
     """Whether a config's ``task`` names a brax environment (which takes a ``backend``)."""
     return name in tasks.BRAX_ENVIRONMENTS or name.startswith("brax:")
+
+
+def read_run_config(run_dir: str) -> dict:
+    """RUN_DIR/config.json as written by :func:`train`: ``{"config": {...}, "versions", "device", ...}``.
+
+    Raises ValueError naming the file when it is missing, is not JSON or holds no config table."""
+    path = os.path.join(run_dir, CONFIG)
+    if not os.path.exists(path):
+        raise ValueError(f"{run_dir}: no {CONFIG}; is it a run directory written by evojax-rl train --out?")
+    try:
+        with open(path) as file:
+            record = json.load(file)
+    except (OSError, ValueError) as error:
+        raise ValueError(f"{path}: not a readable JSON file ({error})") from None
+    if not isinstance(record, dict) or not isinstance(record.get("config"), dict):
+        raise ValueError(f'{path}: no "config" table; it is not a config.json written by evojax-rl train')
+    return record
+
+
+def read_metrics(path: str) -> list[dict]:
+    """The lines of a metrics.jsonl. A last line cut short (a process killed while appending a chunk's lines,
+    or a run still writing) is left out: it lies after the last checkpoint, whose resume recomputes it. A
+    broken line before the last raises ValueError naming the file and the line."""
+    with open(path) as file:
+        raw = [(number, line) for number, line in enumerate(file, 1) if line.strip()]
+    lines = []
+    for index, (number, line) in enumerate(raw):
+        try:
+            lines.append(json.loads(line))
+        except ValueError as error:
+            if index == len(raw) - 1 and not line.endswith("\n"):
+                break
+            raise ValueError(f"{path}, line {number}: not a JSON line ({error})") from None
+    return lines
+
+
+def check_new_run_dir(run_dir: str) -> None:
+    """Raises ValueError when ``run_dir`` cannot take a new run: a file of that name, or a run already there."""
+    if os.path.exists(run_dir) and not os.path.isdir(run_dir):
+        raise ValueError(f"--out {run_dir}: a file of that name exists; give a directory for the run")
+    if os.path.exists(os.path.join(run_dir, CHECKPOINT)):
+        raise ValueError(f"{run_dir} already holds a run; resume it with --resume {run_dir} or choose another --out")
 
 
 def build(config: dict):
@@ -203,6 +285,8 @@ def build(config: dict):
     kind = config.get("policy", "mlp")
     if kind == "linear":
         policy = policies.linear(head=head)
+    elif kind == "constant":
+        policy = policies.constant()
     elif kind in ("gru", "lstm"):
         policy = policies.make(kind, hidden_size=config["hidden"][0], head=head)
     else:
@@ -219,6 +303,16 @@ def build(config: dict):
         allowed = [p for p in inspect.signature(factory).parameters if p not in ("pop_size", "sigma")]
         raise ValueError(f"solver_options for {config['solver']}: {error}; allowed: {', '.join(allowed)}") from None
     return task, policy, solver
+
+
+def prepare(config: dict):
+    """``(task, policy, solver, init)`` for a resolved config: :func:`build` and the generation's ``init``,
+    with every check that needs the task, the policy and the devices (sizes, block_size against the batch and
+    the device count) done, and nothing compiled."""
+    task, policy, solver = build(config)
+    init, _ = make_generation(task, policy, solver, episodes_per_candidate=config["episodes_per_candidate"],
+                              normalize_obs=config["normalize_obs"], block_size=config["block_size"])
+    return task, policy, solver, init
 
 
 def _versions() -> dict:
@@ -281,8 +375,11 @@ def train(config: dict, run_dir: str | None = None, *, resume: bool = False, gen
     if resume:
         if run_dir is None:
             raise ValueError("resume needs the run directory")
-        with open(os.path.join(run_dir, CONFIG)) as file:
-            config = json.load(file)["config"]
+        record = read_run_config(run_dir)
+        config = record["config"]
+        if "sweep" in record and not os.path.exists(os.path.join(run_dir, CHECKPOINT)):
+            raise ValueError(f"{run_dir} is seed {config.get('seed')} of the sweep {record['sweep']}, whose "
+                             f"checkpoint holds every seed: resume the sweep, --resume {record['sweep']}")
         if generations is not None:
             if isinstance(generations, bool) or not isinstance(generations, int) or generations < 1:
                 raise ValueError(f"generations must be an int >= 1, got {generations!r}")
@@ -290,9 +387,9 @@ def train(config: dict, run_dir: str | None = None, *, resume: bool = False, gen
     elif generations is not None:
         raise ValueError("generations= extends a resumed run; for a new run put generations in the config")
     config = resolve(config)
-    task, policy, solver = build(config)
-    init, _ = make_generation(task, policy, solver, episodes_per_candidate=config["episodes_per_candidate"],
-                              normalize_obs=config["normalize_obs"])
+    if run_dir is not None and not resume:
+        check_new_run_dir(run_dir)
+    task, policy, solver, init = prepare(config)
     sweep = config["seeds"] is not None
     carry = None
     elapsed_before = 0.0          # wall time of the run before this process (resumed runs continue the clock)
@@ -321,16 +418,12 @@ def train(config: dict, run_dir: str | None = None, *, resume: bool = False, gen
                 path = os.path.join(directory, METRICS)
                 kept = []
                 if os.path.exists(path):
-                    with open(path) as file:
-                        kept = [line for line in file if line.strip()
-                                and json.loads(line)["generation"] < meta["generation"]]
+                    kept = [json.dumps(line) + "\n" for line in read_metrics(path)
+                            if line["generation"] < meta["generation"]]
                 _write_atomically(path, "".join(kept))
             elapsed_before = float(meta["extra"].get("wall_seconds", 0.0))
             log(f"resuming {run_dir} at generation {meta['generation']}")
         else:
-            if os.path.exists(checkpoint_path):
-                raise ValueError(f"{run_dir} already holds a run; resume it with --resume {run_dir} "
-                                 "or choose another --out")
             device = jax.devices()[0]
             header = {"versions": _versions(), "device": f"{device.platform} ({device.device_kind})",
                       "devices": len(jax.devices()), "command": " ".join(sys.argv)}
@@ -408,19 +501,21 @@ def train(config: dict, run_dir: str | None = None, *, resume: bool = False, gen
     latest = {"eval_mean": float("nan"), "eval_std": float("nan"), "steps": 0, "first": None}
 
     def on_generation(metrics):
-        """Live status between chunks: this generation's returns, the last evaluation, the rate so far."""
+        """Live status between chunks: this generation's returns (in a sweep, the mean over its seeds), the
+        last evaluation, and the env steps per second since the first report (compilation left out)."""
         seconds = time.perf_counter() - began
-        if latest["first"] is None:   # the rate counts from the first report on, compilation left out
-            latest["first"] = (seconds, latest["steps"])
-        latest["steps"] += int(metrics.env_steps)
-        since, steps_before = latest["first"]
-        generation = int(metrics.generation) + 1
+        steps = int(np.sum(metrics.env_steps))            # every seed of the generation
+        latest["steps"] += steps
         running = max(seconds - elapsed_before, 1e-9)
+        if latest["first"] is None:   # the first report's steps came with the compilation: the rate starts here
+            latest["first"] = (seconds, latest["steps"])
+        since, steps_then = latest["first"]
+        rate = ((latest["steps"] - steps_then) / (seconds - since) if seconds > since and latest["steps"] > steps_then
+                else steps / running)
+        generation = int(np.max(metrics.generation)) + 1
         live({"generation": generation, "generations": config["generations"],
-              "max_return": float(metrics.max_return), "mean_return": float(metrics.mean_return),
-              "eval_mean": latest["eval_mean"], "eval_std": latest["eval_std"],
-              "steps_per_s": (latest["steps"] - steps_before) / max(seconds - since, 1e-9) if seconds > since
-              else float(metrics.env_steps) / running,
+              "max_return": float(np.mean(metrics.max_return)), "mean_return": float(np.mean(metrics.mean_return)),
+              "eval_mean": latest["eval_mean"], "eval_std": latest["eval_std"], "steps_per_s": rate,
               "eta_s": (config["generations"] - generation) * running / max(generation - start_generation, 1),
               "seconds": seconds, "seeds": len(config["seeds"]) if sweep else 1})
 

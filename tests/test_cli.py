@@ -76,13 +76,13 @@ def test_train_errors_before_compiling():
         main(["train", "--task", "cartpol"])
     with pytest.raises(SystemExit, match="unknown solver 'cma': choose from .*did you mean 'cma_es'"):
         main(["train", "--solver", "cma"])
-    with pytest.raises(SystemExit, match="--pop-size must be >= 2, got 1"):
+    with pytest.raises(SystemExit, match="--pop-size must be an int >= 2, got 1"):
         main(["train", "--pop-size", "1"])
     with pytest.raises(SystemExit, match="backend must be one of"):
         main(["train", "--backend", "mjxx"])
     with pytest.raises(SystemExit, match="pop_size must be even with antithetic"):
         main(["train", "--solver", "openai_es", "--pop-size", "7"])
-    with pytest.raises(SystemExit, match="output_init_scale applies to policy 'mlp' only, got policy 'linear'"):
+    with pytest.raises(SystemExit, match="--output-init-scale applies to policy 'mlp' only, got policy 'linear'"):
         main(["train", "--policy", "linear", "--output-init-scale", "0"])
 
 

@@ -274,7 +274,7 @@ def test_seed_sweep_writes_one_run_per_seed_and_resumes_exactly(tmp_path):
     assert [line["generation"] for line in metrics(os.path.join(extended, "seed_0"))] == list(range(6))
     with pytest.raises(SystemExit, match=r"evojax-rl: error: .* already has 6 generations \(asked for 5 in"):
         main(["train", "--resume", extended, "--generations", "5"])
-    with pytest.raises(SystemExit, match=r"evojax-rl: error: --generations must be >= 1, got 0"):
+    with pytest.raises(SystemExit, match=r"evojax-rl: error: --generations must be an int >= 1, got 0"):
         main(["train", "--resume", extended, "--generations", "0"])
     grouped = str(tmp_path / "grouped")     # one seed per compiled call: the same runs, one after the other
     runner.train({**config, "seeds_per_call": 1}, grouped, log=lambda line: None)
@@ -311,6 +311,33 @@ def test_live_status_every_generation_between_chunk_reports():
     assert first["eval_mean"] != first["eval_mean"]          # NaN: no evaluation before the first chunk
     assert third["eval_mean"] == events[2][1]["eval_mean"]   # the last chunk's evaluation
     assert all(status["steps_per_s"] > 0 and status["eta_s"] >= 0 for _, status in events)
+
+
+def test_live_steps_per_second_leave_the_compilation_out(monkeypatch):
+    """On a clock that advances 1 s per reading, the live rate of generation g is the env steps of generations
+    2..g over the seconds since generation 1's report (whose steps came with the compilation); a sweep reports
+    once per generation with every seed's steps."""
+    class Clock:
+        now = -1.0
+
+        @classmethod
+        def perf_counter(cls):
+            cls.now += 1.0
+            return cls.now
+
+    monkeypatch.setattr(runner, "time", Clock)
+    base = {"task": "cartpole", "solver": "openai_es", "pop_size": 8, "hidden": [4], "generations": 4,
+            "eval_every": 2, "eval_episodes": 2}
+    for seeds in (None, [0, 1]):
+        Clock.now, live = -1.0, []
+        result = runner.train({**base, "seeds": seeds}, log=lambda line: None, progress=lambda status: None,
+                              live=live.append)
+        steps = np.asarray(result.history["env_steps"], float).reshape(-1, 4).sum(axis=0)   # summed over seeds
+        assert [status["generation"] for status in live] == [1, 2, 3, 4]
+        # readings: began 0, generation 1 at 1, generation 2 at 2, the chunk's report 3, generation 3 at 4, ...
+        assert live[1]["steps_per_s"] == pytest.approx(steps[1])
+        assert live[2]["steps_per_s"] == pytest.approx((steps[1] + steps[2]) / 3)
+        assert [status["seeds"] for status in live] == [1 if seeds is None else 2] * 4
 
 
 def test_solver_options_reach_the_factory_and_bad_ones_are_named():
