@@ -330,7 +330,7 @@ def evolve(
 
     Args:
       generations: total generations (>= 1).
-      seed: the run's seed (ignored when ``seeds`` is given).
+      seed: the run's seed (leave it at 0 when ``seeds`` is given).
       seeds: several seeds, run as independent runs vmapped in one compiled program.
       eval_every: every this many generations (and after the last), score ``solver.center`` on
         ``eval_episodes`` fresh episodes (plain return, frozen observation statistics). Also the number of
@@ -360,6 +360,9 @@ def evolve(
         raise ValueError(f"eval_every must be an int >= 1, got {eval_every!r}")
     if isinstance(eval_episodes, bool) or not isinstance(eval_episodes, int) or eval_episodes < 1:
         raise ValueError(f"eval_episodes must be an int >= 1, got {eval_episodes!r}")
+    if seeds is not None and seed != 0:
+        raise ValueError(f"seed={seed!r} and seeds={list(seeds)!r} exclude each other: a sweep runs the seeds in "
+                         "seeds; drop seed")
     seed_list = [seed] if seeds is None else [int(s) for s in seeds]
     if not seed_list:
         raise ValueError("seeds must name at least one seed")

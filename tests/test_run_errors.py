@@ -196,3 +196,10 @@ def test_functions_marks_values_below_the_known_minimum(capsys):
     sphere = next(line for line in out.splitlines() if line.startswith("| snes | sphere |"))
     assert "†" in schwefel and "†" not in sphere
     assert "† below schwefel's known minimum: the solver left its box [-500, 500]" in out
+
+
+def test_evolve_refuses_seed_beside_seeds():
+    from evojax_rl import evolve, policies, solvers, tasks
+
+    with pytest.raises(ValueError, match=r"seed=3 and seeds=\[0, 1\] exclude each other"):
+        evolve(tasks.make("cartpole"), policies.mlp((4,)), solvers.openai_es(8), generations=1, seed=3, seeds=[0, 1])
