@@ -358,6 +358,9 @@ def _as_flags(error: Exception, flag_keys=()) -> str:
         message = re.sub(rf"^{key}(?=( \S+)? (must|applies|and) )", flag, message)
         message = message.replace(f" or set {key} = []", "")
         message = re.sub(rf"\bdrop {key}\b", f"drop {flag}", message)
+    if "hidden" not in flag_keys:
+        # hidden came from --config: the command line can still empty it, without editing the file.
+        message = message.replace("or set hidden = []", "or set hidden = [] (or give --hidden '')")
     return message
 
 

@@ -73,6 +73,10 @@ def test_errors_name_the_flag_for_flags_and_the_key_for_config_files(tmp_path):
     config.write_text('task = "cartpole"\npop_size = "8"\n')
     with pytest.raises(SystemExit, match=r"error: pop_size must be an int >= 2, got '8'$"):
         main(["train", "--config", str(config)])
+    config.write_text('task = "cartpole"\nhidden = [64, 64]\n')
+    with pytest.raises(SystemExit, match=r"error: policy 'linear' has no hidden layers, got hidden \[64, 64\]; drop "
+                                         r"hidden or set hidden = \[\] \(or give --hidden ''\)$"):
+        main(["train", "--config", str(config), "--policy", "linear"])
     config.write_text('task = "cartpole"\ngenerations = 1.5\n')
     with pytest.raises(SystemExit, match=r"error: generations must be an int >= 1, got 1.5$"):
         main(["train", "--config", str(config)])
