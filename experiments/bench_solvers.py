@@ -115,9 +115,13 @@ from typing import Any, Callable, NamedTuple
 # pycma's numpy calls OpenBLAS, whose worker threads spin while they wait for work. Sharing a few cores with
 # XLA's own thread pool in one process, that made pycma and the JAX programs after it 10-50x slower in about
 # half of the runs on a 2-core machine; one BLAS thread avoids it (set OPENBLAS_NUM_THREADS to give pycma
-# more: it must be set before numpy is imported, hence here). The header prints the value used.
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-os.environ.setdefault("MKL_NUM_THREADS", os.environ["OPENBLAS_NUM_THREADS"])
+# more: it must be set before numpy is imported, hence here). The header prints the value used. Only when this
+# file runs as the benchmark: a module importing it (train_to_target, profile_solvers, the tests) has its numpy
+# already, and the variable would only pass on to its subprocesses, whose LAPACK then rounds differently
+# (CMA-ES's eigendecomposition: another run than the parent's, tests/test_evolve.py).
+if __name__ == "__main__":
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    os.environ.setdefault("MKL_NUM_THREADS", os.environ["OPENBLAS_NUM_THREADS"])
 
 import numpy as np  # noqa: E402
 
@@ -721,7 +725,7 @@ def header(args) -> dict:
         versions=versions(),
         command=shlex.join([sys.executable, *sys.argv]),
         load_average=load_average(),
-        blas_threads=os.environ["OPENBLAS_NUM_THREADS"],
+        blas_threads=os.environ.get("OPENBLAS_NUM_THREADS", "OpenBLAS's default number of"),
     )
 
 

@@ -84,7 +84,8 @@ def test_sweep_falls_back_to_groups_when_memory_is_short(cartpole, sweep_all_at_
         return real(compiled)
 
     monkeypatch.setattr(memory, "program_bytes", recording)
-    monkeypatch.setattr(memory, "free_bytes", lambda device=None: int(needs.get("bytes", 10**12) * 0.6 / memory.HEADROOM))
+    monkeypatch.setattr(memory, "free_bytes",
+                        lambda device=None: int(needs.get("bytes", 10**12) * 0.6 / memory.HEADROOM))
     result = evolve(cartpole, small_policy(), solvers.openai_es(16, sigma=0.1), generations=4, seeds=[3, 4, 5],
                     eval_every=2, eval_episodes=4)
     assert needs["bytes"] > 0
@@ -239,13 +240,16 @@ SHARDED = textwrap.dedent("""
     import jax, numpy as np
     from evojax_rl import policies, solvers, tasks
     from evojax_rl.evolve import device_mesh, evolve
+    sys.path.insert(0, TESTS_DIR)
+    from test_evolve import SHARDED_RUNS, state_leaves
     assert len(jax.devices()) == 4
-    task = tasks.make("cartpole")
-    policy = policies.mlp(hidden_sizes=(16,), head=policies.argmax())
+    task = tasks.make("pendulum")
+    policy = policies.mlp(hidden_sizes=(16,))
     out = {}
-    for name, solver in [("openai_es", solvers.openai_es(16, sigma=0.1)), ("cma_es", solvers.cma_es(16, sigma=0.5))]:
-        result = evolve(task, policy, solver, generations=3, seed=0)
+    for name, solver, generations in SHARDED_RUNS:
+        result = evolve(task, policy, solver, generations=generations, seed=0)
         out[name] = {k: np.asarray(v).tolist() for k, v in result.history.items()}
+        out[name]["state"] = [np.ravel(leaf).tolist() for leaf in state_leaves(result)]
     # The carry keeps one placement from call to call, so the chunk compiles once (not again on call 2).
     from evojax_rl.evolve import make_chunk, make_generation
     init, step = make_generation(task, policy, solvers.openai_es(16, sigma=0.1))
@@ -262,7 +266,24 @@ SHARDED = textwrap.dedent("""
     except ValueError as error:
         out["block_error"] = str(error)
     print(json.dumps(out))
-""")
+""").replace("TESTS_DIR", repr(os.path.dirname(os.path.abspath(__file__))))
+
+# (name, solver, generations) run on 1 and on 4 devices. Pendulum's continuous actions and rewards carry the
+# devices' float reassociation (~1e-7) into the returns at the same size; a discrete task can turn it into a
+# different action, a different episode. CMA-ES is compared over one generation and the distribution it then
+# tells: one update of the 81-D identity has rank at most 17 (16 candidates and the path), so most of C's
+# eigenvalues stay equal, any rounding rotates the eigenbasis B inside that eigenspace, and the next samples
+# B D z differ one by one (from the same distribution).
+SHARDED_RUNS = [("openai_es", solvers.openai_es(16, sigma=0.1), 3), ("cma_es", solvers.cma_es(16, sigma=0.5), 1)]
+
+
+def state_leaves(result):
+    """What a run's end state must agree on across devices: the search distribution and the statistics."""
+    state = result.carry.solver_state
+    leaves = jax.tree_util.tree_leaves(result.center) + list(result.obs_stats)
+    if hasattr(state, "covariance"):
+        leaves += [state.covariance, state.sigma, state.path_sigma, state.path_c]
+    return leaves
 
 
 def test_four_device_sharded_run_matches_one_device(cartpole, tmp_path):
@@ -270,13 +291,17 @@ def test_four_device_sharded_run_matches_one_device(cartpole, tmp_path):
     done = subprocess.run([sys.executable, "-c", SHARDED], capture_output=True, text=True, env=env, timeout=600)
     assert done.returncode == 0, done.stderr[-3000:]
     sharded = json.loads(done.stdout.strip().splitlines()[-1])
-    for name, solver in [("openai_es", solvers.openai_es(16, sigma=0.1)), ("cma_es", solvers.cma_es(16, sigma=0.5))]:
-        single = evolve(cartpole, small_policy(), solver, generations=3, seed=0)
-        for field in ("mean_return", "max_return", "best_fitness"):
-            np.testing.assert_allclose(sharded[name][field], single.history[field], rtol=1e-4, err_msg=field)
+    pendulum, policy = tasks.make("pendulum"), policies.mlp(hidden_sizes=(16,))
+    for name, solver, generations in SHARDED_RUNS:
+        single = evolve(pendulum, policy, solver, generations=generations, seed=0)
+        for field in ("mean_return", "max_return", "best_fitness", "env_steps"):
+            np.testing.assert_allclose(sharded[name][field], single.history[field], rtol=1e-5, err_msg=field)
             if name == "openai_es":
-                np.testing.assert_allclose(sharded["openai_es_blocks"][field], single.history[field], rtol=1e-4,
+                np.testing.assert_allclose(sharded["openai_es_blocks"][field], single.history[field], rtol=1e-5,
                                            err_msg=f"{field}, blocks of 8")
+        for index, leaf in enumerate(state_leaves(single)):
+            np.testing.assert_allclose(sharded[name]["state"][index], np.ravel(leaf), rtol=1e-4, atol=1e-6,
+                                       err_msg=f"{name} end state, leaf {index}")
     assert sharded["chunk_compilations"] == 1
     assert sharded["block_error"] == ("block_size 2 must be a multiple of the number of devices (4), so that "
                                       "every block is shared by all of them")

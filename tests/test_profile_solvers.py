@@ -47,3 +47,16 @@ def test_profile_refuses_bad_flags_naming_the_allowed_values():
     assert done.returncode == 2 and "unknown --function 'sphere2'; choose from" in done.stderr
     done = run("--solver", "one_plus_one_es", "--traced", "0", "--peers", "ours")
     assert done.returncode == 2 and "--traced must be >= 1" in done.stderr
+
+
+def test_importing_the_benchmarks_leaves_the_blas_threads_alone():
+    """bench_solvers pins OpenBLAS to one thread for its own pycma runs only: a module importing it (the
+    profiler, train_to_target) has its numpy already, and the variable would pass on to its subprocesses only,
+    whose CMA-ES then takes another trajectory than the parent's (solvers.cma_es, "Reproducibility")."""
+    code = ("import os, sys; os.environ.pop('OPENBLAS_NUM_THREADS', None); os.environ.pop('MKL_NUM_THREADS', None); "
+            f"sys.path.insert(0, {str(ROOT / 'experiments')!r}); import profile_solvers, train_to_target; "
+            "print(sorted(k for k in ('OPENBLAS_NUM_THREADS', 'MKL_NUM_THREADS') if k in os.environ))")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, cwd=ROOT,
+                          env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert done.stdout.strip().splitlines()[-1] == "[]"

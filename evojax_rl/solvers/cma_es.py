@@ -24,6 +24,13 @@ eigenvalues are floored at a tiny positive value, and the diagonal is raised whe
 ``exp(0.2 + c_sigma / d_sigma)`` (the flat-fitness rule); sigma changes by at most a factor ``e`` per
 generation (as pycma's ``max_delta_log_sigma``); a generation with no finite fitness leaves the distribution
 unchanged.
+
+Reproducibility on the CPU: JAX runs the eigendecomposition there with a LAPACK whose rounding depends on its
+BLAS's thread count (``OPENBLAS_NUM_THREADS``), and while many of ``C``'s eigenvalues are still equal (early
+generations) any rounding rotates ``B`` inside their eigenspace, so the next samples ``B D z`` differ one by one
+(from the same distribution). A seed re-runs bitwise with the same thread count; with another (another machine,
+or the variable set), CMA-ES follows another trajectory from its first decomposition on (jaxlib 0.10.2: on
+CartPole the third generation's mean return was 24.25 with two BLAS threads and 25.25 with one).
 """
 
 from __future__ import annotations
