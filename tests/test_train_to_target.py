@@ -266,7 +266,7 @@ def test_states_saved_before_later_config_keys_still_continue():
     from evojax_rl import checkpoint, runner
 
     script = load_script()
-    config = script.load_config(str(CONFIGS / "humanoid_openai_es.toml"), {})   # an MLP: every later key at its default
+    config = script.load_config(str(CONFIGS / "halfcheetah_openai_es.toml"), {})   # an MLP: every later key at its default
     older = {k: v for k, v in config.items() if k not in runner.LATER_KEYS}
     now, before = (script.run_identity("ours", 0, 6000.0, False, c) for c in (config, older))
     assert checkpoint.config_fingerprint(now) == checkpoint.config_fingerprint(before)
