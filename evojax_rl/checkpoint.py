@@ -19,7 +19,7 @@ import hashlib
 import json
 import os
 import tempfile
-from typing import Any
+from typing import Any, Sequence
 
 import jax
 import numpy as np
@@ -77,11 +77,18 @@ def save(path: str | os.PathLike, tree: Any, *, generation: int, config: Any = N
     leaves = [np.asarray(leaf) for leaf in jax.tree_util.tree_leaves(tree)]
     payload = serialization.msgpack_serialize({"meta": json.dumps(meta), "leaves": {
         str(i): leaf for i, leaf in enumerate(leaves)}})
+    write_atomically(path, payload)
+
+
+def write_atomically(path: str | os.PathLike, data: bytes | str) -> None:
+    """Writes ``data`` to ``path`` so that an interruption leaves the old file or the new one, never a torn one:
+    a temporary file in the same directory, flushed and fsynced, then renamed over ``path``."""
+    path = os.fspath(path)
     directory = os.path.dirname(os.path.abspath(path))
-    handle, temporary = tempfile.mkstemp(prefix=".checkpoint-", dir=directory)
+    handle, temporary = tempfile.mkstemp(prefix=".tmp-", dir=directory)
     try:
         with os.fdopen(handle, "wb") as file:
-            file.write(payload)
+            file.write(data.encode() if isinstance(data, str) else data)
             file.flush()
             os.fsync(file.fileno())
         os.replace(temporary, path)
@@ -122,17 +129,19 @@ def _read(path):
     return meta, [leaves[str(i)] for i in range(len(leaves))]
 
 
-def load(path: str | os.PathLike, template: Any, *, config: Any = None,
+def load(path: str | os.PathLike, template: Any, *, config: Any = None, also_accept: Sequence[Any] = (),
          any_config: bool = False) -> tuple[Any, dict]:
     """Reads a checkpoint into the structure of ``template``; returns ``(tree, metadata)``.
 
     Raises :class:`CheckpointError` if the file is missing, corrupt or truncated, of another format version,
-    written by a run with another configuration (fingerprint of ``config``), or of another structure, shape
-    or dtype than ``template`` (e.g. another solver or population size). ``any_config=True`` skips the
-    configuration check only (to start a variant from another run's state; the structure is still checked).
+    written by a run with another configuration (fingerprint of ``config``, or of one of ``also_accept``: the
+    forms older code gave the same configuration), or of another structure, shape or dtype than ``template``
+    (e.g. another solver or population size). ``any_config=True`` skips the configuration check only (to start
+    a variant from another run's state; the structure is still checked).
     """
     meta, leaves = _read(path)
-    if not any_config and meta["config_fingerprint"] != config_fingerprint(config):
+    accepted = {config_fingerprint(form) for form in (config, *also_accept)}
+    if not any_config and meta["config_fingerprint"] not in accepted:
         raise CheckpointError(f"checkpoint {os.fspath(path)} was written by a run with another configuration "
                               f"(fingerprint {meta['config_fingerprint']}, this run "
                               f"{config_fingerprint(config)}); resume with the same config")

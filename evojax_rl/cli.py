@@ -68,63 +68,7 @@ def build_parser() -> argparse.ArgumentParser:
     train = commands.add_parser("train", help="evolve a policy on a task (default: brax inverted_pendulum)",
                                 description="Evolve a policy on a task; every generation is one compiled "
                                             "ask -> rollouts -> tell step.")
-    # Defaults are None so that a flag given on the command line can be told from one left out: given flags
-    # override the --config file, which overrides evojax_rl.runner.DEFAULTS.
-    train.add_argument("--config", default=None, metavar="FILE",
-                       help="TOML (or YAML, with pyyaml installed) file of config keys: "
-                            + ", ".join(runner_defaults()))
-    train.add_argument("--task", help="task name: classic control, a brax environment or function:<name> "
-                                      "(default: inverted_pendulum); `evojax-rl list` lists them")
-    train.add_argument("--backend", help="brax backend: mjx, spring, positional, generalized "
-                                         "(default: mjx; ignored by non-brax tasks)")
-    train.add_argument("--episode-length", type=int, help="steps per episode (default: the task's)")
-    train.add_argument("--solver", help=f"one of {', '.join(solvers.NAMES)} (default: snes)")
-    train.add_argument("--pop-size", type=int, help="population size (default: 32)")
-    train.add_argument("--sigma", type=float, help="initial noise scale (default: 0.5)")
-    train.add_argument("--policy", help="mlp, linear (zero start, as ARS; no --hidden), gru or lstm (one layer of "
-                                        "--hidden units), or constant (the parameters are the action: function:* "
-                                        "tasks) (default: mlp; constant for function:* tasks)")
-    train.add_argument("--hidden", help="comma-separated hidden sizes of the MLP (default: 16)")
-    train.add_argument("--output-init-scale", type=float,
-                       help="factor on the MLP output layer's initial weights; 0 starts at the zero policy, as ARS "
-                            "(default: 1)")
-    train.add_argument("--generations", type=int, help="generations (default: 20); with --resume, the new total: "
-                                                      "extends the run, finished or not")
-    train.add_argument("--episodes-per-candidate", type=int, help="episodes averaged per candidate (default: 1)")
-    train.add_argument("--eval-every", type=int,
-                       help="evaluate the deployed centre (and checkpoint) every N generations (default: 5)")
-    train.add_argument("--eval-episodes", type=int, help="fresh episodes per evaluation (default: 20)")
-    train.add_argument("--no-normalize-obs", action="store_const", const=False, dest="normalize_obs",
-                       help="turn observation normalisation off")
-    train.add_argument("--fitness", help="what the solver maximises: return, discounted, reward_to_go or "
-                                         "standardized (default: return; the plain return is always reported)")
-    train.add_argument("--discount", type=float, help="gamma of --fitness discounted, in (0, 1] (default: 0.99)")
-    train.add_argument("--survival-bonus", type=float,
-                       help="reward per alive step to remove from the fitness the solver sees, not from the reported "
-                            "returns (ARS's removal of the survival bonus: 1 for ant, hopper, walker2d, 5 for "
-                            "humanoid; default: 0)")
-    train.add_argument("--seed", type=int, help="PRNG seed (default: 0)")
-    train.add_argument("--seeds", help="a seed sweep, e.g. 0-9 or 0,3,5: the seeds run vmapped in one compiled "
-                                       "program; --out gets one seed_<k>/ run directory per seed and summary.json")
-    train.add_argument("--seeds-per-call", type=int,
-                       help="seeds vmapped per compiled call of a sweep; the groups run one after the other "
-                            "(default: all seeds when they fit the device's memory, else the largest group that does)")
-    train.add_argument("--block-size", type=int,
-                       help="simulate the population's episodes in consecutive blocks of this many (a multiple of "
-                            "the device count dividing pop x episodes per candidate): on a split CPU, blocks of "
-                            "~128 episodes per device run large populations faster (default: all at once)")
-    train.add_argument("--cpu-devices", metavar="N",
-                       help="on a CPU, split it into N JAX devices and shard the population over them (2-4x "
-                            "faster brax generations on several cores); N must divide the population; 'auto': "
-                            "the most usable cores that divide it. Default 1 (a resumed run keeps its recorded "
-                            "count; evojax_rl.cpu says why it is opt-in). No effect on a GPU")
-    train.add_argument("--out", default=None, metavar="RUN_DIR",
-                       help="write config.json, metrics.jsonl and a checkpoint after every --eval-every "
-                            "generations here; SIGINT/SIGTERM stop after the next checkpoint")
-    train.add_argument("--resume", default=None, metavar="RUN_DIR",
-                       help="continue the run in RUN_DIR from its checkpoint (its config.json is used; "
-                            "--generations N extends it to N in total); the metrics equal those of an "
-                            "uninterrupted run")
+    _add_train_arguments(train)
     evaluate = commands.add_parser("eval", help="score a run's deployed parameters on fresh episodes",
                                    description="Score the centre (or, with --best, the best candidate) of the "
                                                "run's last checkpoint on fresh episodes; writes RUN_DIR/eval.json.")
@@ -152,6 +96,42 @@ def build_parser() -> argparse.ArgumentParser:
                     "Each (solver, function) run is one jit-compiled lax.scan over generations.")
     _add_function_arguments(functions_parser)
     return parser
+
+
+def _add_train_arguments(train: argparse.ArgumentParser) -> None:
+    """One flag per config key (evojax_rl.config.flags), plus the run's own: --config, --set, --cpu-devices, --out
+    and --resume. Defaults are None, so that a flag given can be told from one left out: given flags override
+    --set, which overrides the --config file, which overrides the config's defaults."""
+    from evojax_rl import config
+
+    train.add_argument("--config", default=None, metavar="FILE",
+                       help="TOML (or YAML, with pyyaml installed) file of config keys: " + ", ".join(config.KEYS))
+    train.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                       help="a config key's value, read as TOML (e.g. --set sigma=0.02 --set hidden=[32,32] --set "
+                            "solver_options.learning_rate=0.01); over --config, under the key's own flag")
+    for entry in config.flags():
+        default = entry["default"]
+        shown = "absent" if default is None else ",".join(map(str, default)) if isinstance(default, list) else default
+        text = f"{entry['help']} (default: {shown})"
+        if entry["kind"] is bool:
+            train.add_argument(entry["flag"], dest=entry["key"], action=argparse.BooleanOptionalAction,
+                               default=None, help=text)
+        elif entry["kind"] in ("ints", "seeds"):
+            train.add_argument(entry["flag"], dest=entry["key"], default=None, help=text)
+        else:
+            train.add_argument(entry["flag"], dest=entry["key"], type=entry["kind"], default=None, help=text)
+    train.add_argument("--cpu-devices", metavar="N",
+                       help="on a CPU, split it into N JAX devices and shard the population over them (2-4x "
+                            "faster brax generations on several cores); N must divide the population; 'auto': "
+                            "the most usable cores that divide it. Default 1 (a resumed run keeps its recorded "
+                            "count; evojax_rl.cpu says why it is opt-in). No effect on a GPU")
+    train.add_argument("--out", default=None, metavar="RUN_DIR",
+                       help="write config.json, metrics.jsonl and a checkpoint after every --eval-every "
+                            "generations here; SIGINT/SIGTERM stop after the next checkpoint")
+    train.add_argument("--resume", default=None, metavar="RUN_DIR",
+                       help="continue the run in RUN_DIR from its checkpoint (its config.json is used; "
+                            "--generations N extends it to N in total); the metrics equal those of an "
+                            "uninterrupted run")
 
 
 def _add_function_arguments(parser: argparse.ArgumentParser) -> None:
@@ -189,32 +169,14 @@ def main(argv: list[str] | None = None) -> int:
     return run_train(args)
 
 
-def runner_defaults():
-    from evojax_rl.runner import DEFAULTS
-    return DEFAULTS
-
-
 def read_config_file(path: str) -> dict:
-    """A TOML or YAML config file as a dict (unknown keys are reported by runner.resolve)."""
-    if not os.path.exists(path):
-        _fail(f"--config {path}: no such file")
-    if path.endswith((".yaml", ".yml")):
-        try:
-            import yaml
-        except ImportError:
-            _fail("YAML configs need pyyaml (pip install pyyaml); or write the config as TOML")
-        with open(path) as file:
-            loaded = yaml.safe_load(file) or {}
-    else:
-        import tomllib
-        try:
-            with open(path, "rb") as file:
-                loaded = tomllib.load(file)
-        except tomllib.TOMLDecodeError as error:
-            _fail(f"--config {path}: not valid TOML ({error})")
-    if not isinstance(loaded, dict):
-        _fail(f"--config {path}: expected a table of keys, got {type(loaded).__name__}")
-    return loaded
+    """A TOML or YAML config file as a dict (its keys are checked by evojax_rl.config.resolve)."""
+    from evojax_rl import config
+
+    try:
+        return config.read_file(path)
+    except ValueError as error:
+        _fail(str(error))
 
 
 def run_report(args) -> int:
@@ -244,54 +206,47 @@ def run_list() -> int:
 
 
 def load_run(run_dir: str):
-    """(config, task, policy, solver, carry, metadata) of a run directory's last checkpoint."""
-    from evojax_rl import checkpoint, runner
-    from evojax_rl.evolve import make_generation
+    """(config, prepared layers, carry, metadata) of a run directory's last checkpoint; bad input stops with
+    one line naming the directory or the file."""
+    from evojax_rl import checkpoint, config as config_lib, rundir, runner
 
     try:
-        record = runner.read_run_config(run_dir)
-        config = runner.resolve(record["config"])
+        record = rundir.read_record(run_dir)
+        config = config_lib.resolve(record["config"])
     except ValueError as error:
         _fail(str(error))
-    checkpoint_path = os.path.join(run_dir, runner.CHECKPOINT)
-    sweep = record.get("sweep")
-    if sweep is not None and not os.path.exists(checkpoint_path):
+    sweep = rundir.sweep_of(run_dir, record)
+    if sweep is not None:
         # One seed of a sweep: its carry is in the sweep's checkpoint, with every other seed's.
-        _fail(f"{run_dir} is seed {config['seed']} of the sweep {sweep}, whose checkpoint holds every seed: "
+        _fail(f"{run_dir} is seed {config.seed} of the sweep {sweep}, whose checkpoint holds every seed: "
               f"run the command on {sweep} (eval scores each seed; render replays its first)")
-    task, policy, solver = runner.build(config)
-    init, _ = make_generation(task, policy, solver, episodes_per_candidate=config["episodes_per_candidate"],
-                              normalize_obs=config["normalize_obs"])
-    if config["seeds"] is not None:   # a sweep's checkpoint holds every seed's carry
-        keys = jax.numpy.stack([jax.random.PRNGKey(k) for k in config["seeds"]])
-        template = jax.eval_shape(jax.vmap(init), keys)
-    else:
-        template = jax.eval_shape(init, jax.random.PRNGKey(0))
+    prepared = runner.prepare(config)
     try:
-        carry, meta = checkpoint.load(checkpoint_path, template, config=runner.checkpoint_config(config))
+        carry, meta = runner.load_carry(run_dir, prepared)
     except checkpoint.CheckpointError as error:
         _fail(str(error))
-    return config, task, policy, solver, carry, meta
+    return config, prepared, carry, meta
 
 
 def run_render(args) -> int:
     from evojax_rl import render
 
-    config, task, policy, solver, carry, meta = load_run(args.run_dir)
+    config, prepared, carry, meta = load_run(args.run_dir)
+    task, policy, solver = prepared.task, prepared.policy, prepared.solver
     which = ""
-    if config["seeds"] is not None:   # a sweep: replay its first seed
+    if config.sweep:   # a sweep: replay its first seed
         carry = jax.tree_util.tree_map(lambda leaf: leaf[0], carry)
-        which = f" (seed {config['seeds'][0]}, the first of the sweep's {len(config['seeds'])})"
+        which = f" (seed {config.seeds[0]}, the first of the sweep's {len(config.seeds)})"
     params = solver.best(carry.solver_state)[0] if args.best else solver.center(carry.solver_state)
     states, steps, total = render.record_episode(task, policy, params, carry.obs_stats,
-                                                 jax.random.PRNGKey(args.seed), normalize_obs=config["normalize_obs"])
+                                                 jax.random.PRNGKey(args.seed), config.rollout)
     if task.name in render.CLASSIC_DRAWN:
         path = os.path.join(args.run_dir, "replay.gif")
         render.classic_gif(task.name, states, steps, path)
     elif hasattr(states.env, "pipeline_state"):
         path = os.path.join(args.run_dir, "replay.html")
         with open(path, "w") as file:
-            file.write(render.brax_html(config["task"].split(":")[-1], config["backend"], states))
+            file.write(render.brax_html(config.task.split(":")[-1], config.backend, states))
     else:
         _fail(f"no replay for task {task.name!r}: brax and classic-control tasks can be rendered")
     print(f"{args.run_dir}{which}: replayed one episode of {steps} steps, return {total:.1f}; wrote {path}")
@@ -303,11 +258,11 @@ def run_eval(args) -> int:
 
     if args.episodes < 1:
         _fail(f"--episodes must be >= 1, got {args.episodes}")
-    config, task, policy, solver, carry, meta = load_run(args.run_dir)
-    pick = solver.best if args.best else solver.center
-    evaluate = make_evaluation(task, policy, episodes=args.episodes, normalize_obs=config["normalize_obs"])
+    config, prepared, carry, meta = load_run(args.run_dir)
+    pick = prepared.solver.best if args.best else prepared.solver.center
+    evaluate = make_evaluation(prepared.task, prepared.policy, episodes=args.episodes, rollout=config.rollout)
     key = jax.random.PRNGKey(args.seed)
-    if config["seeds"] is None:
+    if not config.sweep:
         params = pick(carry.solver_state)
         params = params[0] if args.best else params
         returns = np.asarray(jax.jit(evaluate)(params, carry.obs_stats, key))[None]
@@ -318,8 +273,8 @@ def run_eval(args) -> int:
     report = {"generation": meta["generation"], "parameters": "best" if args.best else "center",
               "episodes": args.episodes, "mean": float(returns.mean(axis=1).mean()),
               "std": float(returns.std(axis=1).mean()), "seed": args.seed}
-    if config["seeds"] is not None:
-        report["per_seed_mean"] = dict(zip(map(str, config["seeds"]), returns.mean(axis=1).tolist()))
+    if config.sweep:
+        report["per_seed_mean"] = dict(zip(map(str, config.seeds), returns.mean(axis=1).tolist()))
     with open(os.path.join(args.run_dir, "eval.json"), "w") as file:
         json.dump(report, file, indent=1)
     print(f"{args.run_dir}: {report['parameters']} after generation {meta['generation']}: mean return "
@@ -327,41 +282,22 @@ def run_eval(args) -> int:
     return 0
 
 
-def block_size_hint(config: dict, platform: str, devices: int) -> str | None:
+def block_size_hint(config, platform: str, devices: int) -> str | None:
     """A suggestion to simulate the episodes in blocks, where experiments/RESULTS.md measured it to pay: a
     CPU split into several devices, more than 256 episodes per device and no ``block_size`` given (ant, hopper,
     halfcheetah and humanoid on spring, pop 4096 over 2 devices: 1.6-1.9x faster with blocks of 128 per
     device)."""
     from evojax_rl.tasks import classic
 
-    episodes = config["pop_size"] * config["episodes_per_candidate"]
+    episodes = config.pop_size * config.rollout.episodes_per_candidate
     block = 128 * devices
-    physics = config["task"] not in classic.NAMES and not config["task"].startswith("function:")
-    if (not physics or platform != "cpu" or devices < 2 or config["block_size"] is not None
+    physics = config.task not in classic.NAMES and not config.task.startswith("function:")
+    if (not physics or platform != "cpu" or devices < 2 or config.rollout.block_size is not None
             or episodes <= 256 * devices or episodes % block):
         return None
     return (f"hint: {episodes} episodes over {devices} CPU devices; --block-size {block} (128 episodes per device "
             "at a time) ran such brax generations 1.6-1.9x faster on spring, 1.2x on mjx (experiments/RESULTS.md); "
             "results then agree with the unblocked run up to float rounding")
-
-
-def _as_flags(error: Exception, flag_keys=()) -> str:
-    """A runner config error in the words of the command line, for the keys whose values came from flags
-    (``flag_keys``; a value from ``--config`` keeps its key's name): ``pop_size must be ...`` becomes
-    ``--pop-size must be ...``, and ``drop hidden`` ``drop --hidden``."""
-    import re
-
-    message = str(error)
-    for key in flag_keys:
-        flag = "--" + key.replace("_", "-")
-        # The key as the subject of the error ("block_size 3 must divide ...") and in its advice ("drop hidden").
-        message = re.sub(rf"^{key}(?=( \S+)? (must|applies|and) )", flag, message)
-        message = message.replace(f" or set {key} = []", "")
-        message = re.sub(rf"\bdrop {key}\b", f"drop {flag}", message)
-    if "hidden" not in flag_keys:
-        # hidden came from --config: the command line can still empty it, without editing the file.
-        message = message.replace("or set hidden = []", "or set hidden = [] (or give --hidden '')")
-    return message
 
 
 def _fail(message: str):
@@ -371,15 +307,15 @@ def _fail(message: str):
 def _run_record(run_dir: str) -> dict:
     """RUN_DIR/config.json of a run being resumed: its "config" plus versions, device and CPU split; a
     missing, unreadable or config-less file stops the command with a message naming it."""
-    from evojax_rl import runner
+    from evojax_rl import rundir
 
     try:
-        return runner.read_run_config(run_dir)
+        return rundir.read_record(run_dir)
     except ValueError as error:
         _fail(f"--resume {error}")
 
 
-def _split_cpu(requested: str | None, config: dict | None, resumed_dir: str | None) -> None:
+def _split_cpu(requested: str | None, pop_size: int | None, resumed_dir: str | None) -> None:
     """Splits the CPU into devices before anything runs on JAX (see :mod:`evojax_rl.cpu`).
 
     A resumed run takes the count its config.json recorded, so that it continues bit for bit."""
@@ -388,8 +324,7 @@ def _split_cpu(requested: str | None, config: dict | None, resumed_dir: str | No
     recorded = None
     if resumed_dir is not None:
         saved = _run_record(resumed_dir)
-        config, recorded = saved["config"], saved.get("cpu_devices")
-    pop_size = config.get("pop_size")
+        pop_size, recorded = saved["config"].get("pop_size"), saved.get("cpu_devices")
     if isinstance(pop_size, bool) or not isinstance(pop_size, int) or pop_size < 1:
         return  # a broken record: runner.resolve names the bad value
     if requested is not None:
@@ -413,80 +348,84 @@ def _split_cpu(requested: str | None, config: dict | None, resumed_dir: str | No
         # main() called from a process whose JAX already runs (a notebook, a test): keep its devices.
 
 
+def _config_from_flags(args):
+    """The run's config from --config, --set and the key flags, every check done (nothing compiled): errors
+    name the flag for a value given as a flag and the key for one from the file or --set."""
+    from evojax_rl import config as config_lib
+
+    flagged = {}
+    for entry in config_lib.flags():
+        value = getattr(args, entry["key"])
+        if value is None:
+            continue
+        try:
+            if entry["kind"] == "ints":
+                value = [int(h) for h in value.split(",") if h.strip()]
+            elif entry["kind"] == "seeds":
+                value = config_lib.parse_seeds(value)
+        except ValueError:
+            _fail(f"--seeds must look like 0-9 or 0,3,5, got {value!r}" if entry["kind"] == "seeds" else
+                  f"{entry['flag']} must be comma-separated positive ints, got {value!r}")
+        flagged[entry["key"]] = value
+    if args.seeds is not None and args.seed is not None:
+        _fail(f"--seed {args.seed} and --seeds {args.seeds} exclude each other: a sweep runs the seeds of "
+              "--seeds; drop --seed")
+    try:
+        settings = config_lib.parse_settings(args.set)
+        values = config_lib.merge(read_config_file(args.config) if args.config else {}, settings, flagged)
+        return config_lib.resolve(values, names=config_lib.Names(flags=flagged, cli=True))
+    except (ValueError, TypeError) as error:
+        _fail(str(error))
+
+
+def _refuse_changes_on_resume(args) -> None:
+    """A resumed run takes its settings from its config.json: a flag that would change them is an error, not
+    silently ignored (--generations extends; --cpu-devices must match the record, checked by the split)."""
+    from evojax_rl import config as config_lib
+
+    given = [("--config", args.config), ("--set", args.set or None)] + [
+        (entry["flag"] if not (entry["kind"] is bool and getattr(args, entry["key"]) is False)
+         else "--no-" + entry["flag"][2:], getattr(args, entry["key"]))
+        for entry in config_lib.flags() if entry["key"] != "generations"] + [("--out", args.out)]
+    ignored = [flag for flag, value in given if value is not None]
+    if ignored:
+        _fail(f"--resume {args.resume} continues the run as its config.json says; {', '.join(ignored)} cannot "
+              "change it (only --generations N, to extend the run to N generations in total)")
+    if args.generations is not None and args.generations < 1:
+        _fail(f"--generations must be an int >= 1, got {args.generations}")
+
+
 def run_train(args) -> int:
     """Resolves the flags into a config (every check before anything compiles) and runs it."""
-    from evojax_rl import runner
+    from evojax_rl import rundir, runner
 
+    prepared = None
     if args.resume is None:
-        config = read_config_file(args.config) if args.config else {}
-        flags = {"task": args.task, "backend": args.backend, "episode_length": args.episode_length,
-                 "solver": args.solver, "pop_size": args.pop_size, "sigma": args.sigma,
-                 "generations": args.generations, "episodes_per_candidate": args.episodes_per_candidate,
-                 "normalize_obs": args.normalize_obs, "eval_every": args.eval_every,
-                 "eval_episodes": args.eval_episodes, "seed": args.seed, "seeds_per_call": args.seeds_per_call,
-                 "block_size": args.block_size, "survival_bonus": args.survival_bonus, "policy": args.policy,
-                 "fitness": args.fitness, "discount": args.discount, "output_init_scale": args.output_init_scale}
-        if args.hidden is not None:
-            try:
-                flags["hidden"] = [int(h) for h in args.hidden.split(",") if h.strip()]
-            except ValueError:
-                _fail(f"--hidden must be comma-separated positive ints, got {args.hidden!r}")
-        if args.seeds is not None:
-            try:
-                flags["seeds"] = runner.parse_seeds(args.seeds)
-            except ValueError as error:
-                _fail(f"--{error}")
-        if args.seeds is not None and args.seed is not None:
-            _fail(f"--seed {args.seed} and --seeds {args.seeds} exclude each other: a sweep runs the seeds of "
-                  "--seeds; drop --seed")
-        given = {key: value for key, value in flags.items() if value is not None}
-        flag_keys = set(given)
-        config.update(given)
-        try:
-            config = runner.resolve(config)
-        except (ValueError, TypeError) as error:
-            _fail(_as_flags(error, flag_keys))
-        run_dir = args.out
-        if args.main_job:
-            run_dir = main_job_dir()
+        config = _config_from_flags(args)
+        run_dir = main_job_dir() if args.main_job else args.out
         if run_dir is not None:
             try:
-                runner.check_new_run_dir(run_dir)
+                rundir.check_new(run_dir)
             except ValueError as error:
                 _fail(str(error))
     else:
-        config, run_dir, flag_keys = None, args.resume, set()
+        config, run_dir = None, args.resume
         if not os.path.isdir(run_dir):
             _fail(f"--resume {run_dir}: no such run directory")
-        # A resumed run takes its settings from its config.json: a flag that would change them is an error,
-        # not silently ignored. (--generations extends; --cpu-devices must match the record, checked below.)
-        ignored = [flag for flag, value in (
-            ("--config", args.config), ("--task", args.task), ("--backend", args.backend),
-            ("--episode-length", args.episode_length), ("--solver", args.solver), ("--pop-size", args.pop_size),
-            ("--sigma", args.sigma), ("--hidden", args.hidden), ("--output-init-scale", args.output_init_scale),
-            ("--episodes-per-candidate", args.episodes_per_candidate), ("--eval-every", args.eval_every),
-            ("--eval-episodes", args.eval_episodes), ("--no-normalize-obs", args.normalize_obs),
-            ("--seed", args.seed), ("--seeds", args.seeds), ("--seeds-per-call", args.seeds_per_call),
-            ("--block-size", args.block_size), ("--survival-bonus", args.survival_bonus),
-            ("--policy", args.policy), ("--fitness", args.fitness), ("--discount", args.discount),
-            ("--out", args.out)) if value is not None]
-        if ignored:
-            _fail(f"--resume {run_dir} continues the run as its config.json says; {', '.join(ignored)} cannot "
-                  "change it (only --generations N, to extend the run to N generations in total)")
-        if args.generations is not None and args.generations < 1:
-            _fail(f"--generations must be an int >= 1, got {args.generations}")
+        _refuse_changes_on_resume(args)
     # The split must come before anything runs on JAX, and building a brax task does (MJX puts its model on
     # the device): split first, then build.
-    _split_cpu(args.cpu_devices, config, run_dir if args.resume is not None else None)
+    _split_cpu(args.cpu_devices, config.pop_size if config is not None else None,
+               run_dir if args.resume is not None else None)
     if config is not None:
         try:
-            runner.prepare(config)     # compiles nothing: a bad task, backend, size or block size fails here
+            prepared = runner.prepare(config)     # compiles nothing: a bad task or size fails here
         except (ValueError, TypeError) as error:
-            _fail(_as_flags(error, flag_keys))
+            _fail(str(error))
 
     device = jax.devices()[0]
     # A resumed run is described by its config.json (with the new total of --generations N, if given).
-    shown = config if config is not None else _run_record(run_dir).get("config", {})
+    shown = config.to_dict() if config is not None else _run_record(run_dir).get("config", {})
     if config is None and args.generations is not None and shown:
         shown = {**shown, "generations": args.generations}
     try:
@@ -524,7 +463,7 @@ def run_train(args) -> int:
     try:
         runner.train(config, run_dir, resume=args.resume is not None,
                      generations=args.generations if args.resume is not None else None,
-                     log=lambda line: print(line, flush=True),
+                     log=lambda line: print(line, flush=True), prepared=prepared,
                      progress=bar, live=(lambda status: bar(status, chunk_done=False)) if sys.stdout.isatty() else None)
     except runner.Interrupted as stopped:
         print(f"evojax-rl: {stopped}; checkpoint written, continue with: evojax-rl train --resume {run_dir}",
@@ -535,7 +474,7 @@ def run_train(args) -> int:
     except ValueError as error:   # a resumed run's config is checked inside train (e.g. --generations 0)
         if args.resume is None:
             raise
-        _fail(_as_flags(error, {"generations"} if args.generations is not None else ()))
+        _fail(str(error))
     if args.main_job:
         print(write_main_job_report(run_dir), flush=True)
     return 0

@@ -35,9 +35,9 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from evojax_rl import memory, normalize
+from evojax_rl import checks, memory, normalize
 from evojax_rl.policies.base import Policy
-from evojax_rl.rollout import EpisodeResult, check_fitness_variant, make_rollout
+from evojax_rl.rollout import EpisodeResult, RolloutConfig, make_rollout, rollout_config
 from evojax_rl.solvers.base import Solver
 from evojax_rl.tasks.base import Task
 
@@ -84,54 +84,38 @@ def make_generation(
     task: Task,
     policy: Policy,
     solver: Solver,
+    rollout: RolloutConfig | None = None,
     *,
-    episode_length: int | None = None,
-    episodes_per_candidate: int = 1,
-    fitness: str = "return",
-    discount: float = 0.99,
-    survival_bonus: float = 0.0,
-    normalize_obs: bool = True,
-    common_random_numbers: bool = False,
-    early_exit: bool = True,
-    block_size: int | None = None,
     mesh: Mesh | None = None,
+    **fields,
 ) -> tuple[Callable[[jax.Array], GenerationCarry], Callable[[GenerationCarry, jax.Array], tuple]]:
     """Builds ``init(run_key) -> carry`` and ``step(carry, generation_key) -> (carry, GenerationMetrics)``.
 
     Args:
       task, policy, solver: the three layers.
-      episode_length: steps per episode. Default: the task's.
-      episodes_per_candidate: episodes averaged into each candidate's fitness (>= 1). Default 1.
-      fitness: a variant of :data:`evojax_rl.rollout.FITNESS_VARIANTS`. Default ``"return"``.
-      discount: gamma for ``fitness="discounted"``. Default 0.99.
-      survival_bonus: reward per alive step removed from the fitness the solver sees, not from the reported
-        returns (ARS's removal of the locomotion tasks' survival bonus; see :mod:`evojax_rl.rollout`).
-        Default 0.
-      normalize_obs: normalise observations with running statistics (ARS V2). Default True.
-      common_random_numbers: every candidate sees the same ``episodes_per_candidate`` reset keys within a
-        generation. Default False.
-      early_exit: end the rollout once every episode is done. Default True.
-      block_size: simulate the ``pop_size x episodes_per_candidate`` episodes as consecutive blocks of this
-        many (see :func:`evojax_rl.rollout.make_rollout`); it must divide that batch, and where the population
-        is sharded, be a multiple of the device count. None: the whole batch at once. Default None.
+      rollout: how episodes run and are scored (:class:`~evojax_rl.rollout.RolloutConfig`: episode length,
+        episodes per candidate, fitness variant, discount, survival bonus, observation normalisation, common
+        random numbers, early exit, blocks). Default ``RolloutConfig()``.
       mesh: shard the population over this mesh's one axis. Default: all devices when there are several.
+      **fields: :class:`~evojax_rl.rollout.RolloutConfig` fields replacing those of ``rollout``
+        (``make_generation(task, policy, solver, episodes_per_candidate=4)``).
+
+    With ``common_random_numbers`` every candidate sees the same ``episodes_per_candidate`` reset keys within
+    a generation. ``block_size`` must divide the ``pop_size x episodes_per_candidate`` batch and, where the
+    population is sharded, be a multiple of the device count.
 
     Both functions are pure; ``step`` is meant to be jit-compiled (``make_chunk`` does that).
     """
+    rollout = rollout_config(rollout, **fields)
     _check_layers(task, policy, solver)
-    check_fitness_variant(fitness)
-    if isinstance(episodes_per_candidate, bool) or not isinstance(episodes_per_candidate, int) \
-            or episodes_per_candidate < 1:
-        raise ValueError(f"episodes_per_candidate must be an int >= 1, got {episodes_per_candidate!r}")
-    pop_size, episodes = solver.pop_size, episodes_per_candidate
+    pop_size, episodes = solver.pop_size, rollout.episodes_per_candidate
+    normalize_obs, block_size = rollout.normalize_obs, rollout.block_size
     mesh = _default_mesh(mesh)
     if mesh is not None and pop_size % mesh.size:
         raise ValueError(f"pop_size {pop_size} must be divisible by the number of devices ({mesh.size}) "
                          f"to shard the population; use a multiple of {mesh.size}")
-    rollout = make_rollout(task, policy, episode_length=episode_length, fitness=fitness, discount=discount,
-                           survival_bonus=survival_bonus, normalize_obs=normalize_obs, early_exit=early_exit,
-                           block_size=block_size)
-    if block_size is not None:   # its type is checked by make_rollout; what it must divide is known here
+    run_episodes = make_rollout(task, policy, rollout)
+    if block_size is not None:   # what it must divide is known here
         if (pop_size * episodes) % block_size:
             raise ValueError(f"block_size {block_size} must divide the batch of {pop_size * episodes} episodes "
                              f"(pop_size {pop_size} x episodes_per_candidate {episodes})")
@@ -169,12 +153,12 @@ def make_generation(
         population = shard(population)
         batch = pop_size * episodes
         params = jax.tree_util.tree_map(lambda leaf: jnp.repeat(leaf, episodes, axis=0), population)
-        if common_random_numbers:
+        if rollout.common_random_numbers:
             reset_keys = jnp.tile(jax.random.split(jax.random.fold_in(key, ROLE_RESET), episodes), (pop_size, 1))
         else:
             reset_keys = jax.random.split(jax.random.fold_in(key, ROLE_RESET), batch)
         policy_keys = jax.random.split(jax.random.fold_in(key, ROLE_POLICY), batch)
-        result: EpisodeResult = rollout(shard(params), shard(reset_keys), shard(policy_keys),
+        result: EpisodeResult = run_episodes(shard(params), shard(reset_keys), shard(policy_keys),
                                         carry.obs_stats, carry.reward_stats)
         candidate_fitness = jnp.mean(result.fitness.reshape(pop_size, episodes), axis=1)
         candidate_return = jnp.mean(result.total_return.reshape(pop_size, episodes), axis=1)
@@ -270,18 +254,21 @@ def make_chunk(step: Callable, generations: int, *, seeds: int | None = None,
     return jax.jit(chunk)
 
 
-def make_evaluation(task: Task, policy: Policy, *, episodes: int, episode_length: int | None = None,
-                    normalize_obs: bool = True) -> Callable:
+def make_evaluation(task: Task, policy: Policy, *, episodes: int, rollout: RolloutConfig | None = None,
+                    **fields) -> Callable:
     """``evaluate(params, obs_stats, key) -> returns [episodes]``: fresh episodes of one parameter set,
-    plain return, observation statistics frozen, no early-exit bookkeeping beyond the done mask."""
-    rollout = make_rollout(task, policy, episode_length=episode_length, fitness="return",
-                           normalize_obs=normalize_obs)
+    plain return, observation statistics frozen, no early-exit bookkeeping beyond the done mask.
+
+    ``rollout`` (and ``fields``, as for :func:`make_generation`) gives the episode length and the observation
+    normalisation; the episodes run as one batch (``block_size`` is for the training population)."""
+    episodes = checks.integer(episodes, "episodes", minimum=1)
+    run_episodes = make_rollout(task, policy, rollout_config(rollout, **fields).replace(block_size=None))
 
     def evaluate(params, obs_stats, key):
         batch = jax.tree_util.tree_map(lambda leaf: jnp.broadcast_to(leaf, (episodes, *leaf.shape)), params)
         reset_keys = jax.random.split(jax.random.fold_in(key, ROLE_RESET), episodes)
         policy_keys = jax.random.split(jax.random.fold_in(key, ROLE_POLICY), episodes)
-        return rollout(batch, reset_keys, policy_keys, obs_stats, normalize.init(())).total_return
+        return run_episodes(batch, reset_keys, policy_keys, obs_stats, normalize.init(())).total_return
 
     return evaluate
 
@@ -308,33 +295,29 @@ def evolve(
     solver: Solver,
     *,
     generations: int,
+    rollout: RolloutConfig | None = None,
     seed: int = 0,
     seeds: list[int] | None = None,
-    episodes_per_candidate: int = 1,
-    fitness: str = "return",
-    normalize_obs: bool = True,
     eval_every: int | None = None,
     eval_episodes: int = 16,
-    episode_length: int | None = None,
-    common_random_numbers: bool = False,
-    early_exit: bool = True,
-    block_size: int | None = None,
-    discount: float = 0.99,
-    survival_bonus: float = 0.0,
     callback: Callable[[dict], None] | None = None,
     carry: GenerationCarry | None = None,
     seeds_per_call: int | None = None,
     on_generation: Callable[[GenerationMetrics], None] | None = None,
+    **fields,
 ) -> Result:
     """Evolves ``policy`` on ``task`` with ``solver`` for ``generations`` generations.
 
     Args:
       generations: total generations (>= 1).
+      rollout: how episodes run and are scored (:class:`~evojax_rl.rollout.RolloutConfig`), for training and
+        for the evaluations alike. Default ``RolloutConfig()``.
       seed: the run's seed (leave it at 0 when ``seeds`` is given).
       seeds: several seeds, run as independent runs vmapped in one compiled program.
       eval_every: every this many generations (and after the last), score ``solver.center`` on
         ``eval_episodes`` fresh episodes (plain return, frozen observation statistics). Also the number of
         generations per compiled chunk. Default: one chunk, evaluated once at the end.
+      eval_episodes: fresh episodes per evaluation. Default 16.
       callback: called after each chunk with ``{"generation", "metrics", "evaluation", "carry"}`` (host
         values, and the carry to checkpoint).
       carry: resume from this carry (e.g. loaded with :mod:`evojax_rl.checkpoint`); the run continues at its
@@ -348,32 +331,24 @@ def evolve(
         The size used is ``Result.seeds_per_call``.
       on_generation: host function called with every generation's metrics while a chunk runs (see
         :func:`make_chunk`); ``callback`` still comes once per chunk.
-      Other arguments: see :func:`make_generation`.
+      **fields: :class:`~evojax_rl.rollout.RolloutConfig` fields replacing those of ``rollout``
+        (``evolve(task, policy, solver, generations=50, episodes_per_candidate=4)``).
 
     Returns:
       :class:`Result`.
     """
-    if isinstance(generations, bool) or not isinstance(generations, int) or generations < 1:
-        raise ValueError(f"generations must be an int >= 1, got {generations!r}")
-    eval_every = generations if eval_every is None else eval_every
-    if isinstance(eval_every, bool) or not isinstance(eval_every, int) or eval_every < 1:
-        raise ValueError(f"eval_every must be an int >= 1, got {eval_every!r}")
-    if isinstance(eval_episodes, bool) or not isinstance(eval_episodes, int) or eval_episodes < 1:
-        raise ValueError(f"eval_episodes must be an int >= 1, got {eval_episodes!r}")
+    rollout = rollout_config(rollout, **fields)
+    generations = checks.integer(generations, "generations", minimum=1)
+    eval_every = generations if eval_every is None else checks.integer(eval_every, "eval_every", minimum=1)
+    eval_episodes = checks.integer(eval_episodes, "eval_episodes", minimum=1)
     if seeds is not None and seed != 0:
         raise ValueError(f"seed={seed!r} and seeds={list(seeds)!r} exclude each other: a sweep runs the seeds in "
                          "seeds; drop seed")
     seed_list = [seed] if seeds is None else [int(s) for s in seeds]
     if not seed_list:
         raise ValueError("seeds must name at least one seed")
-    if seeds_per_call is not None and (isinstance(seeds_per_call, bool) or not isinstance(seeds_per_call, int)
-                                       or seeds_per_call < 1):
-        raise ValueError(f"seeds_per_call must be None (automatic) or an int >= 1, got {seeds_per_call!r}")
-    init, step = make_generation(task, policy, solver, episode_length=episode_length,
-                                 episodes_per_candidate=episodes_per_candidate, fitness=fitness,
-                                 discount=discount, survival_bonus=survival_bonus, normalize_obs=normalize_obs,
-                                 common_random_numbers=common_random_numbers, early_exit=early_exit,
-                                 block_size=block_size)
+    checks.integer(seeds_per_call, "seeds_per_call", minimum=1, optional=True, absent="automatic")
+    init, step = make_generation(task, policy, solver, rollout)
     batched = seeds is not None
     run_keys = jnp.stack([jax.random.PRNGKey(s) for s in seed_list])
     if not batched:
@@ -384,8 +359,7 @@ def evolve(
         # A resumed carry (host arrays from a checkpoint) gets the replicated placement init gives, so that
         # the first chunk compiles for the same input sharding as every later one.
         carry = jax.device_put(carry, NamedSharding(mesh, PartitionSpec()))
-    evaluate = make_evaluation(task, policy, episodes=eval_episodes, episode_length=episode_length,
-                               normalize_obs=normalize_obs)
+    evaluate = make_evaluation(task, policy, episodes=eval_episodes, rollout=rollout)
 
     def score(carry, run_keys):
         center = solver.center(carry.solver_state)

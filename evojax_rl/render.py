@@ -14,15 +14,20 @@ import numpy as np
 
 from evojax_rl import normalize
 from evojax_rl.policies.base import Policy
+from evojax_rl.rollout import RolloutConfig, policy_observation, rollout_config
 from evojax_rl.tasks.base import Task
 
 CLASSIC_DRAWN = ("cartpole", "cartpole_swingup", "pendulum", "acrobot", "mountain_car_continuous")
 
 
-def record_episode(task: Task, policy: Policy, params, obs_stats: normalize.RunningStats, key: jax.Array, *,
-                   normalize_obs: bool = True, episode_length: int | None = None):
-    """Runs one episode and returns ``(states [T+1] stacked TaskStates, episode length, return)``."""
-    length = task.episode_length if episode_length is None else episode_length
+def record_episode(task: Task, policy: Policy, params, obs_stats: normalize.RunningStats, key: jax.Array,
+                   rollout: RolloutConfig | None = None, **fields):
+    """Runs one episode and returns ``(states [T+1] stacked TaskStates, episode length, return)``.
+
+    ``rollout`` (and ``fields``, :class:`~evojax_rl.rollout.RolloutConfig` fields) gives the episode length
+    and the observation normalisation, as in training: the policy sees what the rollout would show it."""
+    rollout = rollout_config(rollout, **fields)
+    length = rollout.length(task)
     shift, scale = normalize.standardizer(obs_stats)
 
     @jax.jit
@@ -32,7 +37,7 @@ def record_episode(task: Task, policy: Policy, params, obs_stats: normalize.Runn
 
         def step(carry, t):
             state, policy_carry, done = carry
-            obs = jnp.clip((state.obs - shift) * scale, -10.0, 10.0) if normalize_obs else state.obs
+            obs = policy_observation(state.obs, shift, scale, rollout)
             action, policy_carry = policy.apply(params, obs, policy_carry, jax.random.fold_in(policy_key, t))
             new_state = task.step(state, action)
             reward = jnp.where(done, 0.0, new_state.reward)

@@ -17,7 +17,8 @@ from collections import defaultdict
 
 import numpy as np
 
-from evojax_rl.runner import CONFIG, METRICS, is_brax_task, read_metrics, read_run_config
+from evojax_rl.config import is_brax_task
+from evojax_rl.rundir import CONFIG, METRICS, read_metrics, read_record
 
 
 def read_run(run_dir: str) -> dict:
@@ -29,7 +30,7 @@ def read_run(run_dir: str) -> dict:
         raise ValueError(f"{run_dir} is not a run directory: it needs {CONFIG} and {METRICS} "
                          "(written by evojax-rl train --out)"
                          + (f"; it holds a sweep's seeds: report {os.path.join(run_dir, 'seed_*')}" if seeds else ""))
-    written = read_run_config(run_dir)
+    written = read_record(run_dir)
     lines = read_metrics(metrics_path)
     if not lines:
         raise ValueError(f"{run_dir} has no metrics yet")

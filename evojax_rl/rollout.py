@@ -37,20 +37,95 @@ which absorbs any constant, so it is left unchanged.
 
 from __future__ import annotations
 
-import math
-import numbers
+import dataclasses
 from typing import Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
 
-from evojax_rl.suggest import closest_hint
-
-from evojax_rl import normalize
+from evojax_rl import checks, normalize
 from evojax_rl.policies.base import Policy
 from evojax_rl.tasks.base import Task
 
 FITNESS_VARIANTS = ("return", "discounted", "reward_to_go", "standardized")
+
+
+def _survival_bonus(value, name):
+    return checks.number(value, name, what=" (the reward per alive step to remove from the fitness, e.g. 1.0 for "
+                                           "ant, 5.0 for humanoid; 0 for none)")
+
+
+@dataclasses.dataclass(frozen=True)
+class RolloutConfig:
+    """How a candidate's episodes are run and scored: one value, passed unchanged from :func:`evojax_rl.evolve`
+    through the generation and the evaluation to :func:`make_rollout` and the replays.
+
+    Every field is checked when the config is made (a ValueError naming the field). Each field is also a key of
+    a run's config file and a command-line flag (``--episode-length``, ``--no-normalize-obs``, ...).
+    """
+
+    episode_length: int | None = checks.setting(
+        None, "steps per episode, the time limit (default: the task's)",
+        lambda v, n: checks.integer(v, n, minimum=1, optional=True, absent="the task's own"))
+    episodes_per_candidate: int = checks.setting(
+        1, "episodes averaged into each candidate's fitness", lambda v, n: checks.integer(v, n, minimum=1))
+    fitness: str = checks.setting(
+        "return", "what the solver maximises: return, discounted, reward_to_go or standardized (the plain return "
+        "is always reported)", lambda v, n: checks.choice(v, n, FITNESS_VARIANTS))
+    discount: float = checks.setting(
+        0.99, "gamma of fitness 'discounted', in (0, 1]",
+        lambda v, n: checks.number(v, n, low=0.0, high=1.0, include_low=False))
+    survival_bonus: float = checks.setting(
+        0.0, "reward per alive step removed from the fitness the solver sees, not from the reported returns "
+        "(ARS's removal of the survival bonus: 1 for ant, hopper, walker2d, 5 for humanoid)", _survival_bonus)
+    normalize_obs: bool = checks.setting(
+        True, "normalise observations with running statistics (ARS V2)", checks.boolean)
+    obs_clip: float | None = checks.setting(
+        10.0, "bound on normalised observations (absent: none)",
+        lambda v, n: checks.number(v, n, low=0.0, include_low=False, optional=True))
+    common_random_numbers: bool = checks.setting(
+        False, "every candidate of a generation sees the same episodes_per_candidate reset keys", checks.boolean)
+    early_exit: bool = checks.setting(
+        True, "end the rollout once every episode of the batch is done", checks.boolean)
+    block_size: int | None = checks.setting(
+        None, "simulate the population's episodes in consecutive blocks of this many (a multiple of the device "
+        "count dividing pop x episodes per candidate); on a split CPU, blocks of ~128 episodes per device run large "
+        "populations faster (default: all at once)",
+        lambda v, n: checks.integer(v, n, minimum=1, optional=True, absent="the whole population at once"))
+
+    def __post_init__(self):
+        checks.check_fields(self)
+
+    def replace(self, **changes) -> "RolloutConfig":
+        """A copy with ``changes`` (field names; an unknown one is a ValueError naming the fields)."""
+        return dataclasses.replace(self, **of_fields(changes))
+
+    def length(self, task: Task) -> int:
+        """Steps per episode on ``task``: ``episode_length``, or the task's own."""
+        return task.episode_length if self.episode_length is None else self.episode_length
+
+
+FIELDS = tuple(field.name for field in dataclasses.fields(RolloutConfig))
+
+
+def of_fields(fields: dict) -> dict:
+    """``fields`` if every key names a :class:`RolloutConfig` field; else a ValueError listing them."""
+    unknown = sorted(set(fields) - set(FIELDS))
+    if unknown:
+        from evojax_rl.suggest import closest_hint
+        raise TypeError(f"unknown rollout setting {unknown[0]!r}: RolloutConfig's fields are {', '.join(FIELDS)}"
+                        + closest_hint(unknown[0], FIELDS))
+    return fields
+
+
+def rollout_config(rollout: RolloutConfig | None = None, **fields) -> RolloutConfig:
+    """``rollout`` (default: ``RolloutConfig()``) with ``fields`` replaced: the keyword form that
+    :func:`make_rollout`, :func:`evojax_rl.evolve.make_generation` and :func:`evojax_rl.evolve` accept."""
+    if rollout is None:
+        return RolloutConfig(**of_fields(fields))
+    if not isinstance(rollout, RolloutConfig):
+        raise TypeError(f"rollout must be an evojax_rl.rollout.RolloutConfig, got {rollout!r}")
+    return rollout.replace(**fields) if fields else rollout
 
 
 class EpisodeResult(NamedTuple):
@@ -73,83 +148,46 @@ class _Accumulators(NamedTuple):
     reward_sums: normalize.ShiftedSums  # per episode, shifted by the frozen reward mean
 
 
-def check_fitness_variant(fitness: str) -> str:
-    if fitness not in FITNESS_VARIANTS:
-        raise ValueError(f"fitness must be one of {FITNESS_VARIANTS}, got {fitness!r}"
-                         f"{closest_hint(fitness, FITNESS_VARIANTS)}")
-    return fitness
+def policy_observation(obs: jax.Array, obs_shift: jax.Array, obs_scale: jax.Array,
+                       rollout: RolloutConfig) -> jax.Array:
+    """What the policy sees of ``obs`` [..., obs_size]: standardised with the frozen statistics and clipped to
+    ``rollout.obs_clip`` when ``rollout.normalize_obs``, else ``obs`` itself."""
+    if not rollout.normalize_obs:
+        return obs
+    normalized = (obs - obs_shift) * obs_scale
+    return normalized if rollout.obs_clip is None else jnp.clip(normalized, -rollout.obs_clip, rollout.obs_clip)
 
 
-def check_discount(discount) -> float:
-    """``discount`` as a float; a ValueError naming it unless it is a number in (0, 1]."""
-    if isinstance(discount, bool) or not isinstance(discount, numbers.Real) or not 0 < discount <= 1:
-        raise ValueError(f"discount must lie in (0, 1], got {discount!r}")
-    return float(discount)
-
-
-def check_survival_bonus(survival_bonus) -> float:
-    """``survival_bonus`` as a float; a ValueError naming it unless it is a finite real number."""
-    if isinstance(survival_bonus, bool) or not isinstance(survival_bonus, numbers.Real) \
-            or not math.isfinite(survival_bonus):
-        raise ValueError(f"survival_bonus must be a finite number (the reward per alive step to remove from the "
-                         f"fitness, e.g. 1.0 for ant, 5.0 for humanoid; 0 for none), got {survival_bonus!r}")
-    return float(survival_bonus)
-
-
-def make_rollout(
-    task: Task,
-    policy: Policy,
-    *,
-    episode_length: int | None = None,
-    fitness: str = "return",
-    discount: float = 0.99,
-    survival_bonus: float = 0.0,
-    normalize_obs: bool = True,
-    obs_clip: float | None = 10.0,
-    early_exit: bool = True,
-    chunk_size: int = 16,
-    block_size: int | None = None,
-) -> Callable[..., EpisodeResult]:
+def make_rollout(task: Task, policy: Policy, rollout: RolloutConfig | None = None, *, chunk_size: int = 16,
+                 **fields) -> Callable[..., EpisodeResult]:
     """Builds ``rollout(params, reset_keys, policy_keys, obs_norm, reward_norm) -> EpisodeResult``.
 
     Args:
       task: a :class:`~evojax_rl.tasks.base.Task`.
       policy: a :class:`~evojax_rl.policies.base.Policy`.
-      episode_length: steps per episode (the time limit). Default: the task's.
-      fitness: one of :data:`FITNESS_VARIANTS`. Default ``"return"``.
-      discount: gamma of the ``"discounted"`` variant, in (0, 1]. Default 0.99.
-      survival_bonus: subtracted from every alive step's reward in the fitness (not in ``total_return``); see
-        the module docstring. Default 0 (the fitness is the task's reward as it is).
-      normalize_obs: feed the policy ``(obs - mean) / std`` with the frozen statistics ``obs_norm``.
-        Default True.
-      obs_clip: bound on normalised observations (None: no bound). Default 10.
-      early_exit: stop once every episode of the batch is done. Default True.
+      rollout: the :class:`RolloutConfig` (episode length, fitness variant, discount, survival bonus,
+        observation normalisation and clip, early exit, blocks). Default ``RolloutConfig()``. Its
+        ``episodes_per_candidate`` and ``common_random_numbers`` concern the generation, not this function.
       chunk_size: steps per while-loop iteration with ``early_exit``. Default 16.
-      block_size: simulate the batch as consecutive blocks of this many episodes (a loop over blocks, each
-        block a whole episode of the ``block_size`` episodes, early exit per block), or all ``N`` at once
-        (None). With the population sharded over a split CPU (:mod:`evojax_rl.cpu`), blocks of about 128
-        episodes per device ran 1.6-1.9x faster than the whole batch at pop 4096 (four spring tasks,
-        experiments/RESULTS.md); ``N``
-        must be a multiple of it. Each episode is computed alike, so results agree with the unblocked
-        rollout up to float rounding (XLA may vectorise another batch size differently); with
-        ``early_exit`` each block stops when its own episodes have ended, so fewer steps are simulated.
-        Default None.
+      **fields: :class:`RolloutConfig` fields replacing those of ``rollout``
+        (``make_rollout(task, policy, episode_length=100)``).
+
+    Blocks (``block_size``): the batch runs as consecutive blocks of that many episodes (a loop over blocks,
+    each block a whole episode of its episodes, early exit per block); ``N`` must be a multiple of it. Each
+    episode is computed alike, so results agree with the unblocked rollout up to float rounding (XLA may
+    vectorise another batch size differently); with ``early_exit`` each block stops when its own episodes have
+    ended, so fewer steps are simulated.
 
     The returned function takes ``params`` (a pytree with leading axis N: one parameter set per episode),
     ``reset_keys`` [N] and ``policy_keys`` [N] (PRNG keys), and the frozen ``obs_norm`` and ``reward_norm``
     statistics (see :mod:`evojax_rl.normalize`). It is pure and jit-able; vmap it for several seeds.
     """
-    episode_length = task.episode_length if episode_length is None else episode_length
-    if isinstance(episode_length, bool) or not isinstance(episode_length, int) or episode_length < 1:
-        raise ValueError(f"episode_length must be a positive int, got {episode_length!r}")
-    check_fitness_variant(fitness)
-    discount = check_discount(discount)
-    survival_bonus = check_survival_bonus(survival_bonus)
-    if isinstance(chunk_size, bool) or not isinstance(chunk_size, int) or chunk_size < 1:
-        raise ValueError(f"chunk_size must be a positive int, got {chunk_size!r}")
-    if block_size is not None and (isinstance(block_size, bool) or not isinstance(block_size, int)
-                                   or block_size < 1):
-        raise ValueError(f"block_size must be None or a positive int, got {block_size!r}")
+    rollout = rollout_config(rollout, **fields)
+    episode_length = rollout.length(task)
+    checks.integer(episode_length, "episode_length", minimum=1)
+    fitness, discount, survival_bonus = rollout.fitness, rollout.discount, rollout.survival_bonus
+    early_exit, block_size = rollout.early_exit, rollout.block_size
+    chunk_size = checks.integer(chunk_size, "chunk_size", minimum=1)
     # The largest chunk no longer than asked that divides the episode: the last chunk then ends exactly at the
     # time limit instead of simulating up to chunk_size - 1 steps past it.
     chunk_size = max(d for d in range(1, min(chunk_size, episode_length) + 1) if episode_length % d == 0)
@@ -169,11 +207,7 @@ def make_rollout(
             env_states, carries, done, acc, t = loop
             alive = ~done & (t < episode_length)
             obs = env_states.obs
-            if normalize_obs:
-                policy_obs = (obs - obs_shift) * obs_scale
-                policy_obs = policy_obs if obs_clip is None else jnp.clip(policy_obs, -obs_clip, obs_clip)
-            else:
-                policy_obs = obs
+            policy_obs = policy_observation(obs, obs_shift, obs_scale, rollout)
             step_keys = jax.vmap(jax.random.fold_in, in_axes=(0, None))(policy_keys, t)
             actions, carries = jax.vmap(policy.apply)(params, policy_obs, carries, step_keys)
             env_states = jax.vmap(task.step)(env_states, actions)
@@ -203,7 +237,7 @@ def make_rollout(
             steps_run = jnp.asarray(episode_length, jnp.int32)
         return final[3], (steps_run * batch).astype(jnp.float32)
 
-    def rollout(params, reset_keys, policy_keys, obs_norm, reward_norm) -> EpisodeResult:
+    def run(params, reset_keys, policy_keys, obs_norm, reward_norm) -> EpisodeResult:
         batch = reset_keys.shape[0]
         # Loop invariants, computed once: the frozen statistics as a shift and a scale.
         obs_shift, obs_scale = normalize.standardizer(obs_norm)
@@ -253,4 +287,4 @@ def make_rollout(
             steps_simulated=steps_simulated,
         )
 
-    return rollout
+    return run

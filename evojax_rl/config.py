@@ -1,0 +1,467 @@
+"""The one typed configuration of a training run: its keys, defaults, help texts and checks, in one place.
+
+A :class:`RunConfig` is a frozen dataclass; its ``rollout`` is a :class:`~evojax_rl.rollout.RolloutConfig`.
+Everything else derives from the fields declared here and there:
+
+- config files (TOML, or YAML with pyyaml) and ``config.json`` use the flat key form of :meth:`RunConfig.to_dict`
+  (the rollout's keys beside the run's: ``episode_length = 200``, not a table), read back by :func:`resolve`;
+- the ``evojax-rl train`` flags (:func:`flags`: ``--pop-size``, ``--no-normalize-obs``, ...) and ``--set
+  KEY=VALUE`` (:func:`parse_settings`);
+- the flags a resumed run refuses (every key's flag: its settings come from its config.json);
+- a checkpoint's fingerprint (:func:`identity`: the keys that decide a run's numbers, where they differ from
+  their defaults, so that a key added later, at its default, leaves every existing fingerprint as it was);
+- the call into :func:`evojax_rl.evolve` (``rollout=config.rollout``).
+
+A new key is one :func:`~evojax_rl.checks.setting` line in :class:`RunConfig` (or in ``RolloutConfig``, for
+how episodes run), plus its use. A key left unset is not passed to the solver's factory where its default
+is the factory's own (``sigma``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import typing
+from typing import Any, Mapping
+
+from evojax_rl import checks, solvers, tasks
+from evojax_rl.rollout import FIELDS as ROLLOUT_KEYS
+from evojax_rl.rollout import RolloutConfig
+from evojax_rl.suggest import closest_hint
+
+# The policies a config can name (constant, whose parameters are the action, only for benchmark functions, where
+# it is the default; from_flax needs Python).
+POLICIES = ("mlp", "linear", "gru", "lstm", "constant")
+
+
+def _task(value, name):
+    if not isinstance(value, str) or not value:
+        raise ValueError(f"{name} must be a task name (evojax-rl list names them), got {value!r}")
+    return value
+
+
+def _backend(value, name):
+    if value not in tasks.BACKENDS:   # checked for every task: a typo must not pass silently
+        raise ValueError(f"{name} must be one of {tasks.BACKENDS}, got {value!r}"
+                         + closest_hint(str(value), tasks.BACKENDS))
+    return value
+
+
+def _solver(value, name):
+    if value not in solvers.NAMES:
+        raise ValueError(f"unknown solver {value!r}: choose from {', '.join(solvers.NAMES)}"
+                         + closest_hint(str(value), solvers.NAMES))
+    return value
+
+
+def _policy(value, name):
+    if value not in POLICIES:
+        raise ValueError(f"unknown policy {value!r}: choose from {', '.join(POLICIES)}"
+                         + closest_hint(str(value), POLICIES))
+    return value
+
+
+def _seeds(value, name):
+    if value is None:
+        return None
+    valid = isinstance(value, (list, tuple)) and len(value) > 0 and all(
+        isinstance(k, int) and not isinstance(k, bool) and k >= 0 for k in value) and len(set(value)) == len(value)
+    if not valid:
+        raise ValueError(f"{name} must be a non-empty list of distinct ints >= 0, got {value!r}")
+    return tuple(value)
+
+
+def _table(value, name):
+    if not isinstance(value, dict):
+        raise ValueError(f"{name} must be a table of the solver's keyword arguments, got {value!r}")
+    return dict(value)
+
+
+@dataclasses.dataclass(frozen=True)
+class RunConfig:
+    """A training run: task, policy, solver, rollout, generations, evaluation and seeds.
+
+    Build one with :func:`resolve` (from a mapping of flat keys, checked with messages naming each key) or
+    directly (``RunConfig(task="cartpole", rollout=RolloutConfig(episodes_per_candidate=4))``); both check
+    every field. :meth:`to_dict` gives the flat key form of config files and ``config.json``.
+    """
+
+    task: str = checks.setting(
+        "inverted_pendulum", "task name: classic control, a brax environment or function:<name>; `evojax-rl list` "
+        "lists them", _task)
+    backend: str = checks.setting(
+        "mjx", "brax backend: mjx, spring, positional, generalized (ignored by non-brax tasks)", _backend)
+    solver: str = checks.setting("snes", f"one of {', '.join(solvers.NAMES)}", _solver)
+    pop_size: int = checks.setting(32, "population size", lambda v, n: checks.integer(v, n, minimum=2))
+    sigma: float | None = checks.setting(
+        None, "initial noise scale (default: the solver's own, e.g. 0.1 for openai_es, 1.0 for snes and cma_es)",
+        lambda v, n: checks.number(v, n, low=0.0, include_low=False, optional=True, absent="the solver's own"))
+    policy: str = checks.setting(
+        "mlp", "mlp, linear (zero start, as ARS; no hidden layers), gru or lstm (one layer of hidden[0] units), or "
+        "constant (the parameters are the action: function:* tasks, where it is the default)", _policy)
+    hidden: tuple[int, ...] = checks.setting(
+        (16,), "hidden layer sizes of the MLP (comma-separated on the command line)", checks.int_list)
+    output_init_scale: float = checks.setting(
+        1.0, "factor on the MLP output layer's initial weights; 0 starts at the zero policy, as ARS",
+        lambda v, n: checks.number(v, n, low=0.0))
+    generations: int = checks.setting(
+        20, "generations; with --resume, the new total: extends the run, finished or not",
+        lambda v, n: checks.integer(v, n, minimum=1), identity=False)
+    eval_every: int = checks.setting(
+        5, "evaluate the deployed centre (and checkpoint) every N generations",
+        lambda v, n: checks.integer(v, n, minimum=1))
+    eval_episodes: int = checks.setting(
+        20, "fresh episodes per evaluation", lambda v, n: checks.integer(v, n, minimum=1))
+    seed: int = checks.setting(0, "PRNG seed", lambda v, n: checks.integer(v, n, minimum=0))
+    seeds: tuple[int, ...] | None = checks.setting(
+        None, "a seed sweep, e.g. 0-9 or 0,3,5: the seeds run vmapped in one compiled program; --out gets one "
+        "seed_<k>/ run directory per seed and summary.json", _seeds)
+    seeds_per_call: int | None = checks.setting(
+        None, "seeds vmapped per compiled call of a sweep; the groups run one after the other (default: all seeds "
+        "when they fit the device's memory, else the largest group that does)",
+        lambda v, n: checks.integer(v, n, minimum=1, optional=True, absent="automatic"), identity=False)
+    solver_options: dict = checks.setting(
+        {}, "further keyword arguments of the solver's factory, e.g. {learning_rate = 0.05} for openai_es "
+        "(--set solver_options.NAME=VALUE)", _table, flag="")
+    rollout: RolloutConfig = dataclasses.field(default_factory=RolloutConfig)
+
+    def __post_init__(self):
+        checks.check_fields(self)
+        if not isinstance(self.rollout, RolloutConfig):
+            raise TypeError(f"rollout must be a RolloutConfig, got {self.rollout!r}")
+
+    def to_dict(self) -> dict:
+        """The flat key form (JSON values): the run's keys, then the rollout's."""
+        flat = {name: _plain(getattr(self, name)) for name in RUN_KEYS}
+        flat.update({name: _plain(getattr(self.rollout, name)) for name in ROLLOUT_KEYS})
+        return flat
+
+    def replace(self, **changes) -> "RunConfig":
+        """A copy with ``changes`` (flat keys, checked as :func:`resolve` checks them)."""
+        return resolve({**self.to_dict(), **changes})
+
+    @property
+    def sweep(self) -> bool:
+        """Whether this is a seed sweep (``seeds`` given)."""
+        return self.seeds is not None
+
+    @property
+    def seed_list(self) -> list[int]:
+        """The seeds the run trains: ``seeds``, or ``[seed]``."""
+        return list(self.seeds) if self.seeds is not None else [self.seed]
+
+
+def _plain(value):
+    """A JSON value: tuples as lists, tables copied."""
+    if isinstance(value, tuple):
+        return list(value)
+    if isinstance(value, dict):
+        return dict(value)
+    return value
+
+
+RUN_KEYS = tuple(field.name for field in dataclasses.fields(RunConfig) if field.name != "rollout")
+KEYS = RUN_KEYS + ROLLOUT_KEYS
+FUNCTION_POLICY_KEYS = ("policy", "hidden", "output_init_scale")
+
+
+def _fields() -> dict[str, dataclasses.Field]:
+    found = {field.name: field for field in dataclasses.fields(RunConfig) if field.name != "rollout"}
+    found.update({field.name: field for field in dataclasses.fields(RolloutConfig)})
+    return found
+
+
+FIELDS = _fields()
+
+
+def default(key: str) -> Any:
+    """The default of a flat key."""
+    field = FIELDS[key]
+    value = field.default_factory() if field.default is dataclasses.MISSING else field.default
+    return _plain(value)
+
+
+DEFAULTS = {key: default(key) for key in KEYS}
+
+
+class Names:
+    """How errors name each key: the key itself, or the flag where the value came from the command line.
+
+    ``flags``: keys whose values came from flags; ``cli``: whether the user is at the command line (advice
+    may then offer a flag for a value that came from a file)."""
+
+    def __init__(self, flags=(), cli: bool = False):
+        self.flags, self.cli = set(flags), cli
+
+    def __call__(self, key: str) -> str:
+        return flag_of(key) if key in self.flags else key
+
+
+def flag_of(key: str) -> str:
+    """``--pop-size`` for ``pop_size``: the command-line flag of a key."""
+    spelled = FIELDS[key].metadata.get("flag") if key in FIELDS else None
+    return spelled or "--" + key.replace("_", "-")
+
+
+def resolve(values: Mapping[str, Any] | RunConfig | None = None, *, names: Names | None = None) -> RunConfig:
+    """A :class:`RunConfig` from flat keys (a config file's table, ``config.json``'s ``config``, flags).
+
+    Absent keys take their defaults; every key and value is checked, and a ValueError names the key (or, per
+    ``names``, the flag) and what is allowed. An unknown key gets a "did you mean" hint. Task-dependent
+    defaults: a ``function:*`` task without a policy, hidden sizes or output scale gets the constant policy.
+    """
+    if isinstance(values, RunConfig):
+        return values
+    values = dict(values or {})
+    names = names or Names()
+    unknown = sorted(set(values) - set(KEYS))
+    if unknown:
+        key = unknown[0]
+        raise ValueError(f"unknown config key {key!r}: allowed keys are {', '.join(KEYS)}"
+                         + closest_hint(key, KEYS, cutoff=0.5))
+    merged = {**DEFAULTS, **values}
+    checked = {}
+    for key in KEYS:
+        check = FIELDS[key].metadata.get("check")
+        checked[key] = merged[key] if check is None else check(merged[key], names(key))
+    function_task = checked["task"].startswith("function:")
+    if function_task and not set(FUNCTION_POLICY_KEYS) & set(values):
+        # A benchmark function's action is the point itself, unbounded: the constant policy, whose parameters
+        # are the action, searches it directly (an MLP's tanh head would confine it to [-1, 1]). A config that
+        # sizes an MLP keeps it.
+        checked["policy"] = "constant"
+    _check_policy(checked, values, names, function_task)
+    if checked["discount"] != DEFAULTS["discount"] and checked["fitness"] != "discounted":
+        raise ValueError(f"{names('discount')} applies to fitness 'discounted' only, got fitness "
+                         f"{checked['fitness']!r} with discount {checked['discount']!r}; drop {names('discount')} or "
+                         "choose fitness 'discounted'")
+    block, batch = checked["block_size"], checked["pop_size"] * checked["episodes_per_candidate"]
+    if block is not None and batch % block:
+        raise ValueError(f"{names('block_size')} {block} must divide the batch of {batch} episodes (pop_size "
+                         f"{checked['pop_size']} x episodes_per_candidate {checked['episodes_per_candidate']})")
+    if checked["seeds"] is not None and checked["seed"] != DEFAULTS["seed"]:
+        raise ValueError(f"seed {checked['seed']!r} and seeds {list(checked['seeds'])!r} exclude each other: a sweep "
+                         "runs the seeds in seeds; drop seed")
+    rollout = RolloutConfig(**{key: checked[key] for key in ROLLOUT_KEYS})
+    return RunConfig(**{key: checked[key] for key in RUN_KEYS}, rollout=rollout)
+
+
+def _check_policy(checked: dict, given: Mapping, names: Names, function_task: bool) -> None:
+    kind = checked["policy"]
+    if kind == "constant" and not function_task:
+        raise ValueError(f"policy 'constant' ignores the observation (its parameters are the action): it is for "
+                         f"function:* tasks, got task {checked['task']!r}; choose from "
+                         f"{', '.join(p for p in POLICIES if p != 'constant')}")
+    if kind in ("linear", "constant"):
+        if tuple(given.get("hidden", ())) != ():
+            if "hidden" in names.flags:
+                advice = f"drop {names('hidden')}"
+            else:
+                advice = "drop hidden or set hidden = []" + (" (or give --hidden '')" if names.cli else "")
+            raise ValueError(f"policy {kind!r} has no hidden layers, got hidden {list(checked['hidden'])!r}; {advice}")
+        checked["hidden"] = ()
+    if kind in ("gru", "lstm") and len(checked["hidden"]) != 1:
+        raise ValueError(f"policy {kind!r} takes one recurrent layer: hidden must be one size, e.g. [32], got "
+                         f"{list(checked['hidden'])!r}")
+    if checked["output_init_scale"] != 1.0 and kind != "mlp":
+        raise ValueError(f"{names('output_init_scale')} applies to policy 'mlp' only, got policy {kind!r} with "
+                         f"output_init_scale {checked['output_init_scale']!r}; drop {names('output_init_scale')} or "
+                         "set it to 1")
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# Identity: what a checkpoint must agree on to be resumed.
+
+IDENTITY_VERSION = 2
+
+
+def identity(config: RunConfig) -> dict:
+    """The keys that decide a run's numbers, where they differ from their defaults (flat JSON values).
+
+    A checkpoint stores the fingerprint of this; a run resumes only under the same identity. Left out: the
+    generation total (keys derive from the generation index, so a run can be extended) and memory settings
+    (seeds per call); and every key at its default, so that adding a key leaves existing fingerprints alone."""
+    flat = config.to_dict()
+    kept = {key: value for key, value in flat.items()
+            if FIELDS[key].metadata.get("identity", True) and value != DEFAULTS[key]}
+    return {"identity_version": IDENTITY_VERSION, "keys": kept}
+
+
+# The keys and defaults of the flat config before this module (code up to 0890143): runs and train_to_target
+# states written then carry fingerprints of their config less these later keys at their defaults. Frozen: a
+# migration, never extended.
+_LEGACY_DEFAULTS = {
+    "task": "inverted_pendulum", "backend": "mjx", "episode_length": None, "solver": "snes", "pop_size": 32,
+    "sigma": 0.5, "policy": "mlp", "hidden": [16], "output_init_scale": 1.0, "generations": 20,
+    "episodes_per_candidate": 1, "normalize_obs": True, "eval_every": 5, "eval_episodes": 20, "seed": 0,
+    "seeds": None, "seeds_per_call": None, "block_size": None, "survival_bonus": 0.0, "fitness": "return",
+    "discount": 0.99, "solver_options": {},
+}
+_LEGACY_LATER_KEYS = ("survival_bonus", "policy", "fitness", "discount", "output_init_scale")
+
+
+def legacy_record(config: RunConfig) -> dict | None:
+    """The flat config as the code before this module resolved it, or None where no such run can exist (a key
+    it did not have at a non-default value, or ``sigma`` left to the solver, which it always set to 0.5)."""
+    flat = config.to_dict()
+    if config.sigma is None or any(flat[key] != DEFAULTS[key] for key in KEYS if key not in _LEGACY_DEFAULTS):
+        return None
+    return {key: flat[key] for key in _LEGACY_DEFAULTS}
+
+
+def legacy_identity(config: RunConfig) -> dict | None:
+    """What the code before this module fingerprinted for ``config`` (see :func:`legacy_record`), or None."""
+    record = legacy_record(config)
+    if record is None:
+        return None
+    return {key: value for key, value in record.items()
+            if key not in ("seeds_per_call", "generations")
+            and not (key in _LEGACY_LATER_KEYS and value == _LEGACY_DEFAULTS[key])}
+
+
+def identities(config: RunConfig) -> list[dict]:
+    """Every identity under which a checkpoint of ``config`` may have been written: today's, then the legacy one."""
+    legacy = legacy_identity(config)
+    return [identity(config)] + ([legacy] if legacy is not None else [])
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# The command line: flags and --set, derived from the fields.
+
+def flags() -> list[dict]:
+    """One entry per key that has a flag: ``{"key", "flag", "kind", "help", "default"}``; ``kind`` is ``bool``,
+    ``int``, ``float``, ``str``, ``"ints"`` (comma-separated) or ``"seeds"`` (``0-9``, ``0,3,5``)."""
+    hints = typing.get_type_hints(RunConfig)
+    hints.update(typing.get_type_hints(RolloutConfig))
+    found = []
+    for key in KEYS:
+        if FIELDS[key].metadata.get("flag") == "":
+            continue
+        hint = hints[key]
+        args = set(typing.get_args(hint)) - {type(None)}
+        base = hint if not args else next(iter(args)) if len(args) == 1 else hint
+        if key == "seeds":
+            kind = "seeds"
+        elif base is bool:
+            kind = bool
+        elif base in (int, float, str):
+            kind = base
+        else:
+            kind = "ints"
+        found.append({"key": key, "flag": flag_of(key), "kind": kind, "help": FIELDS[key].metadata["help"],
+                      "default": DEFAULTS[key]})
+    return found
+
+
+def parse_settings(items: list[str]) -> dict:
+    """``["sigma=0.02", "solver_options.learning_rate=0.01"]`` -> flat keys (values read as TOML, so
+    ``hidden=[32, 32]`` and ``backend="spring"`` work; a bare word is a string). ValueError names the item."""
+    import tomllib
+
+    settings: dict = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise ValueError(f"--set takes KEY=VALUE (e.g. sigma=0.02 or solver_options.learning_rate=0.01), "
+                             f"got {item!r}")
+        try:
+            value = tomllib.loads(f"v = {text.strip()}")["v"]
+        except tomllib.TOMLDecodeError:
+            value = text.strip()
+        head, _, option = key.partition(".")
+        if option:
+            if head != "solver_options":
+                raise ValueError(f"--set {item!r}: only solver_options.NAME takes a dotted key")
+            settings.setdefault("solver_options", {})[option] = value
+        else:
+            settings[key] = value
+    return settings
+
+
+def parse_seeds(text: str) -> list[int]:
+    """``"0-9"``, ``"0,3,5"`` or ``"0-3,8"`` -> a list of seeds."""
+    seeds = []
+    for part in text.split(","):
+        part = part.strip()
+        try:
+            if "-" in part:
+                low, high = (int(x) for x in part.split("-", 1))
+                if high < low:
+                    raise ValueError
+                seeds.extend(range(low, high + 1))
+            elif part:
+                seeds.append(int(part))
+        except ValueError:
+            raise ValueError(f"seeds must look like 0-9 or 0,3,5, got {text!r}") from None
+    return seeds
+
+
+def format_seeds(seeds) -> str:
+    """``[0, 1, 2, 5]`` -> ``"0-2,5"``: the inverse of :func:`parse_seeds`, for headers."""
+    seeds = list(seeds)
+    parts, start = [], None
+    for index, seed in enumerate(seeds):
+        if start is None:
+            start = seed
+        if index + 1 < len(seeds) and seeds[index + 1] == seed + 1:
+            continue
+        parts.append(str(seed) if seed == start else f"{start}-{seed}")
+        start = None
+    return ",".join(parts)
+
+
+def merge(*layers: Mapping[str, Any]) -> dict:
+    """Flat key layers, later ones winning; ``solver_options`` tables merge option by option."""
+    merged: dict = {}
+    for layer in layers:
+        for key, value in layer.items():
+            if key == "solver_options" and isinstance(value, dict) and isinstance(merged.get(key), dict):
+                merged[key] = {**merged[key], **value}
+            else:
+                merged[key] = value
+    return merged
+
+
+def read_file(path: str) -> dict:
+    """A TOML or YAML config file as flat keys (not yet checked: :func:`resolve` does that).
+
+    Raises ValueError naming the file when it is missing, unreadable or not a table."""
+    import os
+
+    if not os.path.exists(path):
+        raise ValueError(f"--config {path}: no such file")
+    if path.endswith((".yaml", ".yml")):
+        try:
+            import yaml
+        except ImportError:
+            raise ValueError("YAML configs need pyyaml (pip install pyyaml); or write the config as TOML") from None
+        with open(path) as file:
+            loaded = yaml.safe_load(file) or {}
+    else:
+        import tomllib
+        try:
+            with open(path, "rb") as file:
+                loaded = tomllib.load(file)
+        except tomllib.TOMLDecodeError as error:
+            raise ValueError(f"--config {path}: not valid TOML ({error})") from None
+    if not isinstance(loaded, dict):
+        raise ValueError(f"--config {path}: expected a table of keys, got {type(loaded).__name__}")
+    return loaded
+
+
+def describe_policy(config: RunConfig | Mapping) -> str:
+    """``"MLP (64, 64)"``, ``"linear"``, ``"GRU 32"``: the policy of a config, for headers and reports."""
+    get = config.get if isinstance(config, Mapping) else lambda key, fallback=None: getattr(config, key, fallback)
+    kind = get("policy", "mlp")
+    if kind in ("linear", "constant"):
+        return kind
+    hidden = tuple(get("hidden", ()))
+    if kind in ("gru", "lstm"):
+        return f"{kind.upper()} {hidden[0]}"
+    scale = get("output_init_scale", 1.0)
+    return f"MLP {hidden}" + ("" if scale == 1.0 else f", output layer started at {scale:g}×")
+
+
+def is_brax_task(name: str) -> bool:
+    """Whether a config's ``task`` names a brax environment (which takes a ``backend``)."""
+    return name in tasks.BRAX_ENVIRONMENTS or name.startswith("brax:")
