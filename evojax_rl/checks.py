@@ -35,6 +35,14 @@ def integer(value, name: str, *, minimum: int | None = None, optional: bool = Fa
     return int(value)
 
 
+def positive_int(value, name: str) -> int:
+    """``value`` as an int if it is one and >= 1; else ``"{name} must be a positive int"`` (sizes and counts of
+    the lower layers: observation and action sizes, hidden units, episode lengths)."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
+        raise ValueError(f"{name} must be a positive int, got {value!r}")
+    return int(value)
+
+
 def number(value, name: str, *, low: float | None = None, high: float | None = None, include_low: bool = True,
            include_high: bool = True, optional: bool = False, absent: str = "", what: str = "") -> float | None:
     """``value`` as a finite float within the bounds given (``None`` passes when ``optional``).
@@ -61,11 +69,12 @@ def number(value, name: str, *, low: float | None = None, high: float | None = N
     return float(value)
 
 
-def boolean(value, name: str) -> bool:
-    """``value`` if it is ``True`` or ``False``; else ``"{name} must be true or false"``."""
-    if not isinstance(value, bool):
-        raise ValueError(f"{name} must be true or false, got {value!r}")
-    return value
+def boolean(value, name: str, *, optional: bool = False, absent: str = "") -> bool | None:
+    """``value`` if it is ``True`` or ``False`` (or ``None`` when ``optional``); else ``"{name} must be true or
+    false"``, with what absence means when ``absent`` says it."""
+    if isinstance(value, bool) or (optional and value is None):
+        return value
+    raise ValueError(f"{name} must be true or false{f' (or absent for {absent})' if absent else ''}, got {value!r}")
 
 
 def choice(value, name: str, allowed: Iterable[str], *, cutoff: float = 0.6) -> str:

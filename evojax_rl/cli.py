@@ -239,7 +239,7 @@ def run_render(args) -> int:
         which = f" (seed {config.seeds[0]}, the first of the sweep's {len(config.seeds)})"
     params = solver.best(carry.solver_state)[0] if args.best else solver.center(carry.solver_state)
     states, steps, total = render.record_episode(task, policy, params, carry.obs_stats,
-                                                 jax.random.PRNGKey(args.seed), config.rollout)
+                                                 jax.random.PRNGKey(args.seed), prepared.rollout)
     if task.name in render.CLASSIC_DRAWN:
         path = os.path.join(args.run_dir, "replay.gif")
         render.classic_gif(task.name, states, steps, path)
@@ -260,7 +260,7 @@ def run_eval(args) -> int:
         _fail(f"--episodes must be >= 1, got {args.episodes}")
     config, prepared, carry, meta = load_run(args.run_dir)
     pick = prepared.solver.best if args.best else prepared.solver.center
-    evaluate = make_evaluation(prepared.task, prepared.policy, episodes=args.episodes, rollout=config.rollout)
+    evaluate = make_evaluation(prepared.task, prepared.policy, episodes=args.episodes, rollout=prepared.rollout)
     key = jax.random.PRNGKey(args.seed)
     if not config.sweep:
         params = pick(carry.solver_state)
@@ -284,9 +284,7 @@ def run_eval(args) -> int:
 
 def block_size_hint(config, platform: str, devices: int) -> str | None:
     """A suggestion to simulate the episodes in blocks, where experiments/RESULTS.md measured it to pay: a
-    CPU split into several devices, more than 256 episodes per device and no ``block_size`` given (ant, hopper,
-    halfcheetah and humanoid on spring, pop 4096 over 2 devices: 1.6-1.9x faster with blocks of 128 per
-    device)."""
+    CPU split into several devices, more than 256 episodes per device and no ``block_size`` given."""
     from evojax_rl.tasks import classic
 
     episodes = config.pop_size * config.rollout.episodes_per_candidate

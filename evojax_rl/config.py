@@ -305,16 +305,22 @@ def legacy_record(config: RunConfig) -> dict | None:
     flat = config.to_dict()
     if config.sigma is None or any(flat[key] != DEFAULTS[key] for key in KEYS if key not in _LEGACY_DEFAULTS):
         return None
-    return {key: flat[key] for key in _LEGACY_DEFAULTS}
+    record = {key: flat[key] for key in _LEGACY_DEFAULTS}
+    if record["normalize_obs"] is None:   # unset: on, unless the solver asks otherwise (no solver did then)
+        record["normalize_obs"] = True
+    return record
 
 
-def legacy_identity(config: RunConfig) -> dict | None:
-    """What the code before this module fingerprinted for ``config`` (see :func:`legacy_record`), or None."""
+def legacy_identity(config: RunConfig, *, omit=("seeds_per_call", "generations")) -> dict | None:
+    """What the code before this module fingerprinted for ``config`` (see :func:`legacy_record`), or None.
+
+    ``omit``: the keys that code left out (the runner's checkpoints: the seeds per call and the generation
+    total; experiments/train_to_target.py's states: the generation total only)."""
     record = legacy_record(config)
     if record is None:
         return None
     return {key: value for key, value in record.items()
-            if key not in ("seeds_per_call", "generations")
+            if key not in omit
             and not (key in _LEGACY_LATER_KEYS and value == _LEGACY_DEFAULTS[key])}
 
 

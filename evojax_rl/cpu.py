@@ -1,11 +1,10 @@
 """Use every CPU core: split the host CPU into several JAX devices, so the population shards over the cores.
 
-JAX gives a CPU one device, and XLA runs a brax generation on it mostly one operation at a time: on the
-2-core machine of ``experiments/RESULTS.md`` a pop-256 brax generation (ant, halfcheetah, humanoid, hopper)
-ran at 0.83-1.00x the raw physics rate on one device and 2.3-3.9x faster split into two, each core
-stepping half of the population (the sharding that :func:`evojax_rl.evolve.make_generation` applies over
-any set of devices). More devices than cores were
-slower again. The results equal the one-device run up to float reassociation.
+JAX gives a CPU one device, and XLA runs a brax generation on it mostly one operation at a time; split into
+one device per core, each core steps its share of the population (the sharding that
+:func:`evojax_rl.evolve.make_generation` applies over any set of devices), which experiments/RESULTS.md
+measures; more devices than cores are slower again. The results equal the one-device run up to float
+reassociation.
 
 The split must happen before JAX starts its backends, i.e. before the first JAX computation of the
 process::
@@ -24,7 +23,7 @@ nobody is left to run the tasks and the program hangs at 0 % CPU. MJX factorises
 on MJX hung with 256 and 512 episodes per device, humanoid with 128 (gdb: both threads in
 ``lapack_spotrf_ffi`` -> ``ParallelBatchMap`` -> ``BlockingCounter::Wait``). So an MJX task traced for several
 CPU devices routes MJX's ``cho_factor`` / ``cho_solve`` to a pure-JAX Cholesky
-(:mod:`evojax_rl.tasks.cholesky`; ant at 256 per device then ran at 1.96x the raw rate). Other batched LAPACK
+(:mod:`evojax_rl.tasks.cholesky`). Other batched LAPACK
 calls are not rerouted: e.g. CMA-ES's eigendecomposition with many seeds vmapped may share the mechanism (not
 seen, not checked). So the split stays opt-in.
 """

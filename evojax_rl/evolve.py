@@ -106,7 +106,7 @@ def make_generation(
 
     Both functions are pure; ``step`` is meant to be jit-compiled (``make_chunk`` does that).
     """
-    rollout = rollout_config(rollout, **fields)
+    rollout = with_solver(rollout_config(rollout, **fields), solver)
     _check_layers(task, policy, solver)
     pop_size, episodes = solver.pop_size, rollout.episodes_per_candidate
     normalize_obs, block_size = rollout.normalize_obs, rollout.block_size
@@ -185,6 +185,20 @@ def make_generation(
         return replicate(new_carry), metrics
 
     return init, step
+
+
+def with_solver(rollout: RolloutConfig, solver: Solver) -> RolloutConfig:
+    """``rollout`` with ``normalize_obs`` decided: left unset (None), the solver's requirement where it states
+    one (``Solver.normalize_obs``: ARS's V1 and V2 variants), else on; set, it must agree with that requirement
+    (a ValueError naming both otherwise)."""
+    required = getattr(solver, "normalize_obs", None)
+    if rollout.normalize_obs is None:
+        return rollout.replace(normalize_obs=True if required is None else bool(required))
+    if required is not None and bool(required) != rollout.normalize_obs:
+        raise ValueError(f"solver {solver.name!r} as configured runs with normalize_obs={bool(required)}, but the "
+                         f"rollout sets normalize_obs={rollout.normalize_obs}; leave normalize_obs unset or choose "
+                         "the solver's variant that matches")
+    return rollout
 
 
 def _nan_max(values):
@@ -337,7 +351,7 @@ def evolve(
     Returns:
       :class:`Result`.
     """
-    rollout = rollout_config(rollout, **fields)
+    rollout = with_solver(rollout_config(rollout, **fields), solver)
     generations = checks.integer(generations, "generations", minimum=1)
     eval_every = generations if eval_every is None else checks.integer(eval_every, "eval_every", minimum=1)
     eval_episodes = checks.integer(eval_episodes, "eval_episodes", minimum=1)

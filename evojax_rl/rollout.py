@@ -78,8 +78,10 @@ class RolloutConfig:
     survival_bonus: float = checks.setting(
         0.0, "reward per alive step removed from the fitness the solver sees, not from the reported returns "
         "(ARS's removal of the survival bonus: 1 for ant, hopper, walker2d, 5 for humanoid)", _survival_bonus)
-    normalize_obs: bool = checks.setting(
-        True, "normalise observations with running statistics (ARS V2)", checks.boolean)
+    normalize_obs: bool | None = checks.setting(
+        None, "normalise observations with running statistics (ARS V2); absent: what the solver asks for (ARS's "
+        "variants name it), else on",
+        lambda v, n: checks.boolean(v, n, optional=True, absent="the solver's choice, else true"))
     obs_clip: float | None = checks.setting(
         10.0, "bound on normalised observations (absent: none)",
         lambda v, n: checks.number(v, n, low=0.0, include_low=False, optional=True))
@@ -151,8 +153,9 @@ class _Accumulators(NamedTuple):
 def policy_observation(obs: jax.Array, obs_shift: jax.Array, obs_scale: jax.Array,
                        rollout: RolloutConfig) -> jax.Array:
     """What the policy sees of ``obs`` [..., obs_size]: standardised with the frozen statistics and clipped to
-    ``rollout.obs_clip`` when ``rollout.normalize_obs``, else ``obs`` itself."""
-    if not rollout.normalize_obs:
+    ``rollout.obs_clip`` unless ``rollout.normalize_obs`` is False (None, no solver to ask, means on), else
+    ``obs`` itself."""
+    if rollout.normalize_obs is False:
         return obs
     normalized = (obs - obs_shift) * obs_scale
     return normalized if rollout.obs_clip is None else jnp.clip(normalized, -rollout.obs_clip, rollout.obs_clip)

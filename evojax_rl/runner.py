@@ -27,7 +27,7 @@ import numpy as np
 from evojax_rl import checks, policies, rundir, solvers, tasks
 from evojax_rl import config as config_lib
 from evojax_rl.config import RunConfig, describe_policy, is_brax_task  # noqa: F401 (the runner's vocabulary)
-from evojax_rl.evolve import GenerationMetrics, Result, evolve, make_generation
+from evojax_rl.evolve import GenerationMetrics, Result, evolve, make_generation, with_solver
 from evojax_rl.config import format_seeds, parse_seeds  # noqa: F401 (re-exported for scripts)
 
 
@@ -48,6 +48,7 @@ class Prepared(NamedTuple):
     policy: Any
     solver: Any
     init: Callable
+    rollout: Any      # config.rollout with what the solver decides filled in (evolve.with_solver)
 
 
 def build(config: Mapping[str, Any] | RunConfig):
@@ -84,7 +85,7 @@ def prepare(config: Mapping[str, Any] | RunConfig) -> Prepared:
     config = config_lib.resolve(config)
     task, policy, solver = build(config)
     init, _ = make_generation(task, policy, solver, config.rollout)
-    return Prepared(config, task, policy, solver, init)
+    return Prepared(config, task, policy, solver, init, with_solver(config.rollout, solver))
 
 
 def carry_template(prepared: Prepared):

@@ -23,7 +23,8 @@ from evojax_rl.tree import flatten_population
 Shaping = Callable[[jax.Array, Any], jax.Array]
 
 __all__ = [
-    "Shaping", "rankable", "finite_fitness", "identity", "centered_rank", "z_score", "min_max", "weight_decay", "nes_utilities", "chain",
+    "Shaping", "rankable", "finite_fitness", "identity", "centered_rank", "z_score", "min_max", "weight_decay",
+    "nes_utilities", "chain",
 ]
 
 
@@ -72,8 +73,7 @@ def _tie_averaged(fitness: jax.Array, scores_ascending: jax.Array) -> jax.Array:
     ``scores_ascending[j]`` is the score of the j-th smallest fitness. A tie group occupying sorted positions
     ``[left, right)`` gets the mean of those positions' scores. One sort, then the group bounds by a running
     max / min over the sorted order and a prefix sum: O(P log P), no P x P comparison matrix, and no
-    ``searchsorted``, whose binary search is a while loop that costs a host round trip per iteration on GPU
-    (it made a whole OpenAI-ES generation 5x slower there).
+    ``searchsorted``, whose binary search is a while loop that costs a host round trip per iteration on GPU.
     """
     fitness = rankable(fitness)
     pop_size = fitness.shape[0]

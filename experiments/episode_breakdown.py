@@ -29,8 +29,8 @@ import numpy as np  # noqa: E402
 
 import train_to_target  # noqa: E402
 from evojax_rl import checkpoint, normalize, runner  # noqa: E402
+from evojax_rl.rollout import RolloutConfig, policy_observation  # noqa: E402
 
-OBS_CLIP = 10.0   # the rollout's default bound on standardised observations
 
 
 def load_centre(config: dict, state_file: str):
@@ -42,7 +42,8 @@ def load_centre(config: dict, state_file: str):
     return task, policy, solver.center(carry.solver_state), carry.obs_stats, meta["generation"]
 
 
-def play(task, policy, params, obs_stats, key, episodes: int, length: int) -> dict[str, np.ndarray]:
+def play(task, policy, params, obs_stats, key, episodes: int, length: int,
+         rollout: RolloutConfig = RolloutConfig()) -> dict[str, np.ndarray]:
     """[episodes] arrays: ``length``, ``return``, ``mean_abs_action`` and each ``reward_*`` term summed over
     the steps alive (the terminating step included, as the rollout counts it), and ``end_height``, the root
     body's height after the last step alive."""
@@ -55,7 +56,7 @@ def play(task, policy, params, obs_stats, key, episodes: int, length: int) -> di
 
         def one_step(loop, t):
             state, carry, alive = loop
-            obs = jnp.clip((state.obs - shift) * scale, -OBS_CLIP, OBS_CLIP)
+            obs = policy_observation(state.obs, shift, scale, rollout)
             action, carry = policy.apply(params, obs, carry, jax.random.fold_in(policy_key, t))
             state = task.step(state, action)
             row = {k: state.env.metrics[k] * alive for k in terms}
@@ -100,7 +101,8 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"--state: no file {args.state}")
     task, policy, params, obs_stats, generation = load_centre(config, args.state)
     length = train_to_target.episode_length_of(config, task)
-    out = play(task, policy, params, obs_stats, jax.random.PRNGKey(args.seed), args.episodes, length)
+    out = play(task, policy, params, obs_stats, jax.random.PRNGKey(args.seed), args.episodes, length,
+               runner.prepare(config).rollout)
     columns = ["length", "return", *sorted(k for k in out if k.startswith("reward_")), "mean_abs_action",
                "end_height"]
     print(f"# {args.state}: centre after generation {generation}, {args.episodes} episodes of up to {length} "

@@ -12,8 +12,10 @@ is only reported. So a long sweep can be run in time-boxed calls, e.g. one per G
 folder carried from one to the next, and its metrics equal one uninterrupted sweep's.
 
     python experiments/sweep_classic.py --tasks cartpole --seeds 0-4 --out /tmp/sweep
-    python experiments/sweep_classic.py --tasks ant,humanoid --solvers openai_es --seeds 0-2 --time-limit 600 --out /tmp/loco
-    python experiments/sweep_classic.py --tasks ant,humanoid --solvers openai_es --seeds 0-2 --time-limit 600 --out /tmp/loco --resume
+    python experiments/sweep_classic.py --tasks ant,humanoid --solvers openai_es --seeds 0-2 --time-limit 600 \
+        --out /tmp/loco
+    python experiments/sweep_classic.py --tasks ant,humanoid --solvers openai_es --seeds 0-2 --time-limit 600 \
+        --out /tmp/loco --resume
 """
 
 from __future__ import annotations
@@ -32,7 +34,8 @@ import tomllib
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))  # this checkout, installed or not
 
-from evojax_rl import checkpoint, cpu, runner  # noqa: E402
+from evojax_rl import checkpoint, cpu, rundir, runner  # noqa: E402
+from evojax_rl import config as config_lib  # noqa: E402
 from evojax_rl.report import write_report  # noqa: E402
 
 # Returns counted as solved: Gymnasium's for the classic tasks; for the locomotion tasks the issue's 6000 for ant
@@ -73,7 +76,7 @@ def main() -> int:
             if config.get("task") == task:
                 runs.append((task, name, config))
     # One split for the whole process, before JAX starts; it must divide every population.
-    pops = [config.get("pop_size", runner.DEFAULTS["pop_size"]) for _, _, config in runs] or [1]
+    pops = [config.get("pop_size", config_lib.DEFAULTS["pop_size"]) for _, _, config in runs] or [1]
     if math.gcd(*pops) % args.cpu_devices:
         raise SystemExit(f"sweep_classic: --cpu-devices {args.cpu_devices} does not divide every population {pops}")
     devices = cpu.split(args.cpu_devices)
@@ -87,17 +90,17 @@ def main() -> int:
         if args.eval_every is not None:
             config["eval_every"] = args.eval_every
         run_dir = os.path.join(args.out, name)
-        resume = os.path.exists(os.path.join(run_dir, runner.CHECKPOINT))
+        resume = os.path.exists(os.path.join(run_dir, rundir.CHECKPOINT))
         if resume and not args.resume:
             raise SystemExit(f"sweep_classic: {run_dir} already holds a run; continue the sweep with --resume "
                              "or choose another --out")
         if resume:
-            with open(os.path.join(run_dir, runner.CONFIG)) as file:
+            with open(os.path.join(run_dir, rundir.CONFIG)) as file:
                 recorded = json.load(file)["config"]
             if recorded["seeds"] != seeds:
                 raise SystemExit(f"sweep_classic: {run_dir} ran seeds {recorded['seeds']}, not --seeds "
                                  f"{args.seeds}; resume it with the same seeds")
-            done = checkpoint.read_metadata(os.path.join(run_dir, runner.CHECKPOINT))["generation"]
+            done = checkpoint.read_metadata(os.path.join(run_dir, rundir.CHECKPOINT))["generation"]
             if done >= (args.generations or recorded["generations"]):
                 print(f"{name}: finished ({done} generations), reported as it is", flush=True)
                 seed_dirs.setdefault(task, []).extend(os.path.join(run_dir, f"seed_{k}") for k in seeds)

@@ -87,7 +87,8 @@ sys.path.insert(0, os.path.dirname(HERE))
 from bench_solvers import exponential_sigma  # noqa: E402  (the sigma schedule the solver benchmark uses)
 
 from evojax_rl import checkpoint, cli, runner, solvers  # noqa: E402
-from evojax_rl.evolve import make_chunk, make_evaluation, make_generation  # noqa: E402
+from evojax_rl import config as config_lib  # noqa: E402
+from evojax_rl.evolve import make_chunk, make_evaluation, make_generation, with_solver  # noqa: E402
 from evojax_rl.solvers.openai_es import decaying_adam  # noqa: E402
 
 IMPLEMENTATIONS = ("ours", "evosax")
@@ -100,30 +101,7 @@ MAPPED_OPTIONS = ("learning_rate", "learning_rate_decay", "learning_rate_limit",
                   "weight_decay")
 
 
-def parse_settings(items: list[str]) -> dict:
-    """``["sigma=0.02", "solver_options.learning_rate=0.01"]`` -> config overrides (values read as TOML, so
-    ``hidden=[32, 32]`` and ``backend="spring"`` work; a bare word is a string). ValueError names the item."""
-    import tomllib
-
-    settings: dict = {}
-    for item in items:
-        key, sep, text = item.partition("=")
-        key = key.strip()
-        if not sep or not key:
-            raise ValueError(f"--set takes KEY=VALUE (e.g. sigma=0.02 or solver_options.learning_rate=0.01), "
-                             f"got {item!r}")
-        try:
-            value = tomllib.loads(f"v = {text.strip()}")["v"]
-        except tomllib.TOMLDecodeError:
-            value = text.strip()
-        head, _, option = key.partition(".")
-        if option:
-            if head != "solver_options":
-                raise ValueError(f"--set {item!r}: only solver_options.NAME takes a dotted key")
-            settings.setdefault("solver_options", {})[option] = value
-        else:
-            settings[key] = value
-    return settings
+parse_settings = config_lib.parse_settings   # --set KEY=VALUE, as `evojax-rl train --set`
 
 
 def load_config(path: str, overrides: dict, settings: dict | None = None) -> dict:
@@ -157,7 +135,7 @@ def solver_settings(config: dict) -> dict:
     """sigma and the mapped openai_es options, our factory's defaults filled in."""
     defaults = {name: p.default for name, p in inspect.signature(solvers.openai_es).parameters.items()
                 if name in ("sigma", *MAPPED_OPTIONS)}
-    return {**defaults, "sigma": config["sigma"], **config["solver_options"]}
+    return {**defaults, **({} if config["sigma"] is None else {"sigma": config["sigma"]}), **config["solver_options"]}
 
 
 def episode_length_of(config: dict, task) -> int:
@@ -185,13 +163,11 @@ def _keyed_by_generation(score, eval_key):
 def build_ours(config: dict, seed: int, crn: bool) -> Run:
     task, policy, solver = runner.build(config)
     length = episode_length_of(config, task)
-    init, step = make_generation(task, policy, solver, episode_length=length,
-                                 episodes_per_candidate=config["episodes_per_candidate"],
-                                 normalize_obs=config["normalize_obs"], common_random_numbers=crn,
-                                 survival_bonus=config["survival_bonus"])
+    rollout = with_solver(config_lib.resolve(config).rollout.replace(episode_length=length, common_random_numbers=crn),
+                          solver)
+    init, step = make_generation(task, policy, solver, rollout)
     chunk = make_chunk(step, config["eval_every"])
-    evaluate = make_evaluation(task, policy, episodes=config["eval_episodes"], episode_length=length,
-                               normalize_obs=config["normalize_obs"])
+    evaluate = make_evaluation(task, policy, episodes=config["eval_episodes"], rollout=rollout)
     score = jax.jit(lambda carry, key: evaluate(solver.center(carry.solver_state), carry.obs_stats, key))
     run_key, eval_key = jax.random.PRNGKey(seed), jax.random.PRNGKey(10_000 + seed)
     carry = jax.jit(init)(run_key)
@@ -235,7 +211,8 @@ def build_evosax(config: dict, seed: int, probe) -> Run:
     length = episode_length_of(config, probe)
     policy = MLP(layer_sizes=(*config["hidden"], probe.action_size), activation=jnp.tanh, output_fn=tanh_output_fn)
     problem = BraxProblem(config["task"], policy, episode_length=length, num_rollouts=config["episodes_per_candidate"],
-                          use_normalize_obs=config["normalize_obs"], env_kwargs={"backend": config["backend"]})
+                          use_normalize_obs=config["normalize_obs"] is not False,
+                          env_kwargs={"backend": config["backend"]})
     key, eval_key = jax.random.key(seed), jax.random.key(10_000 + seed)
     solution = problem.sample(key)
     if config["policy"] == "linear":   # ours starts at zero (ARS's M_0 = 0): so does evosax's mean
@@ -287,7 +264,7 @@ def build_evosax(config: dict, seed: int, probe) -> Run:
 
 
 def _loop(run: Run, config: dict, target: float, time_limit: float, began: float, saved: str | None,
-          identity: dict, deadline: float | None = None, branch: str | None = None) -> dict:
+          identity: list[dict], deadline: float | None = None, branch: str | None = None) -> dict:
     """Runs chunks until the target, the time limit or the config's generations; returns the run's record.
 
     With ``saved`` (a checkpoint path), the carry and the record so far are written there after every chunk,
@@ -304,7 +281,8 @@ def _loop(run: Run, config: dict, target: float, time_limit: float, began: float
     carry, curve, generation, steps, offset, processes, branched_from = run.carry, [], 0, 0, 0.0, 1, None
     resume = saved if saved and os.path.exists(saved) else None
     if resume or branch:
-        carry, meta = checkpoint.load(resume or branch, run.template(), config=identity, any_config=not resume)
+        carry, meta = checkpoint.load(resume or branch, run.template(), config=identity[0], also_accept=identity[1:],
+                                      any_config=not resume)
         extra = meta["extra"]
         curve, generation, steps = extra["curve"], meta["generation"], extra["env_steps"]
         offset, processes = extra["wall_s"], extra["processes"] + 1
@@ -330,7 +308,7 @@ def _loop(run: Run, config: dict, target: float, time_limit: float, began: float
         if point["mean"] >= target:
             reached = point
         if saved:
-            checkpoint.save(saved, carry, generation=generation, config=identity, extra={
+            checkpoint.save(saved, carry, generation=generation, config=identity[0], extra={
                 "curve": curve, "env_steps": int(steps), "wall_s": elapsed, "processes": processes,
                 "reached": reached, "device": jax.devices()[0].device_kind, "branched_from": branched_from})
         if reached is not None:
@@ -346,10 +324,18 @@ def _loop(run: Run, config: dict, target: float, time_limit: float, began: float
 
 
 def run_identity(impl: str, seed: int, target: float, crn: bool, config: dict) -> dict:
-    """What a saved run must agree on to be continued: everything but the generation count and time limits.
-    Config keys added later are left out at their defaults, so that states saved before them continue."""
-    return {"impl": impl, "seed": seed, "target": target, "crn": crn,
-            "config": {k: v for k, v in runner.without_later_defaults(config).items() if k != "generations"}}
+    """The identity a state is saved under (the first of :func:`run_identities`)."""
+    return run_identities(impl, seed, target, crn, config)[0]
+
+
+def run_identities(impl: str, seed: int, target: float, crn: bool, config: dict) -> list[dict]:
+    """What a saved run must agree on to be continued: everything but the generation count and time limits
+    (the config's identity: keys at their defaults are left out, so that states saved before a key existed
+    continue). Then the form the code before evojax_rl.config gave the same run, for states it saved."""
+    resolved = config_lib.resolve(config)
+    run = {"impl": impl, "seed": seed, "target": target, "crn": crn}
+    legacy = config_lib.legacy_identity(resolved, omit=("generations",))
+    return [{**run, "config": config_lib.identity(resolved)}] + ([{**run, "config": legacy}] if legacy else [])
 
 
 def state_path(state_dir: str, impl: str, seed: int) -> str:
@@ -365,12 +351,14 @@ def run_worker(args) -> int:
     # that side builds its own environment.
     probe = runner.build(config)[0]
     began = time.perf_counter()
-    run = build_ours(config, seed, args.common_random_numbers) if impl == "ours" else build_evosax(config, seed, probe)
+    crn = args.common_random_numbers or config["common_random_numbers"]
+    run = build_ours(config, seed, crn) if impl == "ours" else build_evosax(config, seed, probe)
     saved = None
     if args.state_dir:
         os.makedirs(args.state_dir, exist_ok=True)
         saved = state_path(args.state_dir, impl, seed)
-    identity = run_identity(impl, seed, args.target, args.common_random_numbers, config)
+    crn = args.common_random_numbers or config["common_random_numbers"]
+    identity = run_identities(impl, seed, args.target, crn, config)
     branch = state_path(args.branch_from, impl, seed) if args.branch_from else None
     try:
         record = _loop(run, config, args.target, args.time_limit, began, saved, identity, args.worker_deadline,

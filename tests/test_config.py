@@ -121,3 +121,18 @@ def test_set_sits_between_the_config_file_and_the_flags(tmp_path, capsys):
         main(["train", "--resume", run_dir, "--set", "sigma=1", "--common-random-numbers"])
     with pytest.raises(SystemExit, match=r"--set takes KEY=VALUE"):
         main(["train", "--set", "sigma"])
+
+
+def test_unset_normalisation_is_the_solvers_choice():
+    from types import SimpleNamespace
+
+    from evojax_rl.evolve import with_solver
+
+    asks_off = SimpleNamespace(name="ars", normalize_obs=False)
+    no_view = SimpleNamespace(name="openai_es", normalize_obs=None)
+    assert with_solver(RolloutConfig(), asks_off).normalize_obs is False
+    assert with_solver(RolloutConfig(), no_view).normalize_obs is True
+    assert with_solver(RolloutConfig(normalize_obs=False), no_view).normalize_obs is False
+    with pytest.raises(ValueError, match=r"solver 'ars' as configured runs with normalize_obs=False, but the rollout "
+                                         r"sets normalize_obs=True; leave normalize_obs unset"):
+        with_solver(RolloutConfig(normalize_obs=True), asks_off)

@@ -199,7 +199,8 @@ def test_bad_arguments_fail_before_tracing():
         make_rollout(scripted_task(), constant_policy(), episode_length=0)
     with pytest.raises(ValueError, match=r"discount must lie in \(0, 1\], got 1.5"):
         make_rollout(scripted_task(), constant_policy(), discount=1.5)
-    with pytest.raises(ValueError, match=r"block_size must be an int >= 1 \(or absent for the whole population at once\), got 0"):
+    with pytest.raises(ValueError,
+                       match=r"block_size must be an int >= 1 \(or absent for the whole population at once\), got 0"):
         make_rollout(scripted_task(), constant_policy(), block_size=0)
     for bad in (float("nan"), "1", True):
         with pytest.raises(ValueError, match=r"survival_bonus must be a finite number \(the reward per alive step"

@@ -10,7 +10,7 @@ import shutil
 import pytest
 
 from evojax_rl import runner
-from evojax_rl.cli import _as_flags, main
+from evojax_rl.cli import main
 
 TINY = ["--task", "cartpole", "--solver", "openai_es", "--pop-size", "8", "--hidden", "4", "--generations", "2",
         "--eval-every", "2", "--eval-episodes", "2"]
@@ -53,11 +53,8 @@ def test_function_tasks_default_to_the_constant_policy():
 
 
 def test_errors_name_the_flag_for_flags_and_the_key_for_config_files(tmp_path):
-    assert _as_flags(ValueError("pop_size must be an int >= 2, got 1"), {"pop_size"}) == \
-        "--pop-size must be an int >= 2, got 1"
-    assert _as_flags(ValueError("pop_size must be an int >= 2, got '8'"), set()) == \
-        "pop_size must be an int >= 2, got '8'"
     cases = [
+        (["--pop-size", "1"], "error: --pop-size must be an int >= 2, got 1$"),
         (["--eval-every", "0"], "error: --eval-every must be an int >= 1, got 0"),
         (["--hidden", "0"], r"error: --hidden must be a list of positive ints, got \[0\]"),
         (["--policy", "linear", "--hidden", "16"],

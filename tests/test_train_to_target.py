@@ -261,20 +261,22 @@ def test_set_is_checked_like_the_config_file(items, message):
 
 
 def test_states_saved_before_later_config_keys_still_continue():
-    """A config resolved today has keys (survival_bonus, policy, fitness, discount) that a state saved
-    earlier never saw; at their defaults they must not change the run's identity."""
-    from evojax_rl import checkpoint, runner
+    """A state's identity holds the config's keys away from their defaults, so keys added later (at their
+    defaults) leave it alone; states saved by the code before evojax_rl.config match its legacy form."""
+    from evojax_rl import checkpoint
 
     script = load_script()
-    config = script.load_config(str(CONFIGS / "halfcheetah_openai_es.toml"), {})   # an MLP: every later key at its default
-    older = {k: v for k, v in config.items() if k not in runner.LATER_KEYS}
-    now, before = (script.run_identity("ours", 0, 6000.0, False, c) for c in (config, older))
-    assert checkpoint.config_fingerprint(now) == checkpoint.config_fingerprint(before)
+    config = script.load_config(str(CONFIGS / "halfcheetah_openai_es.toml"), {})   # an MLP: later keys at defaults
+    now, before = script.run_identities("ours", 0, 6000.0, False, config)
+    assert "discount" not in now["config"]["keys"] and "common_random_numbers" not in now["config"]["keys"]
+    # The earlier form: the whole flat config less the generation total and the keys it added later, at defaults.
+    assert {"pop_size", "sigma", "episode_length", "seeds_per_call"} <= set(before["config"])
+    assert not {"policy", "fitness", "discount", "generations", "common_random_numbers"} & set(before["config"])
     shifted = script.run_identity("ours", 0, 6000.0, False, {**config, "survival_bonus": 1.0})
     assert checkpoint.config_fingerprint(shifted) != checkpoint.config_fingerprint(now)
-    # The ant config names a later key away from its default (policy = "linear"): it is part of the identity.
+    # The ant config names a key away from its default (policy = "linear"): it is part of the identity.
     ant = script.load_config(script.DEFAULT_CONFIG, {})
-    assert script.run_identity("ours", 0, 6000.0, False, ant)["config"]["policy"] == "linear"
+    assert script.run_identity("ours", 0, 6000.0, False, ant)["config"]["keys"]["policy"] == "linear"
 
 
 def test_a_linear_policy_starts_at_zero_on_both_sides():

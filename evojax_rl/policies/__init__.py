@@ -9,8 +9,9 @@ Each factory takes keyword hyperparameters and an output head, validates them in
     action, carry = policy.apply(params, obs, carry, key)   # one observation; vmap for populations
 
 Factories: :func:`linear` (ARS), :func:`mlp`, :func:`gru`, :func:`lstm`, :func:`constant` (the parameters
-are the action: benchmark functions as tasks), and :func:`from_flax` for any flax module. Heads (:mod:`evojax_rl.policies.heads`): :func:`continuous`, :func:`argmax`,
-:func:`softmax_sample`, :func:`single_value`.
+are the action: benchmark functions as tasks), and :func:`from_flax` for any flax module. Heads
+(:mod:`evojax_rl.policies.heads`): :func:`continuous`, :func:`argmax`, :func:`softmax_sample`,
+:func:`single_value`.
 """
 
 from __future__ import annotations

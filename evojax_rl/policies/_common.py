@@ -7,16 +7,13 @@ ValueError naming the argument before anything is traced, and the shape checks s
 
 from __future__ import annotations
 
-import numbers
-from typing import TYPE_CHECKING, Any, Callable
+from typing import Any, Callable
 
 import jax
 import jax.numpy as jnp
 
+from evojax_rl import checks
 from evojax_rl.suggest import closest_hint  # noqa: F401 (re-exported for the policy modules)
-
-if TYPE_CHECKING:  # heads imports this module for its checks; the Head type is needed for annotations only
-    from evojax_rl.policies import heads as heads_lib
 
 # Hidden-layer nonlinearities by name. ``gelu`` is jax's default, the tanh approximation of Hendrycks & Gimpel.
 ACTIVATIONS: dict[str, Callable[[jax.Array], jax.Array]] = {
@@ -35,20 +32,12 @@ orthogonal = jax.nn.initializers.orthogonal()
 
 def positive_int(value: Any, name: str, *, owner: str) -> int:
     """``value`` as a Python int if it is a positive integer (bools rejected), else ValueError naming ``name``."""
-    # bool is an int subclass, but action_size=True is a bug, not 1.
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or int(value) < 1:
-        raise ValueError(f"{owner}: {name} must be a positive int, got {value!r}")
-    return int(value)
+    return checks.positive_int(value, f"{owner}: {name}")
 
 
 def finite_nonnegative(value: Any, name: str, *, owner: str) -> float:
     """``value`` as a float if it is a finite number >= 0, else ValueError naming ``name``."""
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise ValueError(f"{owner}: {name} must be a finite number >= 0, got {value!r}")
-    value = float(value)
-    if not (value >= 0.0 and value != float("inf")):
-        raise ValueError(f"{owner}: {name} must be a finite number >= 0, got {value!r}")
-    return value
+    return checks.number(value, f"{owner}: {name}", low=0.0)
 
 
 def activation(value: str | Callable, *, owner: str) -> Callable[[jax.Array], jax.Array]:
@@ -95,10 +84,3 @@ def dense_params(key: jax.Array, fan_in: int, fan_out: int) -> dict[str, jax.Arr
         "w": lecun_normal(key, (fan_in, fan_out), jnp.float32),
         "b": jnp.zeros((fan_out,), jnp.float32),
     }
-
-
-def head_act(head: "heads_lib.Head", raw: jax.Array, key: jax.Array | None, *, owner: str) -> jax.Array:
-    """Maps the raw outputs to the action; a stochastic head without a key is a ValueError, not a trace error."""
-    if head.needs_key and key is None:
-        raise ValueError(f"{owner}: head {head.name!r} samples its action and needs a PRNG key, got key=None")
-    return head.act(raw, key)

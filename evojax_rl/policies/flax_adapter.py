@@ -105,6 +105,6 @@ def from_flax(module: Any, head: heads_lib.Head | str = heads_lib.continuous(), 
             carry, raw = module.apply(params, carry, obs)
         else:
             raw = module.apply(params, obs)
-        return _common.head_act(head, raw, key, owner=owner), carry
+        return heads_lib.act(head, raw, key, owner=owner), carry
 
     return Policy("flax", init, initial_carry, apply)

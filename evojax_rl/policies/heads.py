@@ -182,3 +182,10 @@ def get(head: Head | str, *, owner: str = "policy") -> Head:
             f"{_common.closest_hint(head, [*HEADS, 'single_value'])}"
         )
     raise TypeError(f"{owner}: head must be a Head (e.g. heads.continuous()) or a head name, got {head!r}")
+
+
+def act(head: Head, raw: jax.Array, key: jax.Array | None, *, owner: str) -> jax.Array:
+    """Maps the raw outputs to the action; a stochastic head without a key is a ValueError, not a trace error."""
+    if head.needs_key and key is None:
+        raise ValueError(f"{owner}: head {head.name!r} samples its action and needs a PRNG key, got key=None")
+    return head.act(raw, key)

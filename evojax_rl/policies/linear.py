@@ -70,6 +70,6 @@ def linear(
         raw = obs @ params["w"]
         if "b" in params:
             raw = raw + params["b"]
-        return _common.head_act(head, raw, key, owner=owner), carry
+        return heads_lib.act(head, raw, key, owner=owner), carry
 
     return Policy("linear", init, initial_carry, apply)

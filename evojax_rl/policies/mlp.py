@@ -82,6 +82,6 @@ def mlp(
         for layer in layers[:-1]:
             h = act_fn(h @ layer["w"] + layer["b"])
         raw = h @ layers[-1]["w"] + layers[-1]["b"]
-        return _common.head_act(head, raw, key, owner=owner), carry
+        return heads_lib.act(head, raw, key, owner=owner), carry
 
     return Policy("mlp", init, initial_carry, apply)

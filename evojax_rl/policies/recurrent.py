@@ -125,7 +125,7 @@ def gru(hidden_size: int = 32, head: heads_lib.Head | str = heads_lib.continuous
         h = _common.check_carry_shape(carry, (cell["wh"].shape[0],), "carry", owner=owner)
         h = gru_cell(cell, x, h)
         raw = h @ params["out"]["w"] + params["out"]["b"]
-        return _common.head_act(head, raw, key, owner=owner), h
+        return heads_lib.act(head, raw, key, owner=owner), h
 
     return Policy("gru", init, initial_carry, apply)
 
@@ -197,6 +197,6 @@ def lstm(
         c = _common.check_carry_shape(carry[1], (hidden,), "carry c", owner=owner)
         h, c = lstm_cell(cell, x, (h, c))
         raw = h @ params["out"]["w"] + params["out"]["b"]
-        return _common.head_act(head, raw, key, owner=owner), (h, c)
+        return heads_lib.act(head, raw, key, owner=owner), (h, c)
 
     return Policy("lstm", init, initial_carry, apply)

@@ -13,6 +13,7 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 
+from evojax_rl import checks
 from evojax_rl.suggest import closest_hint
 from evojax_rl.tasks import cholesky
 from evojax_rl.tasks.base import Task, TaskState
@@ -57,8 +58,7 @@ def brax(name_or_env: Any, backend: str = "mjx", episode_length: int = 1000, **e
     except (ImportError, AttributeError) as error:
         raise ImportError(physics_import_message(error)) from error
 
-    if isinstance(episode_length, bool) or not isinstance(episode_length, int) or episode_length < 1:
-        raise ValueError(f"episode_length must be a positive int, got {episode_length!r}")
+    episode_length = checks.positive_int(episode_length, "episode_length")
     if isinstance(name_or_env, str):
         registered = tuple(sorted(envs._envs)) if hasattr(envs, "_envs") else ENVIRONMENTS
         if name_or_env not in registered:

@@ -32,12 +32,12 @@ rounding, which chaotic systems (Acrobot, long Pendulum swings) amplify over tim
 from __future__ import annotations
 
 import math
-import numbers
 from typing import Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
 
+from evojax_rl import checks
 from evojax_rl.suggest import closest_hint
 
 from evojax_rl.tasks.base import Task, TaskState
@@ -51,10 +51,7 @@ F32 = jnp.float32
 
 
 def _check_episode_length(episode_length) -> int:
-    # bool is an Integral too, but ``episode_length=True`` is certainly a mistake.
-    if isinstance(episode_length, bool) or not isinstance(episode_length, numbers.Integral) or episode_length < 1:
-        raise ValueError(f"episode_length must be a positive int, got {episode_length!r}")
-    return int(episode_length)
+    return checks.positive_int(episode_length, "episode_length")
 
 
 def _scalar_action(action: jax.Array) -> jax.Array:
@@ -219,9 +216,9 @@ def cartpole_swingup(episode_length: int = 1000) -> Task:
     """
     episode_length = _check_episode_length(episode_length)
     c = SWINGUP
-    mc, mp, l, g, fr = c["cart_mass"], c["pole_mass"], c["pole_length"], c["gravity"], c["friction"]
+    mc, mp, length, g, fr = c["cart_mass"], c["pole_mass"], c["pole_length"], c["gravity"], c["friction"]
     total_m = mc + mp
-    m_p_l = mp * l
+    m_p_l = mp * length
 
     def reset(key: jax.Array) -> TaskState:
         s = jax.random.normal(key, (4,), F32) * c["init_std"] + jnp.array([0.0, 0.0, jnp.pi, 0.0], F32)
@@ -240,7 +237,7 @@ def cartpole_swingup(episode_length: int = 1000) -> Task:
         x_acc = (-2 * m_p_l * s.theta_dot**2 * sin + 3 * mp * g * sin * cos + 4 * (force - fr * s.x_dot)) / den
         theta_acc = (
             -3 * m_p_l * s.theta_dot**2 * sin * cos + 6 * total_m * g * sin + 6 * (force - fr * s.x_dot) * cos
-        ) / (l * den)
+        ) / (length * den)
         dt = c["dt"]
         new = SwingUpState(
             x=s.x + s.x_dot * dt,
