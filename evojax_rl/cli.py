@@ -285,8 +285,10 @@ def run_eval(args) -> int:
 def block_size_hint(config, platform: str, devices: int) -> str | None:
     """A suggestion to simulate the episodes in blocks, where experiments/RESULTS.md measured it to pay: a
     CPU split into several devices, more than 256 episodes per device and no ``block_size`` given."""
+    from evojax_rl import config as config_lib
     from evojax_rl.tasks import classic
 
+    config = config_lib.resolve(config)
     episodes = config.pop_size * config.rollout.episodes_per_candidate
     block = 128 * devices
     physics = config.task not in classic.NAMES and not config.task.startswith("function:")
@@ -370,7 +372,8 @@ def _config_from_flags(args):
               "--seeds; drop --seed")
     try:
         settings = config_lib.parse_settings(args.set)
-        values = config_lib.merge(read_config_file(args.config) if args.config else {}, settings, flagged)
+        base = config_lib.MAIN_JOB if args.main_job else {}
+        values = config_lib.merge(base, read_config_file(args.config) if args.config else {}, settings, flagged)
         return config_lib.resolve(values, names=config_lib.Names(flags=flagged, cli=True))
     except (ValueError, TypeError) as error:
         _fail(str(error))

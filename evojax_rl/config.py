@@ -159,6 +159,10 @@ def _plain(value):
     return value
 
 
+# The main job (the bare `evojax-rl`): the defaults, with SNES's step size tuned for the default task (its own
+# default, 1.0, balances the pendulum in fewer seeds within the 20 generations).
+MAIN_JOB = {"sigma": 0.5}
+
 RUN_KEYS = tuple(field.name for field in dataclasses.fields(RunConfig) if field.name != "rollout")
 KEYS = RUN_KEYS + ROLLOUT_KEYS
 FUNCTION_POLICY_KEYS = ("policy", "hidden", "output_init_scale")

@@ -110,11 +110,11 @@ def test_bare_main_job_keeps_its_run_and_prints_where_the_report_is(tmp_path, mo
     # code path (a fresh runs/main-job-* directory, then the report) is the one the real default takes.
     import glob
 
-    from evojax_rl import cli, report, runner
+    from evojax_rl import cli, config, report
 
     for key, value in {"task": "cartpole", "pop_size": 8, "hidden": [4], "generations": 2, "eval_every": 1,
                        "eval_episodes": 2}.items():
-        monkeypatch.setitem(runner.DEFAULTS, key, value)
+        monkeypatch.setitem(config.DEFAULTS, key, value)
     monkeypatch.chdir(tmp_path)
     assert cli.main([]) == 0
     (run_dir,) = glob.glob("runs/main-job-*")

@@ -9,7 +9,7 @@ import shutil
 
 import pytest
 
-from evojax_rl import runner
+from evojax_rl import config, rundir, runner
 from evojax_rl.cli import main
 
 TINY = ["--task", "cartpole", "--solver", "openai_es", "--pop-size", "8", "--hidden", "4", "--generations", "2",
@@ -128,10 +128,10 @@ def test_a_metrics_file_cut_mid_line_resumes_and_reports(tmp_path, sweep):
     checkpoint, so read_metrics leaves it out (resume recomputes it); a broken line before the last is named."""
     path = tmp_path / "metrics.jsonl"
     path.write_text('{"generation": 0, "x": 1}\n{"generation": 1, "x"')
-    assert runner.read_metrics(str(path)) == [{"generation": 0, "x": 1}]
+    assert rundir.read_metrics(str(path)) == [{"generation": 0, "x": 1}]
     path.write_text('{"generation": 0, "x"\n{"generation": 1, "x": 2}\n')
     with pytest.raises(ValueError, match=r"metrics.jsonl, line 1: not a JSON line"):
-        runner.read_metrics(str(path))
+        rundir.read_metrics(str(path))
     run_dir = str(tmp_path / "run")
     shutil.copytree(os.path.join(sweep, "seed_3"), run_dir)
     with open(os.path.join(run_dir, "metrics.jsonl"), "a") as file:
@@ -183,7 +183,7 @@ def test_report_refuses_rows_that_are_not_distinct_seeds_of_one_config(tmp_path,
 def test_list_policies_are_the_ones_train_takes(capsys):
     from evojax_rl import policies
 
-    assert set(runner.RUNNER_POLICIES) == set(policies.NAMES)
+    assert set(config.POLICIES) == set(policies.NAMES)
     assert main(["list"]) == 0
     assert "policies: " + ", ".join(policies.NAMES) in capsys.readouterr().out
 

@@ -13,7 +13,7 @@ import jax
 import numpy as np
 import pytest
 
-from evojax_rl import cpu, runner
+from evojax_rl import cpu, rundir, runner
 
 # --cpu-devices auto: on a machine with several cores the run (and the resume below) is sharded over them.
 ARGS = ["--task", "cartpole", "--solver", "cma_es", "--pop-size", "16", "--hidden", "8", "--generations", "12",
@@ -155,12 +155,14 @@ def test_the_fitness_keys_reach_the_solver(tmp_path):
 def test_survival_bonus_is_in_the_checkpoint_identity_unless_zero():
     """A run resumes only under its own survival bonus; at 0 the key is left out, so that checkpoints written
     before the key existed still match."""
+    from evojax_rl import config
+
     plain, shifted = runner.resolve({}), runner.resolve({"survival_bonus": 1})
     assert shifted["survival_bonus"] == 1.0 and isinstance(shifted["survival_bonus"], float)
-    assert "survival_bonus" not in runner.checkpoint_config(plain)
-    assert runner.checkpoint_config(shifted)["survival_bonus"] == 1.0
+    assert "survival_bonus" not in config.identity(config.resolve(plain))["keys"]
+    assert config.identity(config.resolve(shifted))["keys"]["survival_bonus"] == 1.0
     older = {key: value for key, value in plain.items() if key != "survival_bonus"}
-    assert runner.checkpoint_config(plain) == runner.checkpoint_config(older)
+    assert config.identity(config.resolve(plain)) == config.identity(config.resolve(older))
 
 
 def test_config_file_flags_override_and_eval(tmp_path, capsys):
@@ -357,7 +359,7 @@ def test_a_crash_right_after_a_checkpoint_loses_no_metric_lines(tmp_path, monkey
               "eval_every": 2, "eval_episodes": 4, "seed": 1}
     whole = str(tmp_path / "whole")
     runner.train(config, whole, log=lambda line: None)
-    real_save, saves = runner.checkpoint.save, []
+    real_save, saves = rundir.checkpoint.save, []
 
     def save_then_die(*args, **kwargs):
         real_save(*args, **kwargs)
@@ -366,9 +368,9 @@ def test_a_crash_right_after_a_checkpoint_loses_no_metric_lines(tmp_path, monkey
             raise MemoryError("killed right after the second checkpoint")
 
     crashed = str(tmp_path / "crashed")
-    monkeypatch.setattr(runner.checkpoint, "save", save_then_die)
+    monkeypatch.setattr(rundir.checkpoint, "save", save_then_die)
     with pytest.raises(MemoryError):
         runner.train(config, crashed, log=lambda line: None)
-    monkeypatch.setattr(runner.checkpoint, "save", real_save)
+    monkeypatch.setattr(rundir.checkpoint, "save", real_save)
     runner.train(None, crashed, resume=True, log=lambda line: None)
     assert metrics(crashed) == metrics(whole)

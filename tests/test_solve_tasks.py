@@ -50,17 +50,17 @@ def test_solves_brax_inverted_pendulum(name):
 
 
 def test_default_main_job_solves_inverted_pendulum_in_every_seed(tmp_path):
-    # `evojax-rl` with no flags (runner.DEFAULTS): the README promises a balanced pendulum, so the default must
-    # not hinge on one lucky seed. Seeds 0-9 vmapped (float-level different from ten separate runs), and the
-    # single seed-0 run that the Quickstart's command performs.
+    # `evojax-rl` with no flags (evojax_rl.config.MAIN_JOB): the README promises a balanced pendulum, so the
+    # default must not hinge on one lucky seed. Seeds 0-9 vmapped (float-level different from ten separate
+    # runs), and the single seed-0 run that the Quickstart's command performs.
     import json
 
-    from evojax_rl import runner
+    from evojax_rl import config, runner
 
     sweep_dir = str(tmp_path / "sweep")
-    runner.train({"seeds": list(range(10))}, sweep_dir, log=lambda line: None)
+    runner.train({**config.MAIN_JOB, "seeds": list(range(10))}, sweep_dir, log=lambda line: None)
     with open(f"{sweep_dir}/summary.json") as file:
         finals = json.load(file)["eval_mean"]
     assert min(finals) >= 950, finals
-    single = runner.train({}, None, log=lambda line: None)
+    single = runner.train(config.MAIN_JOB, None, log=lambda line: None)
     assert float(single.evaluations[-1]["mean"]) >= 950, [float(e["mean"]) for e in single.evaluations]
