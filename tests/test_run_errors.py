@@ -25,7 +25,8 @@ def sweep(tmp_path_factory):
 
 
 @pytest.mark.parametrize("config, message", [
-    ({"normalize_obs": "no"}, "normalize_obs must be true or false, got 'no'"),
+    ({"normalize_obs": "no"}, r"normalize_obs must be true or false \(or absent for the solver's choice, else "
+                              r"true\), got 'no'"),
     ({"task": "cartpole", "backend": "foo"}, r"backend must be one of \('mjx', .*got 'foo'"),
     ({"seed": "a"}, "seed must be an int >= 0, got 'a'"),
     ({"seed": 1.5}, "seed must be an int >= 0, got 1.5"),
