@@ -7,13 +7,15 @@ Subpackages and modules:
   - :mod:`evojax_rl.tasks`, :mod:`evojax_rl.policies`: environments and networks as pure functions.
   - :func:`evojax_rl.evolve`: the compiled ask -> rollouts -> tell generation, seeds and devices.
   - :mod:`evojax_rl.cpu`: split the host CPU into one JAX device per core (call before any JAX work).
+  - :func:`evojax_rl.load`: a trained policy from a run directory, ready to act.
 """
 
 from evojax_rl import cpu, functions, policies, shaping, solvers, tasks
 from evojax_rl.evolve import Result, evolve, make_generation
 from evojax_rl.solvers import Solver
+from evojax_rl.trained import Trained, load
 
 __version__ = "0.1.0"
 
 __all__ = ["cpu", "functions", "policies", "shaping", "solvers", "tasks", "evolve", "make_generation", "Result",
-           "Solver", "__version__"]
+           "Solver", "Trained", "load", "__version__"]
