@@ -46,6 +46,10 @@ class Solver(NamedTuple):
         elite for a GA), i.e. what one deploys.
       pop_size: the number of candidates ``ask`` returns (a Python int, never traced).
       name: the solver's registry name.
+      normalize_obs: the observation normalisation the algorithm requires of the rollout that scores its
+        candidates: ``True`` (running mean/std normalisation, e.g. ARS V2), ``False`` (raw observations,
+        e.g. ARS V1), or ``None`` (default: no requirement; the caller's setting decides). The generation
+        follows a ``True``/``False`` requirement and refuses an explicit setting that contradicts it.
     """
 
     init: Callable[[jax.Array, PyTree], Any]
@@ -55,6 +59,7 @@ class Solver(NamedTuple):
     center: Callable[[Any], PyTree]
     pop_size: int
     name: str
+    normalize_obs: bool | None = None
 
 
 class BestSoFar(NamedTuple):
