@@ -118,8 +118,15 @@ def test_one_plus_one_es_success_rule():
     n = 4
     state = solver.init(KEY, jnp.zeros(n))
     damping = math.sqrt(n + 1)
+    # Algorithm 3 scores x_0 first: the first generation is the parent itself, and sigma does not move.
     population, state = solver.ask(KEY, state)
-    state = solver.tell(state, population, jnp.array([-3.0]))          # first offspring: a success
+    np.testing.assert_array_equal(population[0], np.zeros(n))
+    state = solver.tell(state, population, jnp.array([-4.0]))
+    assert float(state.parent_fitness) == -4.0 and float(state.sigma) == 0.5
+    np.testing.assert_array_equal(state.mean, np.zeros(n))
+    population, state = solver.ask(jax.random.PRNGKey(9), state)
+    assert np.all(np.asarray(population[0]) != 0)                      # an offspring from now on
+    state = solver.tell(state, population, jnp.array([-3.0]))          # better than the parent: a success
     assert float(state.sigma) == pytest.approx(0.5 * math.exp(0.8 / damping), rel=1e-6)
     np.testing.assert_array_equal(state.mean, population[0])
     parent = state.mean
@@ -233,3 +240,24 @@ def test_sep_cma_es_uses_the_faster_diagonal_learning_rates():
     assert np.all(c.weights[c.mu:] == 0)
     np.testing.assert_allclose(state.covariance, diagonal, rtol=1e-4)
     np.testing.assert_allclose(state.scales, np.sqrt(diagonal), rtol=1e-4)
+
+
+@pytest.mark.parametrize("pop_size", [1, 4])
+def test_one_plus_one_es_started_at_the_optimum_never_leaves_it(pop_size):
+    """Hansen, Arnold & Auger (2015), Algorithm 3 evaluates f(x_0) first: no offspring can beat the optimum."""
+    solver = solvers.one_plus_one_es(pop_size, sigma=1.0)
+    optimum = jnp.array([1.0, -2.0, 0.5])
+
+    def step(state, key):
+        population, state = solver.ask(key, state)
+        state = solver.tell(state, population, -jnp.sum((population - optimum) ** 2, axis=1))
+        return state, (state.mean, state.sigma)
+
+    state, (means, sigmas) = jax.jit(lambda s: jax.lax.scan(step, s, jax.random.split(KEY, 30)))(
+        solver.init(KEY, optimum))
+    np.testing.assert_array_equal(means, np.broadcast_to(optimum, means.shape))
+    assert float(state.parent_fitness) == 0.0
+    # Every offspring fails, so sigma shrinks by exp(-0.2 / d) per generation after the first.
+    damping = math.sqrt(3 + 1)
+    first = 1.0 if pop_size == 1 else math.exp(-0.2 / damping)   # pop 4: three offspring in the first generation
+    np.testing.assert_allclose(sigmas[-1], first * math.exp(-0.2 / damping) ** 29, rtol=1e-5)

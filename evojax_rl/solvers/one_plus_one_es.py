@@ -6,6 +6,12 @@ Strategies", Springer Handbook of Computational Intelligence, Algorithm 3: the p
 parent; the step size follows ``sigma <- sigma * exp((success - 1/5) / d)`` with damping ``d = sqrt(n + 1)``,
 so it grows after a success, shrinks after a failure and is stationary at a success rate of one fifth.
 
+The starting point is evaluated first, as in Algorithm 3 (``f(x_0)`` before the loop): the first ``ask``
+(``generation == 0``) returns the parent itself in slot 0, and the first ``tell`` takes slot 0's value as the
+parent's fitness. With ``pop_size = 1`` that generation only scores the parent (sigma does not change); with
+``pop_size = lambda > 1`` slots 1..lambda-1 of that generation are already offspring. The state's
+``generation`` counter is the flag, so the state has the same fields as before the parent was scored.
+
 With ``pop_size = lambda > 1`` the parent produces lambda offspring, the best of them competes with the
 parent, and ``success`` is the fraction of offspring at least as good as the parent — the same rule, with the
 one-fifth target applied to the success rate per offspring.
@@ -33,7 +39,8 @@ SUCCESS_TARGET = 0.2
 
 class OnePlusOneESState(NamedTuple):
     mean: Any                 # pytree like params: the parent
-    parent_fitness: jax.Array  # scalar shaped fitness of the parent; -inf before the first tell
+    parent_fitness: jax.Array  # scalar shaped fitness of the parent; -inf before the first tell (and while
+                               # the parent has no finite fitness)
     sigma: jax.Array
     best: base.BestSoFar
     generation: jax.Array
@@ -76,6 +83,9 @@ def one_plus_one_es(
     def ask(key: jax.Array, state: OnePlusOneESState):
         flat_mean, unravel = base.flatten(state.mean)
         noise = jax.random.normal(key, (pop_size, flat_mean.size), flat_mean.dtype)
+        # Algorithm 3 scores x_0 before the first offspring: slot 0 of the first generation is the parent.
+        parent_slot = (state.generation == 0) & (jnp.arange(pop_size) == 0)
+        noise = jnp.where(parent_slot[:, None], jnp.zeros_like(noise), noise)
         return base.unflatten_population(unravel, flat_mean + state.sigma * noise), state
 
     def tell(state: OnePlusOneESState, population, fitness) -> OnePlusOneESState:
@@ -86,17 +96,27 @@ def one_plus_one_es(
         # must stay on the raw scale: failures stay -inf and can never replace the parent.
         candidate = shaping(base.rankable(fitness), population).astype(state.parent_fitness.dtype)
         candidate = base.rankable(candidate)
+        first = state.generation == 0
+        # In the first generation slot 0 is the parent itself (see ask): its value is the parent's fitness,
+        # and only the other slots are offspring.
+        parent_fitness = jnp.where(first, candidate[0], state.parent_fitness)
+        offspring = ~(first & (jnp.arange(pop_size) == 0))
+        candidate = jnp.where(offspring, candidate, -jnp.inf)
         flat_mean, unravel = base.flatten(state.mean)
         winner = jnp.argmax(candidate)
-        replace = candidate[winner] >= state.parent_fitness
-        # Before the first tell there is no parent fitness: any finite offspring counts as a success.
-        success_rate = jnp.mean((candidate >= state.parent_fitness) & jnp.isfinite(candidate))
+        replace = candidate[winner] >= parent_fitness
+        # While the parent has no finite fitness, any finite offspring counts as a success.
+        successes = (candidate >= parent_fitness) & jnp.isfinite(candidate)
+        success_rate = jnp.sum(successes) / jnp.maximum(jnp.sum(offspring), 1)
         damping = math.sqrt(flat_mean.size + 1)
         new_sigma = state.sigma * jnp.exp((success_rate - SUCCESS_TARGET) / damping)
+        # A generation without finite offspring (the parent-only first generation with pop_size 1, or one
+        # where every offspring failed) leaves the step size and the parent as they were.
         informative = jnp.any(jnp.isfinite(candidate))
+        moved = replace & informative
         return OnePlusOneESState(
-            mean=unravel(jnp.where(replace & informative, flat_population[winner], flat_mean)),
-            parent_fitness=jnp.where(replace & informative, candidate[winner], state.parent_fitness),
+            mean=unravel(jnp.where(moved, flat_population[winner], flat_mean)),
+            parent_fitness=jnp.where(moved, candidate[winner], parent_fitness),
             sigma=jnp.where(informative, new_sigma, state.sigma).astype(state.sigma.dtype),
             best=base.update_best(state.best, population, fitness),
             generation=state.generation + 1,
