@@ -9,6 +9,9 @@ that transforms which look at the candidates (weight decay) compose with those t
 Higher is better before and after shaping. NaN is treated as -inf (the worst) by every transform; solvers
 additionally replace non-finite values by finite ones below every finite fitness before shaping. Ties get
 the average of the scores of the tied positions, so equal fitness never produces an update direction.
+
+Rank-based transforms (:func:`centered_rank`, :func:`nes_utilities`, and chains containing one) carry the mark
+that :func:`is_rank_based` reads: their output is of order one whatever the fitness scale.
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ Shaping = Callable[[jax.Array, Any], jax.Array]
 
 __all__ = [
     "Shaping", "rankable", "finite_fitness", "identity", "centered_rank", "z_score", "min_max", "weight_decay", "nes_utilities", "chain",
+    "is_rank_based",
 ]
 
 
@@ -55,6 +59,18 @@ def _preserves_finite(shape: Shaping) -> Shaping:
     re-checking it (a user's own transform gets the check)."""
     shape.preserves_finite = True
     return shape
+
+
+def _rank_based(shape: Shaping) -> Shaping:
+    """Marks a transform whose output is a function of the ranks only (so of order one whatever the fitness
+    scale): PEPG reads the mark to leave its sigma step unnormalised, as estool does with ``rank_fitness``."""
+    shape.rank_based = True
+    return shape
+
+
+def is_rank_based(shaping: Shaping) -> bool:
+    """True for :func:`centered_rank`, :func:`nes_utilities` and any :func:`chain` that contains one of them."""
+    return bool(getattr(shaping, "rank_based", False))
 
 
 def _check_fitness_vector(fitness) -> jax.Array:
@@ -113,7 +129,7 @@ def centered_rank() -> Shaping:
         positions = jnp.arange(pop_size, dtype=fitness.dtype) / max(pop_size - 1, 1) - 0.5
         return _tie_averaged(fitness, positions)
 
-    return _preserves_finite(shape)
+    return _rank_based(_preserves_finite(shape))
 
 
 def z_score(epsilon: float = 1e-8) -> Shaping:
@@ -177,7 +193,7 @@ def nes_utilities() -> Shaping:
         utilities_from_best = raw / jnp.sum(raw) - 1.0 / pop_size
         return _tie_averaged(fitness, utilities_from_best[::-1])
 
-    return _preserves_finite(shape)
+    return _rank_based(_preserves_finite(shape))
 
 
 def chain(*transforms: Shaping) -> Shaping:
@@ -194,4 +210,7 @@ def chain(*transforms: Shaping) -> Shaping:
 
     if all(getattr(t, "preserves_finite", False) for t in transforms):
         _preserves_finite(shape)
+    # Ranks followed by a small penalty (estool's rank_fitness with weight_decay) are still of order one.
+    if any(is_rank_based(t) for t in transforms):
+        _rank_based(shape)
     return shape

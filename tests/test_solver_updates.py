@@ -73,7 +73,8 @@ def test_pepg_mean_and_sigma_updates():
     expected_mean = np.asarray(mean) + eps.T @ (r_plus - r_minus) / 8
     np.testing.assert_allclose(state.mean, expected_mean, rtol=1e-5, atol=1e-6)
     score = (eps**2 - 0.3**2) / 0.3
-    delta = ((r_plus + r_minus) / 2 - FITNESS.mean()) @ score / 8
+    # Raw (not rank) fitness: estool divides the sigma step by the rewards' standard deviation.
+    delta = ((r_plus + r_minus) / 2 - FITNESS.mean()) @ score / (8 * FITNESS.std())
     expected_sigma = 0.3 + np.clip(0.2 * delta, -0.06, 0.06)
     np.testing.assert_allclose(state.sigma, expected_sigma, rtol=1e-5)
 

@@ -10,13 +10,17 @@ baseline ``b`` (the population's mean shaped fitness, estool's ``average_baselin
 - mean (eq. 10 of the paper, symmetric form): ``g_mean = sum_i eps_i (r+_i - r-_i) / (2 * pairs)``, fed
   (negated) to the optimiser (Adam in estool); with ``elite_ratio > 0`` the mean instead moves to the average
   of the best ``elite_ratio * pop_size`` candidates (estool's elite option).
-- sigma (eq. 11): ``s_i = (eps_i^2 - sigma^2) / sigma``, ``delta = sum_i ((r+_i + r-_i) / 2 - b) s_i / (2 * pairs)``,
+- sigma (eq. 11): ``s_i = (eps_i^2 - sigma^2) / sigma``,
+  ``delta = sum_i ((r+_i + r-_i) / 2 - b) s_i / (2 * pairs * stdev)``,
   ``sigma <- sigma + clip(sigma_alpha * delta, -sigma_max_change * sigma, +sigma_max_change * sigma)``.
-  The clip (estool's ``sigma_max_change``) keeps every sigma positive. Then sigmas above ``sigma_limit`` are
-  multiplied by ``sigma_decay``.
+  ``stdev`` is 1 when the shaping is rank-based (:func:`evojax_rl.shaping.is_rank_based`: centered ranks, NES
+  utilities, or a chain containing one) and otherwise the standard deviation of the generation's shaped fitness,
+  as in estool (``stdev_reward = reward.std()`` unless ``rank_fitness``), so that the sigma step does not depend
+  on the scale of raw returns. The clip (estool's ``sigma_max_change``) keeps every sigma positive. Then sigmas
+  above ``sigma_limit`` are multiplied by ``sigma_decay``.
 
-The sigma update treats the shaped fitness as order one, as estool does with rank fitness; with raw returns,
-pass ``shaping=evojax_rl.shaping.z_score()``.
+With ``elite_ratio > 0`` the elite has ``floor(elite_ratio * pop_size)`` candidates, as estool's
+``int(popsize * elite_ratio)``; a ratio that selects none is refused.
 
 Defaults (estool's PEPG): sigma 0.1, sigma_alpha 0.2, sigma_max_change 0.2, sigma_decay 0.999 down to
 sigma_limit 0.01, Adam with learning rate 0.01, no elite, centered ranks.
@@ -66,9 +70,10 @@ def pepg(
       sigma_limit: sigmas at or below this are not decayed (> 0). Default 0.01.
       learning_rate: Adam's step size when ``optimizer`` is None. Default 0.01.
       optimizer: optax transformation for the mean; fed the negated gradient. Default Adam.
-      elite_ratio: if > 0, the mean jumps to the average of this fraction of best candidates instead of a
-        gradient step, in [0, 1). Default 0.
-      shaping: fitness transform. Default :func:`evojax_rl.shaping.centered_rank`.
+      elite_ratio: if > 0, the mean jumps to the average of the ``floor(elite_ratio * pop_size)`` best
+        candidates (at least one) instead of a gradient step, in [0, 1). Default 0.
+      shaping: fitness transform. Default :func:`evojax_rl.shaping.centered_rank`. Unless it is rank-based,
+        the sigma step is divided by the shaped fitness' standard deviation (see the module docstring).
 
     Returns:
       A :class:`~evojax_rl.solvers.base.Solver`; its state is :class:`PEPGState`.
@@ -82,12 +87,17 @@ def pepg(
     sigma_decay = base.check_fraction(sigma_decay, "sigma_decay", solver=name, include_low=False)
     sigma_limit = base.check_positive(sigma_limit, "sigma_limit", solver=name)
     elite_ratio = base.check_fraction(elite_ratio, "elite_ratio", solver=name, include_high=False)
-    elite_count = max(1, int(round(elite_ratio * pop_size))) if elite_ratio > 0 else 0
+    elite_count = int(elite_ratio * pop_size)   # floored, as estool's int(popsize * elite_ratio)
+    if elite_ratio > 0 and elite_count == 0:
+        raise ValueError(f"{name}: elite_ratio * pop_size = {elite_ratio * pop_size:g} selects no elite "
+                         f"(floor(elite_ratio * pop_size) must be >= 1); use elite_ratio >= {1 / pop_size:g} "
+                         "or 0 for the gradient step")
     if optimizer is None:
         optimizer = optax.adam(base.check_positive(learning_rate, "learning_rate", solver=name))
     elif not isinstance(optimizer, optax.GradientTransformation):
         raise TypeError(f"{name}: optimizer must be an optax.GradientTransformation, got {optimizer!r}")
     shaping = base.check_shaping(shaping_lib.centered_rank() if shaping is None else shaping, solver=name)
+    rank_based = shaping_lib.is_rank_based(shaping)
     pairs = pop_size // 2
 
     def init(key: jax.Array, params) -> PEPGState:
@@ -128,6 +138,11 @@ def pepg(
         baseline = jnp.mean(shaped)
         score = (perturbation**2 - state.sigma**2) / state.sigma
         delta_sigma = ((reward_plus + reward_minus) / 2 - baseline) @ score / (2 * pairs)
+        if not rank_based:
+            # estool's stdev_reward: the step is invariant to the fitness scale; a flat generation has
+            # rewards equal to the baseline and so no step, whatever it is divided by.
+            reward_std = jnp.std(shaped)
+            delta_sigma = delta_sigma / jnp.where(reward_std > 0, reward_std, 1.0)
         bound = sigma_max_change * state.sigma
         new_sigma = state.sigma + jnp.clip(sigma_alpha * delta_sigma, -bound, bound)
         new_sigma = jnp.where(new_sigma > sigma_limit, new_sigma * sigma_decay, new_sigma)

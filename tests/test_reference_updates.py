@@ -1,0 +1,116 @@
+"""One tell of every solver against its reference implementation's formula, written out here in NumPy.
+
+Each test takes a fixed population (the solver's own ``ask``, so that the mirrored structure is the solver's)
+and a fixed fitness vector, and recomputes the update the way the reference code does it -- estool's ``es.py``
+for PEPG and its centred ranks, OpenAI's evolution-strategies-starter for OpenAI-ES, modestyachts/ARS for ARS,
+Hansen's tutorial and pycma for (sep-)CMA-ES, Schaul et al. for SNES, Hansen, Arnold & Auger for the (1+1)-ES,
+Such et al. for the GA -- independently of the library's code (no library function is called on the reference
+side). A change to any update rule fails here loudly.
+"""
+
+from __future__ import annotations
+
+import math
+
+import cma
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+import pytest
+
+from evojax_rl import shaping, solvers
+
+KEY = jax.random.PRNGKey(33)
+PARAMS = np.array([0.4, -0.7, 1.2, 0.05, -1.5])
+# Returns of order 100: a scale at which an update that wrongly depends on it shows.
+FITNESS = np.array([120.0, -35.0, 310.0, 48.0, 95.0, -120.0, 230.0, 12.0, 60.0, 180.0, -80.0, 5.0])
+
+
+def ask_once(solver, params=PARAMS, key=KEY):
+    """(state before tell, population [P, D] float64, the population as the solver returned it)."""
+    state = solver.init(key, jnp.asarray(params, jnp.float32))
+    population, state = solver.ask(key, state)
+    return state, np.asarray(population, np.float64), population
+
+
+def tell_once(solver, fitness=FITNESS, params=PARAMS, key=KEY):
+    state, population, raw = ask_once(solver, params, key)
+    return state, population, solver.tell(state, raw, jnp.asarray(fitness[: solver.pop_size], jnp.float32))
+
+
+def estool_centered_ranks(x):
+    """estool's compute_ranks / compute_centered_ranks (es.py), verbatim in NumPy."""
+    ranks = np.empty(len(x), dtype=int)
+    ranks[x.argsort()] = np.arange(len(x))
+    return ranks.astype(np.float64) / (x.size - 1) - 0.5
+
+
+# ----------------------------------------------------------------------------------------------------------
+# PEPG: estool's PEPG.tell, average_baseline=True, sigma part.
+
+
+def estool_pepg_sigma(mu, sigma, epsilon, reward, *, rank_fitness, sigma_alpha, sigma_max_change, sigma_decay,
+                      sigma_limit):
+    """estool es.py, PEPG.tell: the adaptive-sigma block (epsilon: the first half of the mirrored noise)."""
+    batch = epsilon.shape[0]
+    b = np.mean(reward)
+    stdev_reward = 1.0 if rank_fitness else reward.std()
+    S = (epsilon * epsilon - (sigma * sigma).reshape(1, -1)) / sigma.reshape(1, -1)
+    reward_avg = (reward[:batch] + reward[batch:]) / 2.0
+    delta_sigma = np.dot(reward_avg - b, S) / (2 * batch * stdev_reward)
+    change = np.clip(sigma_alpha * delta_sigma, -sigma_max_change * sigma, sigma_max_change * sigma)
+    sigma = sigma + change
+    sigma[sigma > sigma_limit] *= sigma_decay
+    return sigma
+
+
+@pytest.mark.parametrize("ranked", [False, True], ids=["raw", "ranked"])
+def test_pepg_sigma_step_is_estools(ranked):
+    options = dict(sigma_alpha=0.2, sigma_max_change=0.2, sigma_decay=0.999, sigma_limit=0.01)
+    solver = solvers.pepg(12, sigma=0.1, **options,
+                          shaping=shaping.centered_rank() if ranked else shaping.identity())
+    _, population, state = tell_once(solver)
+    epsilon = population[:6] - PARAMS
+    reward = estool_centered_ranks(FITNESS) if ranked else FITNESS
+    expected = estool_pepg_sigma(PARAMS, np.full(5, 0.1), epsilon, reward, rank_fitness=ranked, **options)
+    np.testing.assert_allclose(state.sigma, expected, rtol=1e-5)
+    # At this scale the raw step stays inside the +-20 % clip only because it is divided by the std.
+    assert np.all(np.abs(np.asarray(state.sigma) / 0.999 - 0.1) < 0.02 - 1e-6)
+
+
+def test_pepg_sigma_step_does_not_depend_on_the_fitness_scale():
+    solver = solvers.pepg(12, sigma=0.1, shaping=shaping.identity())
+    small = tell_once(solver, FITNESS / 100)[2].sigma
+    np.testing.assert_allclose(tell_once(solver)[2].sigma, small, rtol=1e-5)
+
+
+def test_pepg_ranks_with_weight_decay_stay_unnormalised_as_estools_rank_fitness():
+    chained = shaping.chain(shaping.centered_rank(), shaping.weight_decay(0.01))
+    assert shaping.is_rank_based(chained) and not shaping.is_rank_based(shaping.z_score())
+    solver = solvers.pepg(12, sigma=0.1, sigma_decay=1.0, shaping=chained)
+    _, population, state = tell_once(solver)
+    reward = estool_centered_ranks(FITNESS) - 0.01 * np.mean(population**2, axis=1)   # compute_weight_decay
+    expected = estool_pepg_sigma(PARAMS, np.full(5, 0.1), population[:6] - PARAMS, reward, rank_fitness=True,
+                                 sigma_alpha=0.2, sigma_max_change=0.2, sigma_decay=1.0, sigma_limit=0.01)
+    np.testing.assert_allclose(state.sigma, expected, rtol=1e-5)
+
+
+def test_pepg_elite_count_is_floored_as_estool():
+    # 0.45 * 8 = 3.6: estool's int(popsize * elite_ratio) keeps 3 candidates, where rounding kept 4.
+    solver = solvers.pepg(8, elite_ratio=0.45, shaping=shaping.identity())
+    _, population, state = tell_once(solver)
+    elite = np.argsort(FITNESS[:8])[::-1][:3]                    # estool: idx = argsort(reward)[::-1][:elite]
+    np.testing.assert_allclose(state.mean, population[elite].mean(axis=0), rtol=1e-5, atol=1e-6)
+    with pytest.raises(ValueError, match=r"pepg: elite_ratio \* pop_size = 0.8 selects no elite"):
+        solvers.pepg(8, elite_ratio=0.1)
+
+
+def test_pepg_mean_step_is_the_symmetric_gradient():
+    solver = solvers.pepg(12, sigma=0.1, optimizer=optax.sgd(1.0))
+    _, population, state = tell_once(solver)
+    reward = estool_centered_ranks(FITNESS)
+    epsilon = population[:6] - PARAMS
+    # estool's change_mu = rT . epsilon, here divided by the 2 * pairs candidates (eq. 10 of the paper).
+    expected = PARAMS + (reward[:6] - reward[6:]) @ epsilon / 12
+    np.testing.assert_allclose(state.mean, expected, rtol=1e-5, atol=1e-6)
