@@ -114,3 +114,81 @@ def test_pepg_mean_step_is_the_symmetric_gradient():
     # estool's change_mu = rT . epsilon, here divided by the 2 * pairs candidates (eq. 10 of the paper).
     expected = PARAMS + (reward[:6] - reward[6:]) @ epsilon / 12
     np.testing.assert_allclose(state.mean, expected, rtol=1e-5, atol=1e-6)
+
+
+# ----------------------------------------------------------------------------------------------------------
+# OpenAI-ES: evolution-strategies-starter, es_distributed/es.py (the master's update) and optimizers.py (Adam).
+
+
+class StarterAdam:
+    """es_distributed/optimizers.py, Adam._compute_step, in float64."""
+
+    def __init__(self, dim, stepsize, beta1=0.9, beta2=0.999, epsilon=1e-08):
+        self.stepsize, self.beta1, self.beta2, self.epsilon = stepsize, beta1, beta2, epsilon
+        self.m, self.v, self.t = np.zeros(dim), np.zeros(dim), 0
+
+    def update(self, theta, globalg):
+        self.t += 1
+        a = self.stepsize * np.sqrt(1 - self.beta2**self.t) / (1 - self.beta1**self.t)
+        self.m = self.beta1 * self.m + (1 - self.beta1) * globalg
+        self.v = self.beta2 * self.v + (1 - self.beta2) * (globalg * globalg)
+        return theta - a * self.m / (np.sqrt(self.v) + self.epsilon)
+
+
+def starter_globalg(theta, noise, returns, l2coeff):
+    """es.py: centred ranks over all 2 * pairs returns, g = sum (F+ - F-) eps / returns.size, -g + l2 theta."""
+    pairs = noise.shape[0]
+    returns_n2 = np.stack([returns[:pairs], returns[pairs:]], axis=1)
+    proc = estool_centered_ranks(returns_n2.ravel()).reshape(returns_n2.shape)   # compute_centered_ranks
+    g = (proc[:, 0] - proc[:, 1]) @ noise / returns_n2.size
+    return -g + l2coeff * theta
+
+
+def test_openai_es_with_adam_takes_the_starters_steps_with_l2coeff():
+    """The ant/humanoid settings (sigma 0.02 constant, Adam 0.01, l2coeff 0.005): three updates, step for step."""
+    solver = solvers.openai_es(12, sigma=0.02, sigma_decay=1.0, sigma_limit=0.02, learning_rate=0.01,
+                               weight_decay=0.005)
+    state = solver.init(KEY, jnp.asarray(PARAMS, jnp.float32))
+    theta, adam = PARAMS.copy(), StarterAdam(5, 0.01)
+    for generation in range(3):
+        population, state_asked = solver.ask(jax.random.fold_in(KEY, generation), state)
+        fitness = np.roll(FITNESS, generation)
+        noise = (np.asarray(population, np.float64)[:6] - theta) / 0.02
+        theta = adam.update(theta, starter_globalg(theta, noise, fitness, 0.005))
+        state = solver.tell(state_asked, population, jnp.asarray(fitness, jnp.float32))
+        np.testing.assert_allclose(state.mean, theta, rtol=1e-5, atol=1e-6)
+
+
+def test_openai_es_weight_decay_is_l2coeff_before_the_division_by_sigma():
+    """With plain SGD the optimiser's input is visible: the starter's -g + l2coeff * theta, divided by sigma."""
+    for sigma in (0.1, 0.01):
+        solver = solvers.openai_es(12, sigma=sigma, sigma_limit=sigma, optimizer=optax.sgd(1.0),
+                                   weight_decay=0.005)
+        _, population, state = tell_once(solver)
+        noise = (population[:6] - PARAMS) / sigma
+        np.testing.assert_allclose(state.mean, PARAMS - starter_globalg(PARAMS, noise, FITNESS, 0.005) / sigma,
+                                   rtol=1e-5, atol=1e-6)
+
+
+def test_openai_es_learning_rate_takes_an_optax_schedule():
+    """A schedule as learning_rate gives the numbers of the keywords that build estool's schedule, bitwise, with
+    the state of optax.adam(float)."""
+    from evojax_rl.solvers.openai_es import estool_schedule
+
+    keywords = solvers.openai_es(12, learning_rate=0.02, learning_rate_decay=0.9, learning_rate_limit=0.01)
+    scheduled = solvers.openai_es(12, learning_rate=estool_schedule(0.02, 0.9, 0.01))
+    decayed_by_optax = solvers.openai_es(12, learning_rate=optax.exponential_decay(0.02, 1, 0.9, end_value=0.01))
+    states = [s.init(KEY, jnp.asarray(PARAMS, jnp.float32)) for s in (keywords, scheduled, decayed_by_optax)]
+    for generation in range(8):
+        key = jax.random.fold_in(KEY, generation)
+        for index, solver in enumerate((keywords, scheduled, decayed_by_optax)):
+            population, asked = solver.ask(key, states[index])
+            states[index] = solver.tell(asked, population, jnp.asarray(np.roll(FITNESS, generation), jnp.float32))
+    np.testing.assert_array_equal(states[1].mean, states[0].mean)
+    np.testing.assert_allclose(states[2].mean, states[0].mean, rtol=1e-6)
+    constant = solvers.openai_es(12).init(KEY, jnp.asarray(PARAMS, jnp.float32))
+    for state in states:
+        assert jax.tree_util.tree_structure(state) == jax.tree_util.tree_structure(constant)
+    with pytest.raises(ValueError, match="openai_es: learning_rate_decay and learning_rate_limit build a schedule "
+                                         "from a float learning_rate"):
+        solvers.openai_es(12, learning_rate=estool_schedule(0.02, 0.9), learning_rate_decay=0.9)

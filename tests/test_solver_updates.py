@@ -33,7 +33,8 @@ def test_openai_es_step_is_the_papers_gradient():
     noise = (population - np.asarray(mean)) / 0.5
     np.testing.assert_allclose(noise[:4], -noise[4:], atol=1e-6)   # mirrored pairs
     gradient = noise.T @ FITNESS / (8 * 0.5)
-    expected = np.asarray(mean) + gradient - 0.2 * np.asarray(mean)   # sgd(1): mean - (-g + wd * mean)
+    # sgd(1): mean - (-g + wd * mean) / sigma with g = eps^T F / n: the weight decay is OpenAI's l2coeff.
+    expected = np.asarray(mean) + gradient - 0.2 / 0.5 * np.asarray(mean)
     np.testing.assert_allclose(state.mean, expected, rtol=1e-5, atol=1e-5)
     assert float(state.sigma) == pytest.approx(0.45)
     # The floor holds.

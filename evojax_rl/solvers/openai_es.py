@@ -5,19 +5,28 @@ Reinforcement Learning", arXiv:1703.03864. Algorithm 1 with the paper's section 
 (antithetic) sampling, fitness shaping by centered ranks, an off-the-shelf optimiser (Adam) applied to the
 gradient estimate, and L2 weight decay.
 
-Search distribution: ``N(mean, sigma^2 I)``. With noise ``eps_i ~ N(0, I)`` and shaped fitness ``F_i`` the
-gradient of the expected fitness is estimated as (Algorithm 1, line 5)::
+Search distribution: ``N(mean, sigma^2 I)``. With noise ``eps_i ~ N(0, I)`` and shaped fitness ``F_i``, the
+reference code (OpenAI's evolution-strategies-starter, ``es_distributed/es.py``) forms ``g = eps^T F / n``
+(``n = pop_size``) and hands its optimiser ``-g + l2coeff * theta``. Here the optimiser, which minimises,
+receives that same vector divided by sigma::
 
-    g = 1 / (pop_size * sigma) * sum_i F_i eps_i
+    (-g + weight_decay * mean) / sigma,    g / sigma = 1 / (pop_size * sigma) * sum_i F_i eps_i
 
-and the optimiser, which minimises, receives ``-g + weight_decay * mean`` (OpenAI's ``l2coeff``). After each
-tell ``sigma <- max(sigma * sigma_decay, sigma_limit)`` (estool's schedule; ``sigma_decay=1`` keeps it
-constant). The default Adam's step size follows estool's schedule too: ``learning_rate * learning_rate_decay^t``
-at the ``t``-th update, floored at ``learning_rate_limit``; a noisy gradient estimate keeps a constant-step
-Adam moving by about ``learning_rate`` per coordinate per generation, so a decaying step lets the mean settle.
+so that its gradient part is the paper's estimate of the gradient of the expected fitness (Algorithm 1,
+line 5) and ``weight_decay`` is exactly the starter's ``l2coeff``, in the same proportion to ``g`` whatever
+sigma is. Adam is invariant to a constant scale of its input, so under a constant sigma its steps are the
+starter's. After each tell ``sigma <- max(sigma * sigma_decay, sigma_limit)`` (estool's schedule;
+``sigma_decay=1`` keeps it constant).
 
-Defaults (estool's OpenES): sigma 0.1 decaying by 0.999 per generation to 0.01, Adam with learning rate 0.01,
-antithetic sampling, centered ranks, no weight decay; the learning rate stays constant unless
+The default Adam's step size is ``learning_rate``: a float, or an optax schedule ``count -> step size``
+evaluated at Adam's own update count. ``learning_rate_decay``/``learning_rate_limit`` build estool's schedule
+``max(learning_rate * learning_rate_decay^t, learning_rate_limit)`` (:func:`estool_schedule`); a noisy
+gradient estimate keeps a constant-step Adam moving by about ``learning_rate`` per coordinate per generation, so
+a decaying step lets the mean settle.
+
+Defaults: sigma 0.1 decaying by 0.999 per generation to 0.01 and Adam with learning rate 0.01 (estool's
+OpenES), antithetic sampling (the paper's mirrored sampling; estool's OpenES defaults to
+``antithetic=False``), centered ranks, no weight decay; the learning rate stays constant unless
 ``learning_rate_decay < 1`` (estool's 0.9999 decays by 1 % in 100 generations).
 """
 
@@ -33,24 +42,43 @@ from evojax_rl import shaping as shaping_lib
 from evojax_rl.solvers import base
 
 
-def decaying_adam(learning_rate: float, decay: float = 1.0, limit: float = 0.0) -> optax.GradientTransformation:
-    """Adam whose step size follows estool's schedule, ``max(learning_rate * decay^t, limit)`` at the ``t``-th
-    update (``t = 0`` at the first), with the very state of ``optax.adam(learning_rate)``.
+def estool_schedule(learning_rate: float, decay: float = 1.0, limit: float = 0.0) -> optax.Schedule:
+    """estool's step-size schedule as an optax schedule: ``count -> max(learning_rate * decay^count, limit)``.
+
+    ``count = 0`` at the first update. The expression is written out (not ``optax.exponential_decay``) so that
+    the compiled operation, an integer power of ``decay``, is the one earlier runs used on every backend."""
+
+    def schedule(count):
+        return jnp.maximum(learning_rate * decay ** count, limit)
+
+    return schedule
+
+
+def decaying_adam(learning_rate: float | optax.Schedule, decay: float = 1.0,
+                  limit: float = 0.0) -> optax.GradientTransformation:
+    """Adam whose step size is ``learning_rate``: a float, or an optax schedule evaluated at Adam's own update
+    count (``t = 0`` at the first update); a float with ``decay < 1`` is estool's schedule
+    :func:`estool_schedule` ``(learning_rate, decay, limit)``. The state is always that of
+    ``optax.adam(float)``.
 
     The step count is Adam's own (``optax.adam(schedule)`` would add a second counter to the state), so that a
-    state saved under a constant step size loads under a decaying one and back: a variant can start from
-    another run's state. ``decay == 1`` is exactly ``optax.adam(learning_rate)``."""
-    if decay == 1.0:
-        return optax.adam(learning_rate)
+    state saved under a constant step size loads under a scheduled one and back: a variant can start from
+    another run's state. A float with ``decay == 1`` is exactly ``optax.adam(learning_rate)``."""
+    if not callable(learning_rate):
+        if decay == 1.0:
+            return optax.adam(learning_rate)
+        learning_rate = estool_schedule(learning_rate, decay, limit)
+    schedule = learning_rate
     scale_by_adam = optax.scale_by_adam()   # optax.adam's first stage, with its defaults
 
     def update(updates, state, params=None):
         moments, rest = state
-        step_size = jnp.maximum(learning_rate * decay ** moments.count, limit)   # count before this update
+        step_size = schedule(moments.count)   # the count before this update
         directions, moments = scale_by_adam.update(updates, moments, params)
         return jax.tree_util.tree_map(lambda d: -step_size * d, directions), (moments, rest)
 
-    return optax.GradientTransformation(optax.adam(learning_rate).init, update)
+    # The state of optax.adam with a float step: (ScaleByAdamState, the empty state of its scaling stage).
+    return optax.GradientTransformation(optax.adam(1.0).init, update)
 
 
 class OpenAIESState(NamedTuple):
@@ -67,7 +95,7 @@ def openai_es(
     sigma: float = 0.1,
     sigma_decay: float = 0.999,
     sigma_limit: float = 0.01,
-    learning_rate: float = 0.01,
+    learning_rate: float | optax.Schedule = 0.01,
     learning_rate_decay: float = 1.0,
     learning_rate_limit: float = 0.0,
     optimizer: optax.GradientTransformation | None = None,
@@ -82,16 +110,18 @@ def openai_es(
       sigma: initial standard deviation of the Gaussian perturbations (> 0). Default 0.1.
       sigma_decay: multiplicative decay of sigma per generation, in (0, 1]. Default 0.999.
       sigma_limit: floor for the decayed sigma (> 0, at most ``sigma``). Default 0.01.
-      learning_rate: Adam's step size when ``optimizer`` is None. Default 0.01.
-      learning_rate_decay: multiplicative decay of that step size per generation, in (0, 1]. Default 1.0
-        (constant).
-      learning_rate_limit: floor for the decayed step size, in [0, learning_rate]. Default 0.0.
-      optimizer: any optax transformation; it is fed the negated gradient estimate, so it minimises as usual.
-        Default :func:`decaying_adam` ``(learning_rate, learning_rate_decay, learning_rate_limit)`` (Adam with
-        step size ``max(learning_rate * learning_rate_decay^t, learning_rate_limit)``); with an optimizer of
-        your own the learning-rate arguments must stay at their defaults (give it a schedule).
-      weight_decay: L2 coefficient added to the optimiser's input, ``-g + weight_decay * mean`` (>= 0).
-        Default 0.
+      learning_rate: the default Adam's step size: a float, or an optax schedule ``count -> step size``
+        (e.g. ``optax.exponential_decay(...)``) evaluated at Adam's update count. Default 0.01.
+      learning_rate_decay: with a float ``learning_rate``, multiplicative decay of that step size per
+        generation, in (0, 1]. Default 1.0 (constant).
+      learning_rate_limit: floor for the decayed step size, in [0, learning_rate]. Default 0.0. The two build
+        :func:`estool_schedule` ``(learning_rate, learning_rate_decay, learning_rate_limit)``; with a schedule
+        as ``learning_rate`` they must stay at their defaults.
+      optimizer: any optax transformation; it is fed ``(-g + weight_decay * mean) / sigma`` (see the module
+        docstring), so it minimises as usual. Default :func:`decaying_adam` of the learning-rate arguments; with
+        an optimizer of your own the learning-rate arguments must stay at their defaults (give it a schedule).
+      weight_decay: L2 coefficient, exactly OpenAI's ``l2coeff``: added to ``-g = -eps^T F / pop_size`` before
+        the division by sigma (>= 0). Default 0.
       antithetic: mirrored sampling, ``mean +- sigma * eps``. Default True.
       shaping: fitness transform ``(fitness, population) -> fitness``. Default
         :func:`evojax_rl.shaping.centered_rank`.
@@ -111,7 +141,12 @@ def openai_es(
                                               include_low=False)
     learning_rate_limit = base.check_positive(learning_rate_limit, "learning_rate_limit", solver=name,
                                               allow_zero=True)
-    if optimizer is None:
+    if optimizer is None and callable(learning_rate):
+        if (learning_rate_decay, learning_rate_limit) != (1.0, 0.0):
+            raise ValueError(f"{name}: learning_rate_decay and learning_rate_limit build a schedule from a float "
+                             "learning_rate; with a schedule as learning_rate leave them at their defaults")
+        optimizer = decaying_adam(learning_rate)
+    elif optimizer is None:
         learning_rate = base.check_positive(learning_rate, "learning_rate", solver=name)
         if learning_rate_limit > learning_rate:
             raise ValueError(f"{name}: learning_rate_limit ({learning_rate_limit}) must not exceed learning_rate "
@@ -150,7 +185,9 @@ def openai_es(
         # gets the gradient of what was actually evaluated.
         noise = (flat_population - flat_mean) / state.sigma
         gradient = noise.T @ shaped.astype(noise.dtype) / (pop_size * state.sigma)
-        updates, opt_state = optimizer.update(-gradient + weight_decay * flat_mean, state.opt_state, flat_mean)
+        # The starter's -g + l2coeff * theta, divided by sigma as the gradient is (weight_decay = 0 adds zeros).
+        updates, opt_state = optimizer.update(-gradient + (weight_decay / state.sigma) * flat_mean,
+                                              state.opt_state, flat_mean)
         new_mean = optax.apply_updates(flat_mean, updates)
         return OpenAIESState(
             mean=unravel(new_mean),
