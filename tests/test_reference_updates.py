@@ -192,3 +192,32 @@ def test_openai_es_learning_rate_takes_an_optax_schedule():
     with pytest.raises(ValueError, match="openai_es: learning_rate_decay and learning_rate_limit build a schedule "
                                          "from a float learning_rate"):
         solvers.openai_es(12, learning_rate=estool_schedule(0.02, 0.9), learning_rate_decay=0.9)
+
+
+# ----------------------------------------------------------------------------------------------------------
+# ARS: modestyachts/ARS, code/ars.py (ARSLearner.aggregate_rollouts and train_step) with its SGD optimiser.
+
+
+def modestyachts_ars_step(w, deltas, rollout_rewards, *, deltas_used, step_size, scale_by_std=True):
+    """ars.py: top deltas by np.percentile of the max rewards, rewards / their std, g_hat / deltas used."""
+    num_deltas = deltas.shape[0]
+    max_rewards = np.max(rollout_rewards, axis=1)
+    idx = np.arange(max_rewards.size)[max_rewards >= np.percentile(max_rewards, 100 * (1 - deltas_used / num_deltas))]
+    rewards = rollout_rewards[idx, :]
+    if scale_by_std:
+        rewards = rewards / np.std(rewards)
+    g_hat = (rewards[:, 0] - rewards[:, 1]) @ deltas[idx] / idx.size
+    return w + step_size * g_hat                     # optimizers.SGD: step = -stepsize * (-g_hat)
+
+
+@pytest.mark.parametrize("variant,top", [("V2", None), ("V1-t", 2), ("V2-t", 4), ("BRS", None)])
+def test_ars_step_is_modestyachts(variant, top):
+    solver = solvers.ars(12, sigma=0.03, learning_rate=0.02, variant=variant, top_directions=top)
+    _, population, state = tell_once(solver)
+    deltas = (population[:6] - PARAMS) / 0.03
+    np.testing.assert_allclose(population[6:] - PARAMS, -0.03 * deltas, atol=1e-6)   # theta -+ nu delta
+    rollout_rewards = np.stack([FITNESS[:6], FITNESS[6:]], axis=1)
+    expected = modestyachts_ars_step(PARAMS, deltas, rollout_rewards, deltas_used=top or 6, step_size=0.02,
+                                     scale_by_std=variant != "BRS")
+    np.testing.assert_allclose(state.mean, expected, rtol=1e-5, atol=1e-6)
+    assert solver.normalize_obs is variant.startswith("V2")

@@ -93,6 +93,9 @@ def test_choice_arguments_suggest_the_closest_name():
         solvers.simple_ga(8, crossover="two_point")
     with pytest.raises(ValueError, match=r"ars: step_rule must be one of \('v1', 'v2', 'brs'\), got 'v3'"):
         solvers.ars(8, step_rule="v3")
+    with pytest.raises(ValueError, match=r"ars: variant must be one of \('V1', 'V1-t', 'V2', 'V2-t', 'BRS'\), "
+                                         r"got 'v2-t'; did you mean 'V2-t'\?"):
+        solvers.ars(8, variant="v2-t", top_directions=2)
     with pytest.raises(ValueError, match=r"unknown solver 'cmaes': choose one of .*cma_es.*; did you mean 'cma_es'\?"):
         solvers.get("cmaes")
 
@@ -118,6 +121,14 @@ def test_other_hyperparameter_ranges():
         solvers.simple_ga(8, elite_ratio=1.0)
     with pytest.raises(ValueError, match=r"ars: top_directions must be an int in \[1, pop_size / 2 = 4\], got 5"):
         solvers.ars(8, top_directions=5)
+    with pytest.raises(ValueError, match=r"ars: variant 'V2-t' keeps the top b directions: pass top_directions, "
+                                         r"an int in \[1, pop_size / 2 = 4\]"):
+        solvers.ars(8, variant="V2-t")
+    with pytest.raises(ValueError, match=r"ars: variant 'V1' uses all 4 directions, but top_directions=2; use "
+                                         r"variant V1-t or V2-t"):
+        solvers.ars(8, variant="V1", top_directions=2)
+    with pytest.raises(ValueError, match="ars: give variant or step_rule, not both"):
+        solvers.ars(8, variant="V2", step_rule="v2")
     with pytest.raises(ValueError, match="cma_es: pass pop_size, or dimension so that the default"):
         solvers.cma_es()
     with pytest.raises(ValueError, match="cma_es: params has 3 scalars but dimension=4 was given"):

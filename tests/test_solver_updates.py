@@ -87,9 +87,9 @@ def test_pepg_elite_moves_mean_to_elite_average():
     np.testing.assert_allclose(state.mean, population[elite].mean(axis=0), rtol=1e-5, atol=1e-7)
 
 
-def test_ars_v1_top_directions_step():
+def test_ars_v1_t_and_brs_steps():
     mean = jnp.array([0.2, 0.4])
-    solver = solvers.ars(8, sigma=0.1, learning_rate=0.05, top_directions=2, step_rule="v1")
+    solver = solvers.ars(8, sigma=0.1, learning_rate=0.05, top_directions=2, variant="V1-t")
     _, population, state = one_generation(solver, mean)
     delta = (population[:4] - np.asarray(mean)) / 0.1
     r_plus, r_minus = FITNESS[:4], FITNESS[4:]
@@ -97,7 +97,7 @@ def test_ars_v1_top_directions_step():
     sigma_r = np.std(np.concatenate([r_plus[top], r_minus[top]]))
     expected = np.asarray(mean) + 0.05 / (2 * sigma_r) * (r_plus[top] - r_minus[top]) @ delta[top]
     np.testing.assert_allclose(state.mean, expected, rtol=1e-4)
-    brs = solvers.ars(8, sigma=0.1, learning_rate=0.05, step_rule="brs")
+    brs = solvers.ars(8, sigma=0.1, learning_rate=0.05, variant="BRS")
     _, population, state = one_generation(brs, mean)
     delta = (population[:4] - np.asarray(mean)) / 0.1
     expected = np.asarray(mean) + 0.05 / 4 * (r_plus - r_minus) @ delta
@@ -263,3 +263,29 @@ def test_one_plus_one_es_started_at_the_optimum_never_leaves_it(pop_size):
     damping = math.sqrt(3 + 1)
     first = 1.0 if pop_size == 1 else math.exp(-0.2 / damping)   # pop 4: three offspring in the first generation
     np.testing.assert_allclose(sigmas[-1], first * math.exp(-0.2 / damping) ** 29, rtol=1e-5)
+
+
+def test_ars_variants_state_their_observation_normalisation():
+    expected = {"V1": False, "V1-t": False, "V2": True, "V2-t": True, "BRS": False}
+    for variant, normalize_obs in expected.items():
+        top = {"top_directions": 2} if variant.endswith("-t") else {}
+        assert solvers.ars(8, variant=variant, **top).normalize_obs is normalize_obs, variant
+    assert solvers.ars(8).normalize_obs is True                          # the default is V2 ...
+    assert solvers.ars(8, top_directions=2).normalize_obs is True        # ... and V2-t with top directions
+    assert solvers.openai_es(8).normalize_obs is None                    # no requirement from the others
+
+
+def test_ars_step_rule_still_runs_the_same_step_without_a_normalisation_requirement():
+    mean = jnp.array([0.2, 0.4])
+    for step_rule, variant in (("v2", "V2-t"), ("v1", "V1-t")):
+        with pytest.warns(DeprecationWarning, match=r"ars: step_rule='v\d' chooses the step alone; give "
+                                                    r"variant=V1-t or V2-t"):
+            old = solvers.ars(8, sigma=0.1, top_directions=2, step_rule=step_rule)
+        assert old.normalize_obs is None
+        np.testing.assert_array_equal(one_generation(old, mean)[2].mean,
+                                      one_generation(solvers.ars(8, sigma=0.1, top_directions=2, variant=variant),
+                                                     mean)[2].mean)
+    with pytest.warns(DeprecationWarning, match="give variant=BRS"):
+        brs = solvers.ars(8, step_rule="brs")
+    np.testing.assert_array_equal(one_generation(brs, mean)[2].mean,
+                                  one_generation(solvers.ars(8, variant="BRS"), mean)[2].mean)
