@@ -67,7 +67,7 @@ def estool_pepg_sigma(mu, sigma, epsilon, reward, *, rank_fitness, sigma_alpha, 
 
 @pytest.mark.parametrize("ranked", [False, True], ids=["raw", "ranked"])
 def test_pepg_sigma_step_is_estools(ranked):
-    options = dict(sigma_alpha=0.2, sigma_max_change=0.2, sigma_decay=0.999, sigma_limit=0.01)
+    options = {"sigma_alpha": 0.2, "sigma_max_change": 0.2, "sigma_decay": 0.999, "sigma_limit": 0.01}
     solver = solvers.pepg(12, sigma=0.1, **options,
                           shaping=shaping.centered_rank() if ranked else shaping.identity())
     _, population, state = tell_once(solver)
@@ -221,3 +221,128 @@ def test_ars_step_is_modestyachts(variant, top):
                                      scale_by_std=variant != "BRS")
     np.testing.assert_allclose(state.mean, expected, rtol=1e-5, atol=1e-6)
     assert solver.normalize_obs is variant.startswith("V2")
+
+
+# ----------------------------------------------------------------------------------------------------------
+# CMA-ES and sep-CMA-ES: the tutorial's first generation (C = I, p = 0), constants from pycma or written out.
+
+
+def tutorial_constants(n, lam):
+    """Hansen's tutorial, Table 1, written out (no library code)."""
+    raw = np.log((lam + 1) / 2) - np.log(np.arange(1, lam + 1))
+    mu = lam // 2
+    mueff = raw[:mu].sum() ** 2 / (raw[:mu] ** 2).sum()
+    c_sigma = (mueff + 2) / (n + mueff + 5)
+    d_sigma = 1 + 2 * max(0, math.sqrt((mueff - 1) / (n + 1)) - 1) + c_sigma
+    c_c = (4 + mueff / n) / (n + 4 + 2 * mueff / n)
+    c_1 = 2 / ((n + 1.3) ** 2 + mueff)
+    c_mu = min(1 - c_1, 2 * (0.25 + mueff + 1 / mueff - 2) / ((n + 2) ** 2 + mueff))
+    weights = np.where(np.arange(lam) < mu, raw / raw[:mu].sum(), 0.0)
+    return {"weights": weights, "mu": mu, "mueff": mueff, "c_sigma": c_sigma, "d_sigma": d_sigma, "c_c": c_c,
+            "c_1": c_1, "c_mu": c_mu}
+
+
+def first_cma_generation(mean, sigma, population, fitness, k, *, diagonal):
+    """Eq. 41-47 from C = I and zero paths; k: the constants. Returns (mean, sigma, C or diag(C), p_sigma, p_c)."""
+    n = mean.size
+    chi_n = math.sqrt(n) * (1 - 1 / (4 * n) + 1 / (21 * n**2))
+    y = (population[np.argsort(-fitness, kind="stable")] - mean) / sigma
+    y_w = k["weights"][: k["mu"]] @ y[: k["mu"]]
+    p_sigma = math.sqrt(k["c_sigma"] * (2 - k["c_sigma"]) * k["mueff"]) * y_w
+    new_sigma = sigma * math.exp(np.clip(k["c_sigma"] / k["d_sigma"] * (np.linalg.norm(p_sigma) / chi_n - 1), -1, 1))
+    h_sigma = float(np.linalg.norm(p_sigma) / math.sqrt(1 - (1 - k["c_sigma"]) ** 2) < (1.4 + 2 / (n + 1)) * chi_n)
+    p_c = h_sigma * math.sqrt(k["c_c"] * (2 - k["c_c"]) * k["mueff"]) * y_w
+    delta_h = (1 - h_sigma) * k["c_c"] * (2 - k["c_c"])
+    w = k["weights"]
+    w_circ = np.where(w >= 0, w, w * n / np.sum(y**2, axis=1))
+    decay = 1 + k["c_1"] * delta_h - k["c_1"] - k["c_mu"] * w.sum()
+    if diagonal:
+        covariance = decay + k["c_1"] * p_c**2 + k["c_mu"] * w_circ @ y**2
+    else:
+        covariance = decay * np.eye(n) + k["c_1"] * np.outer(p_c, p_c) + k["c_mu"] * (y.T * w_circ) @ y
+    return mean + sigma * y_w, new_sigma, covariance, p_sigma, p_c
+
+
+@pytest.mark.parametrize("constants", ["tutorial", "pycma"])
+def test_cma_es_first_generation_with_either_constant_set(constants):
+    es = cma.CMAEvolutionStrategy(5 * [0.0], 1.0, {"popsize": 12, "verbose": -9, "seed": 1})
+    if constants == "pycma":   # every constant read from pycma's own objects
+        k = {"weights": np.asarray(es.sp.weights), "mu": es.sp.weights.mu, "mueff": es.sp.weights.mueff,
+             "c_sigma": es.adapt_sigma.cs, "d_sigma": es.adapt_sigma.damps, "c_c": es.sp.cc, "c_1": es.sp.c1,
+             "c_mu": es.sp.cmu}
+    else:
+        k = tutorial_constants(5, 12)
+        raw = np.log(6.5) - np.log(np.arange(1, 13))   # active weights, eq. 53, written out
+        alpha = min(1 + k["c_1"] / k["c_mu"], 1 + 2 * (raw[6:].sum() ** 2 / (raw[6:] ** 2).sum()) / (k["mueff"] + 2),
+                    (1 - k["c_1"] - k["c_mu"]) / (5 * k["c_mu"]))
+        k["weights"] = np.concatenate([k["weights"][:6], alpha * raw[6:] / np.abs(raw[6:]).sum()])
+    solver = solvers.cma_es(12, sigma=0.5, constants=constants)
+    _, population, state = tell_once(solver)
+    mean, sigma, covariance, p_sigma, p_c = first_cma_generation(PARAMS, 0.5, population, FITNESS, k, diagonal=False)
+    np.testing.assert_allclose(state.mean, mean, rtol=1e-5, atol=1e-6)
+    assert float(state.sigma) == pytest.approx(sigma, rel=1e-5)
+    np.testing.assert_allclose(state.path_sigma, p_sigma, rtol=1e-4, atol=1e-6)
+    np.testing.assert_allclose(state.path_c, p_c, rtol=1e-4, atol=1e-6)
+    np.testing.assert_allclose(state.covariance, covariance, rtol=1e-4, atol=1e-6)
+
+
+def test_sep_cma_es_first_generation():
+    n = 5
+    k = tutorial_constants(n, 12)
+    k["c_1"] = k["c_1"] * (n + 2) / 3                       # Ros & Hansen (2008), section 3
+    k["c_mu"] = min(1 - k["c_1"], k["c_mu"] * (n + 2) / 3)
+    solver = solvers.sep_cma_es(12, sigma=0.5)
+    _, population, state = tell_once(solver)
+    mean, sigma, diagonal, p_sigma, p_c = first_cma_generation(PARAMS, 0.5, population, FITNESS, k, diagonal=True)
+    np.testing.assert_allclose(state.path_sigma, p_sigma, rtol=1e-4, atol=1e-6)
+    np.testing.assert_allclose(state.mean, mean, rtol=1e-5, atol=1e-6)
+    assert float(state.sigma) == pytest.approx(sigma, rel=1e-5)
+    np.testing.assert_allclose(state.covariance, diagonal, rtol=1e-4, atol=1e-6)
+    np.testing.assert_allclose(state.scales, np.sqrt(diagonal), rtol=1e-4, atol=1e-6)
+    np.testing.assert_allclose(state.path_c, p_c, rtol=1e-4, atol=1e-6)
+
+
+# ----------------------------------------------------------------------------------------------------------
+# SNES (Schaul et al. 2011, Algorithm 2), the (1+1)-ES (Hansen, Arnold & Auger 2015, Algorithm 3), the GA.
+
+
+def test_snes_step_is_the_papers():
+    solver = solvers.snes(12, sigma=0.7)
+    _, population, state = tell_once(solver)
+    s = (population - PARAMS) / 0.7
+    rank = np.empty(12, int)
+    rank[np.argsort(-FITNESS)] = np.arange(1, 13)                      # 1 = best
+    raw = np.maximum(0, math.log(12 / 2 + 1) - np.log(rank))
+    u = raw / raw.sum() - 1 / 12
+    eta_sigma = (3 + math.log(5)) / (5 * math.sqrt(5))
+    np.testing.assert_allclose(state.mean, PARAMS + 0.7 * u @ s, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(state.sigma, 0.7 * np.exp(eta_sigma / 2 * u @ (s**2 - 1)), rtol=1e-5)
+
+
+def test_one_plus_lambda_es_scores_the_parent_then_applies_the_one_fifth_rule():
+    solver = solvers.one_plus_one_es(4, sigma=0.5)
+    d = math.sqrt(5 + 1)
+    _, population, state = tell_once(solver, fitness=np.array([10.0, 12.0, 3.0, 10.0]))
+    np.testing.assert_array_equal(population[0], np.float32(PARAMS))  # slot 0 was the parent
+    # Offspring 1 (12 >= 10) replaces the parent; 2 of the 3 offspring succeeded.
+    np.testing.assert_allclose(state.mean, population[1], rtol=0, atol=0)
+    assert float(state.parent_fitness) == 12.0
+    assert float(state.sigma) == pytest.approx(0.5 * math.exp((2 / 3 - 0.2) / d), rel=1e-6)
+    population, asked = solver.ask(jax.random.PRNGKey(1), state)
+    state = solver.tell(asked, population, jnp.array([11.0, 13.0, 1.0, 2.0]))
+    np.testing.assert_array_equal(state.mean, population[1])          # all four slots are offspring now
+    assert float(state.sigma) == pytest.approx(0.5 * math.exp((2 / 3 - 0.2) / d) * math.exp((1 / 4 - 0.2) / d),
+                                               rel=1e-6)
+
+
+def test_simple_ga_tell_keeps_the_generation_and_the_next_ask_copies_its_elite():
+    solver = solvers.simple_ga(12, sigma=0.1, sigma_decay=0.9, sigma_limit=0.01, elite_ratio=0.25)
+    _, population, state = tell_once(solver)
+    np.testing.assert_array_equal(state.population, np.float32(population))
+    np.testing.assert_array_equal(state.fitness, np.float32(FITNESS))
+    assert float(state.sigma) == pytest.approx(0.09)
+    children, _ = solver.ask(jax.random.PRNGKey(5), state)
+    elite = np.argsort(-FITNESS, kind="stable")[:3]                    # Such et al.: the elite is kept unchanged
+    np.testing.assert_array_equal(children[:3], np.float32(population[elite]))
+    # Truncation selection from the best 10 % (at least one): every child descends from the best candidate.
+    np.testing.assert_allclose(children[3:], np.broadcast_to(population[elite[0]], (9, 5)), atol=0.5)

@@ -289,3 +289,30 @@ def test_ars_step_rule_still_runs_the_same_step_without_a_normalisation_requirem
         brs = solvers.ars(8, step_rule="brs")
     np.testing.assert_array_equal(one_generation(brs, mean)[2].mean,
                                   one_generation(solvers.ars(8, variant="BRS"), mean)[2].mean)
+
+
+@pytest.mark.parametrize("n", [10, 100])
+@pytest.mark.parametrize("lam", [None, 64], ids=["default_lambda", "lambda_64"])
+def test_cma_pycma_constants_are_pycmas(n, lam):
+    """constants="pycma": c_sigma and d_sigma of pycma's CSA (es.adapt_sigma), the rest of es.sp."""
+    lam = lam or default_pop_size(n)
+    es = cma.CMAEvolutionStrategy(n * [0.0], 1.0, {"popsize": lam, "verbose": -9, "seed": 1})
+    c = cma_constants(n, lam, constants="pycma")
+    assert c.c_sigma == pytest.approx(es.adapt_sigma.cs, rel=1e-12)
+    assert c.d_sigma == pytest.approx(es.adapt_sigma.damps, rel=1e-12)
+    assert c.c_c == pytest.approx(es.sp.cc, rel=1e-12)
+    assert c.c_1 == pytest.approx(es.sp.c1, rel=1e-12)
+    assert c.c_mu == pytest.approx(es.sp.cmu, rel=1e-12)
+    assert c.mueff == pytest.approx(es.sp.weights.mueff, rel=1e-12)
+    np.testing.assert_allclose(c.weights, np.asarray(es.sp.weights), rtol=1e-12, atol=1e-15)
+    tutorial = cma_constants(n, lam)
+    assert c.c_sigma != pytest.approx(tutorial.c_sigma, rel=1e-3)    # the two sets do differ
+    for field in ("mu", "mueff", "c_c", "c_1", "c_mu", "chi_n", "decomposition_gap"):   # only c_sigma, d_sigma
+        assert getattr(c, field) == getattr(tutorial, field), field
+
+
+def test_cma_constants_choice_is_checked():
+    with pytest.raises(ValueError, match=r"cma_es: constants must be one of \('tutorial', 'pycma'\), got 'cma'"):
+        solvers.cma_es(8, constants="cma")
+    with pytest.raises(ValueError, match=r"sep_cma_es: constants must be one of \('tutorial', 'pycma'\)"):
+        solvers.sep_cma_es(8, constants="hansen")

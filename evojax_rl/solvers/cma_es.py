@@ -1,7 +1,7 @@
 """CMA-ES: covariance matrix adaptation evolution strategy.
 
 Hansen (2016, rev. 2023), "The CMA Evolution Strategy: A Tutorial", arXiv:1604.00772. Equation numbers below
-refer to that tutorial; the defaults are its Table 1 (section A, "default parameters"), which pycma uses too:
+refer to that tutorial; the defaults are its Table 1 (section A, "default parameters"):
 
 - population ``lambda = 4 + floor(3 ln n)``, parents ``mu = floor(lambda / 2)``;
 - weights (eq. 49-53): ``w'_i = ln((lambda + 1) / 2) - ln i``; the positive ones sum to 1, the negative ones
@@ -10,6 +10,14 @@ refer to that tutorial; the defaults are its Table 1 (section A, "default parame
   (eq. 55), ``c_c = (4 + mueff / n) / (n + 4 + 2 mueff / n)`` (eq. 56),
   ``c_1 = 2 / ((n + 1.3)^2 + mueff)`` (eq. 57),
   ``c_mu = min(1 - c_1, 2 (1/4 + mueff + 1/mueff - 2) / ((n + 2)^2 + mueff))`` (eq. 58), ``c_m = 1`` (eq. 54).
+
+pycma (4.x) uses the same weights, ``mueff``, ``c_c``, ``c_1`` and ``c_mu``, but other step-size constants:
+``c_sigma = min(1/2, (mueff + 2) / (n + mueff + 3))`` and
+``d_sigma = 1 + 2 max(0, e_n sqrt((mueff - 1) / (n + 1)) - 1) + c_sigma`` with
+``e_n = max(1, 3 (1 - 2^(-n / 9)))`` (``CMAAdaptSigmaCSA.compute_cs`` and ``compute_damps``), a larger damping
+once ``mueff`` approaches ``n`` (``lambda >> n``). ``constants="pycma"`` selects that pair; ``"tutorial"`` (the
+default) the tutorial's. (pycma itself switches from CSA to two-point adaptation from n = 300 on; the CSA
+constants are the ones offered here.)
 
 One generation (section 4, "Summary"): sample ``y_k = B D z_k``, ``x_k = m + sigma y_k`` (eq. 38-40); rank by
 fitness, best first; move the mean (eq. 41); cumulative step-size adaptation (eq. 43-44); the rank-one path
@@ -29,8 +37,7 @@ Reproducibility on the CPU: JAX runs the eigendecomposition there with a LAPACK 
 BLAS's thread count (``OPENBLAS_NUM_THREADS``), and while many of ``C``'s eigenvalues are still equal (early
 generations) any rounding rotates ``B`` inside their eigenspace, so the next samples ``B D z`` differ one by one
 (from the same distribution). A seed re-runs bitwise with the same thread count; with another (another machine,
-or the variable set), CMA-ES follows another trajectory from its first decomposition on (jaxlib 0.10.2: on
-CartPole the third generation's mean return was 24.25 with two BLAS threads and 25.25 with one).
+or the variable set), CMA-ES follows another trajectory from its first decomposition on.
 """
 
 from __future__ import annotations
@@ -47,6 +54,7 @@ from evojax_rl.solvers import base
 
 MAX_CONDITION = 1e14
 MAX_LOG_SIGMA_CHANGE = 1.0
+CONSTANT_SETS = ("tutorial", "pycma")
 
 
 def default_pop_size(dimension: int) -> int:
@@ -81,15 +89,24 @@ class CMAConstants(NamedTuple):
     decomposition_gap: float  # generations between eigendecompositions (section B.2)
 
 
-def cma_constants(dimension: int, pop_size: int, *, active: bool = True) -> CMAConstants:
-    """Table 1 of the tutorial for ``n = dimension`` and ``lambda = pop_size``."""
+def cma_constants(dimension: int, pop_size: int, *, active: bool = True,
+                  constants: str = "tutorial") -> CMAConstants:
+    """Table 1 of the tutorial for ``n = dimension`` and ``lambda = pop_size``; with ``constants="pycma"``,
+    pycma's ``c_sigma`` and ``d_sigma`` instead of the tutorial's (see the module docstring)."""
+    check_constants(constants, solver="cma_constants")
     n, lam = float(dimension), pop_size
     mu = lam // 2
     raw = math.log((lam + 1) / 2) - np.log(np.arange(1, lam + 1))
     positive, negative = raw[:mu], raw[mu:]
     mueff = positive.sum() ** 2 / (positive**2).sum()
-    c_sigma = (mueff + 2) / (n + mueff + 5)
-    d_sigma = 1 + 2 * max(0.0, math.sqrt((mueff - 1) / (n + 1)) - 1) + c_sigma
+    if constants == "tutorial":
+        c_sigma = (mueff + 2) / (n + mueff + 5)                                            # eq. 55
+        d_sigma = 1 + 2 * max(0.0, math.sqrt((mueff - 1) / (n + 1)) - 1) + c_sigma
+    else:
+        # pycma 4.x, CMAAdaptSigmaCSA.compute_cs / compute_damps with the module's defaults (no mirrors).
+        c_sigma = min(0.5, (mueff + 2) / (n + mueff + 3))
+        inner = max(1.0, 3 * (1 - 0.5 ** (n / 9)))
+        d_sigma = 1 + 2 * max(0.0, inner * math.sqrt((mueff - 1) / (n + 1)) - 1) + c_sigma
     c_c = (4 + mueff / n) / (n + 4 + 2 * mueff / n)
     alpha_cov = 2.0
     c_1 = alpha_cov / ((n + 1.3) ** 2 + mueff)
@@ -105,6 +122,11 @@ def cma_constants(dimension: int, pop_size: int, *, active: bool = True) -> CMAC
     chi_n = math.sqrt(n) * (1 - 1 / (4 * n) + 1 / (21 * n**2))
     gap = 1.0 / ((c_1 + c_mu) * n * 10)
     return CMAConstants(weights, mu, float(mueff), c_sigma, d_sigma, c_c, c_1, c_mu, chi_n, gap)
+
+
+def check_constants(constants, *, solver: str) -> str:
+    """Returns ``constants`` if it names a constant set, else raises naming the allowed ones."""
+    return base.check_choice(constants, "constants", CONSTANT_SETS, solver=solver)
 
 
 class CMAESState(NamedTuple):
@@ -126,6 +148,7 @@ def cma_es(
     dimension: int | None = None,
     sigma: float = 1.0,
     active: bool = True,
+    constants: str = "tutorial",
     shaping: base.Shaping | None = None,
 ) -> base.Solver:
     """Builds a CMA-ES solver (full covariance, active CMA).
@@ -137,36 +160,20 @@ def cma_es(
         checks that params has this size.
       sigma: initial step size (> 0); about a third of the search range per coordinate. Default 1.0.
       active: use the negative (active CMA) weights of eq. 53 in the covariance update. Default True.
+      constants: the step-size constants ``c_sigma, d_sigma``: ``"tutorial"`` (eq. 55) or ``"pycma"``
+        (pycma 4.x's CSA; see the module docstring). Default ``"tutorial"``.
       shaping: fitness transform applied before ranking (monotone transforms change nothing; weight decay
         does). Default :func:`evojax_rl.shaping.identity`.
 
     Returns:
       A :class:`~evojax_rl.solvers.base.Solver`; its state is :class:`CMAESState`. The strategy constants for
-      the params' size are available as ``cma_constants(n, pop_size)``.
+      the params' size are available as ``cma_constants(n, pop_size, active=active, constants=constants)``.
     """
     name = "cma_es"
     pop_size = resolve_pop_size(pop_size, dimension, solver=name)
     sigma = base.check_positive(sigma, "sigma", solver=name)
+    constant_set = check_constants(constants, solver=name)
     shaping = base.check_shaping(shaping_lib.identity() if shaping is None else shaping, solver=name)
-    return _build(name, pop_size, dimension, sigma, shaping, active=active, diagonal=False)
-
-
-def _build(name, pop_size, dimension, sigma, shaping, *, active: bool, diagonal: bool) -> base.Solver:
-    """The ask/tell shared by full and separable CMA-ES; ``diagonal`` selects Ros & Hansen's variant.
-
-    With ``diagonal`` the covariance is stored as its diagonal ``[n]``, ``B`` is the identity (stored as an
-    empty array) and the learning rates are multiplied by ``(n + 2) / 3``; see ``sep_cma_es``.
-    """
-
-    def constants(n: int) -> CMAConstants:
-        c = cma_constants(n, pop_size, active=active and not diagonal)
-        if diagonal:
-            # Ros & Hansen (2008), section 3: a diagonal C has n, not n^2 / 2, degrees of freedom, so it can
-            # learn (n + 2) / 3 times faster.
-            c_1 = c.c_1 * (n + 2) / 3
-            c_mu = min(1 - c_1, c.c_mu * (n + 2) / 3)
-            c = c._replace(c_1=c_1, c_mu=c_mu)
-        return c
 
     def init(key: jax.Array, params) -> CMAESState:
         del key
@@ -178,8 +185,8 @@ def _build(name, pop_size, dimension, sigma, shaping, *, active: bool, diagonal:
         return CMAESState(
             mean=params,
             sigma=jnp.asarray(sigma, dtype),
-            covariance=jnp.ones(n, dtype) if diagonal else jnp.eye(n, dtype=dtype),
-            eigenvectors=jnp.zeros((0,), dtype) if diagonal else jnp.eye(n, dtype=dtype),
+            covariance=jnp.eye(n, dtype=dtype),
+            eigenvectors=jnp.eye(n, dtype=dtype),
             scales=jnp.ones(n, dtype),
             path_sigma=jnp.zeros(n, dtype),
             path_c=jnp.zeros(n, dtype),
@@ -188,21 +195,11 @@ def _build(name, pop_size, dimension, sigma, shaping, *, active: bool, diagonal:
             decomposed_at=jnp.zeros((), jnp.int32),
         )
 
-    def to_search_space(state: CMAESState, z: jax.Array) -> jax.Array:
-        """z [..., n] -> B D z."""
-        scaled = z * state.scales
-        return scaled if diagonal else scaled @ state.eigenvectors.T
-
-    def whiten(state: CMAESState, y: jax.Array) -> jax.Array:
-        """y [..., n] -> C^{-1/2} y = B D^{-1} B^T y, with the stored B and D."""
-        if diagonal:
-            return y / state.scales
-        return ((y @ state.eigenvectors) / state.scales) @ state.eigenvectors.T
-
     def ask(key: jax.Array, state: CMAESState):
         flat_mean, unravel = base.flatten(state.mean)
         z = jax.random.normal(key, (pop_size, flat_mean.size), flat_mean.dtype)            # eq. 38
-        population = flat_mean + state.sigma * to_search_space(state, z)                   # eq. 39-40
+        y = (z * state.scales) @ state.eigenvectors.T                                      # B D z
+        population = flat_mean + state.sigma * y                                           # eq. 39-40
         return base.unflatten_population(unravel, population), state
 
     def tell(state: CMAESState, population, fitness) -> CMAESState:
@@ -210,7 +207,7 @@ def _build(name, pop_size, dimension, sigma, shaping, *, active: bool, diagonal:
             state.mean, population, fitness, pop_size, shaping, solver=name)
         flat_mean, unravel = base.flatten(state.mean)
         n, dtype = flat_mean.size, flat_mean.dtype
-        c = constants(n)
+        c = cma_constants(n, pop_size, active=active, constants=constant_set)
         weights = jnp.asarray(c.weights, dtype)
         generation = state.generation + 1
 
@@ -221,13 +218,14 @@ def _build(name, pop_size, dimension, sigma, shaping, *, active: bool, diagonal:
         y_mean = weights[: c.mu] @ y[: c.mu]                                                 # <y>_w, eq. 41
         new_mean = flat_mean + state.sigma * y_mean                                          # c_m = 1
 
-        # Cumulative step-size adaptation, eq. 43-44.
+        # Cumulative step-size adaptation, eq. 43-44; C^{-1/2} = B D^{-1} B^T with the stored B and D.
+        whitened_mean = ((y_mean @ state.eigenvectors) / state.scales) @ state.eigenvectors.T
         path_sigma = (1 - c.c_sigma) * state.path_sigma + math.sqrt(
-            c.c_sigma * (2 - c.c_sigma) * c.mueff) * whiten(state, y_mean)
+            c.c_sigma * (2 - c.c_sigma) * c.mueff) * whitened_mean
         norm_sigma = jnp.linalg.norm(path_sigma)
         log_sigma_change = (c.c_sigma / c.d_sigma) * (norm_sigma / c.chi_n - 1)
         # Flat fitness (section B.3): the ranking carries no information, so widen the search.
-        tie_index = min(pop_size - 1, int(math.ceil(0.1 + pop_size / 4)) - 1)
+        tie_index = min(pop_size - 1, math.ceil(0.1 + pop_size / 4) - 1)
         flat = order_key[order[0]] == order_key[order[tie_index]]
         log_sigma_change = log_sigma_change + jnp.where(flat, 0.2 + c.c_sigma / c.d_sigma, 0.0)
         # At most a factor e per generation (pycma's max_delta_log_sigma): one wild path cannot blow sigma up.
@@ -242,26 +240,18 @@ def _build(name, pop_size, dimension, sigma, shaping, *, active: bool, diagonal:
 
         # Active weights are rescaled by n / ||C^{-1/2} y||^2 so that they cannot make C indefinite (eq. 46).
         # ||C^{-1/2} y|| = ||D^{-1} B^T y|| since B is orthogonal: one [lambda, n] x [n, n] product, not two.
-        whitened_sq = jnp.sum((y if diagonal else y @ state.eigenvectors) ** 2 / state.scales**2, axis=1)
+        whitened_sq = jnp.sum((y @ state.eigenvectors) ** 2 / state.scales**2, axis=1)
         weights_circ = jnp.where(weights >= 0, weights, weights * n / jnp.maximum(whitened_sq, 1e-30))
         decay = 1 + c.c_1 * delta_h - c.c_1 - c.c_mu * float(np.sum(c.weights))
-        if diagonal:
-            covariance = (decay * state.covariance + c.c_1 * path_c**2
-                          + c.c_mu * (weights_circ @ (y**2)))                                 # eq. 47, diag
-            covariance = jnp.maximum(covariance, jnp.finfo(dtype).tiny)
-            eigenvectors = state.eigenvectors
-            scales = jnp.sqrt(covariance)
-            decomposed_at = generation
-        else:
-            covariance = (decay * state.covariance + c.c_1 * jnp.outer(path_c, path_c)
-                          + c.c_mu * (y.T * weights_circ) @ y)                                # eq. 47
-            covariance = (covariance + covariance.T) / 2
-            due = (generation - state.decomposed_at).astype(jnp.float32) >= c.decomposition_gap
-            covariance, eigenvectors, scales, decomposed_at = jax.lax.cond(
-                due,
-                lambda: (*_decompose(covariance), generation),
-                lambda: (covariance, state.eigenvectors, state.scales, state.decomposed_at),
-            )
+        covariance = (decay * state.covariance + c.c_1 * jnp.outer(path_c, path_c)
+                      + c.c_mu * (y.T * weights_circ) @ y)                                    # eq. 47
+        covariance = (covariance + covariance.T) / 2
+        due = (generation - state.decomposed_at).astype(jnp.float32) >= c.decomposition_gap
+        covariance, eigenvectors, scales, decomposed_at = jax.lax.cond(
+            due,
+            lambda: (*_decompose(covariance), generation),
+            lambda: (covariance, state.eigenvectors, state.scales, state.decomposed_at),
+        )
 
         new_state = CMAESState(
             mean=unravel(new_mean),
