@@ -1,7 +1,8 @@
 """Black-box solvers as pure functions over pytrees (see :class:`evojax_rl.solvers.base.Solver`).
 
 Each factory takes ``pop_size`` first and keyword hyperparameters, validates them in Python, and returns a
-``Solver(init, ask, tell, best, center, pop_size, name)``::
+``Solver(init, ask, tell, best, center, pop_size, name, normalize_obs)`` (``normalize_obs``: the observation
+normalisation the algorithm requires, None for none; ARS's variants set it)::
 
     solver = evojax_rl.solvers.openai_es(pop_size=64, sigma=0.1)
     state = solver.init(key, params)
