@@ -135,3 +135,18 @@ def test_other_hyperparameter_ranges():
         solvers.cma_es(dimension=4).init(KEY, jnp.zeros(3))
     with pytest.raises(TypeError, match="shaping must be a callable"):
         solvers.snes(8, shaping="centered_rank")
+
+
+def test_resolve_normalize_obs_follows_the_solver_and_refuses_a_contradiction():
+    from evojax_rl.solvers.base import resolve_normalize_obs
+
+    v1, v2 = solvers.ars(8, variant="V1"), solvers.ars(8, variant="V2")
+    assert resolve_normalize_obs(v2, None) is True and resolve_normalize_obs(v1, None) is False
+    assert resolve_normalize_obs(v1, False) is False and resolve_normalize_obs(v2, True) is True
+    cma = solvers.cma_es(8)                                  # no requirement: the setting, else the default
+    assert resolve_normalize_obs(cma, None) is True and resolve_normalize_obs(cma, False) is False
+    assert resolve_normalize_obs(cma, None, default=False) is False
+    with pytest.raises(ValueError, match=r"ars: this solver requires normalize_obs=False \(its algorithm's "
+                                         r"observation normalisation\), but normalize_obs=True was given; leave "
+                                         r"normalize_obs unset"):
+        resolve_normalize_obs(v1, True)

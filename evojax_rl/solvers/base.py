@@ -62,6 +62,26 @@ class Solver(NamedTuple):
     normalize_obs: bool | None = None
 
 
+def resolve_normalize_obs(solver: Solver, normalize_obs: bool | None, *, default: bool = True) -> bool:
+    """The observation normalisation to score ``solver``'s candidates with.
+
+    ``normalize_obs`` is the caller's setting (None: unset). A solver without a requirement
+    (``solver.normalize_obs is None``) gets the setting, or ``default`` when it is unset; a solver with one gets
+    its requirement when the setting is unset, and a ValueError naming both when the setting contradicts it.
+    """
+    required = getattr(solver, "normalize_obs", None)
+    if required is None:
+        return default if normalize_obs is None else bool(normalize_obs)
+    if normalize_obs is None or bool(normalize_obs) == required:
+        return required
+    raise ValueError(
+        f"{solver.name}: this solver requires normalize_obs={required} (its algorithm's observation "
+        f"normalisation), but normalize_obs={normalize_obs} was given; leave normalize_obs unset, or build the "
+        f"solver with settings that require {bool(normalize_obs)} (ARS: variant V2/V2-t normalises, V1/V1-t/BRS "
+        "do not)"
+    )
+
+
 class BestSoFar(NamedTuple):
     """The best candidate seen so far and its raw (unshaped) fitness."""
 
