@@ -33,7 +33,8 @@ def test_openai_es_step_is_the_papers_gradient():
     noise = (population - np.asarray(mean)) / 0.5
     np.testing.assert_allclose(noise[:4], -noise[4:], atol=1e-6)   # mirrored pairs
     gradient = noise.T @ FITNESS / (8 * 0.5)
-    expected = np.asarray(mean) + gradient - 0.2 * np.asarray(mean)   # sgd(1): mean - (-g + wd * mean)
+    # sgd(1): mean - (-g + wd * mean) / sigma with g = eps^T F / n: the weight decay is OpenAI's l2coeff.
+    expected = np.asarray(mean) + gradient - 0.2 / 0.5 * np.asarray(mean)
     np.testing.assert_allclose(state.mean, expected, rtol=1e-5, atol=1e-5)
     assert float(state.sigma) == pytest.approx(0.45)
     # The floor holds.
@@ -73,7 +74,8 @@ def test_pepg_mean_and_sigma_updates():
     expected_mean = np.asarray(mean) + eps.T @ (r_plus - r_minus) / 8
     np.testing.assert_allclose(state.mean, expected_mean, rtol=1e-5, atol=1e-6)
     score = (eps**2 - 0.3**2) / 0.3
-    delta = ((r_plus + r_minus) / 2 - FITNESS.mean()) @ score / 8
+    # Raw (not rank) fitness: estool divides the sigma step by the rewards' standard deviation.
+    delta = ((r_plus + r_minus) / 2 - FITNESS.mean()) @ score / (8 * FITNESS.std())
     expected_sigma = 0.3 + np.clip(0.2 * delta, -0.06, 0.06)
     np.testing.assert_allclose(state.sigma, expected_sigma, rtol=1e-5)
 
@@ -85,9 +87,9 @@ def test_pepg_elite_moves_mean_to_elite_average():
     np.testing.assert_allclose(state.mean, population[elite].mean(axis=0), rtol=1e-5, atol=1e-7)
 
 
-def test_ars_v1_top_directions_step():
+def test_ars_v1_t_and_brs_steps():
     mean = jnp.array([0.2, 0.4])
-    solver = solvers.ars(8, sigma=0.1, learning_rate=0.05, top_directions=2, step_rule="v1")
+    solver = solvers.ars(8, sigma=0.1, learning_rate=0.05, top_directions=2, variant="V1-t")
     _, population, state = one_generation(solver, mean)
     delta = (population[:4] - np.asarray(mean)) / 0.1
     r_plus, r_minus = FITNESS[:4], FITNESS[4:]
@@ -95,7 +97,7 @@ def test_ars_v1_top_directions_step():
     sigma_r = np.std(np.concatenate([r_plus[top], r_minus[top]]))
     expected = np.asarray(mean) + 0.05 / (2 * sigma_r) * (r_plus[top] - r_minus[top]) @ delta[top]
     np.testing.assert_allclose(state.mean, expected, rtol=1e-4)
-    brs = solvers.ars(8, sigma=0.1, learning_rate=0.05, step_rule="brs")
+    brs = solvers.ars(8, sigma=0.1, learning_rate=0.05, variant="BRS")
     _, population, state = one_generation(brs, mean)
     delta = (population[:4] - np.asarray(mean)) / 0.1
     expected = np.asarray(mean) + 0.05 / 4 * (r_plus - r_minus) @ delta
@@ -118,8 +120,15 @@ def test_one_plus_one_es_success_rule():
     n = 4
     state = solver.init(KEY, jnp.zeros(n))
     damping = math.sqrt(n + 1)
+    # Algorithm 3 scores x_0 first: the first generation is the parent itself, and sigma does not move.
     population, state = solver.ask(KEY, state)
-    state = solver.tell(state, population, jnp.array([-3.0]))          # first offspring: a success
+    np.testing.assert_array_equal(population[0], np.zeros(n))
+    state = solver.tell(state, population, jnp.array([-4.0]))
+    assert float(state.parent_fitness) == -4.0 and float(state.sigma) == 0.5
+    np.testing.assert_array_equal(state.mean, np.zeros(n))
+    population, state = solver.ask(jax.random.PRNGKey(9), state)
+    assert np.all(np.asarray(population[0]) != 0)                      # an offspring from now on
+    state = solver.tell(state, population, jnp.array([-3.0]))          # better than the parent: a success
     assert float(state.sigma) == pytest.approx(0.5 * math.exp(0.8 / damping), rel=1e-6)
     np.testing.assert_array_equal(state.mean, population[0])
     parent = state.mean
@@ -233,3 +242,77 @@ def test_sep_cma_es_uses_the_faster_diagonal_learning_rates():
     assert np.all(c.weights[c.mu:] == 0)
     np.testing.assert_allclose(state.covariance, diagonal, rtol=1e-4)
     np.testing.assert_allclose(state.scales, np.sqrt(diagonal), rtol=1e-4)
+
+
+@pytest.mark.parametrize("pop_size", [1, 4])
+def test_one_plus_one_es_started_at_the_optimum_never_leaves_it(pop_size):
+    """Hansen, Arnold & Auger (2015), Algorithm 3 evaluates f(x_0) first: no offspring can beat the optimum."""
+    solver = solvers.one_plus_one_es(pop_size, sigma=1.0)
+    optimum = jnp.array([1.0, -2.0, 0.5])
+
+    def step(state, key):
+        population, state = solver.ask(key, state)
+        state = solver.tell(state, population, -jnp.sum((population - optimum) ** 2, axis=1))
+        return state, (state.mean, state.sigma)
+
+    state, (means, sigmas) = jax.jit(lambda s: jax.lax.scan(step, s, jax.random.split(KEY, 30)))(
+        solver.init(KEY, optimum))
+    np.testing.assert_array_equal(means, np.broadcast_to(optimum, means.shape))
+    assert float(state.parent_fitness) == 0.0
+    # Every offspring fails, so sigma shrinks by exp(-0.2 / d) per generation after the first.
+    damping = math.sqrt(3 + 1)
+    first = 1.0 if pop_size == 1 else math.exp(-0.2 / damping)   # pop 4: three offspring in the first generation
+    np.testing.assert_allclose(sigmas[-1], first * math.exp(-0.2 / damping) ** 29, rtol=1e-5)
+
+
+def test_ars_variants_state_their_observation_normalisation():
+    expected = {"V1": False, "V1-t": False, "V2": True, "V2-t": True, "BRS": False}
+    for variant, normalize_obs in expected.items():
+        top = {"top_directions": 2} if variant.endswith("-t") else {}
+        assert solvers.ars(8, variant=variant, **top).normalize_obs is normalize_obs, variant
+    assert solvers.ars(8).normalize_obs is True                          # the default is V2 ...
+    assert solvers.ars(8, top_directions=2).normalize_obs is True        # ... and V2-t with top directions
+    assert solvers.openai_es(8).normalize_obs is None                    # no requirement from the others
+
+
+def test_ars_step_rule_still_runs_the_same_step_without_a_normalisation_requirement():
+    mean = jnp.array([0.2, 0.4])
+    for step_rule, variant in (("v2", "V2-t"), ("v1", "V1-t")):
+        with pytest.warns(DeprecationWarning, match=r"ars: step_rule='v\d' chooses the step alone; give "
+                                                    r"variant=V1-t or V2-t"):
+            old = solvers.ars(8, sigma=0.1, top_directions=2, step_rule=step_rule)
+        assert old.normalize_obs is None
+        np.testing.assert_array_equal(one_generation(old, mean)[2].mean,
+                                      one_generation(solvers.ars(8, sigma=0.1, top_directions=2, variant=variant),
+                                                     mean)[2].mean)
+    with pytest.warns(DeprecationWarning, match="give variant=BRS"):
+        brs = solvers.ars(8, step_rule="brs")
+    np.testing.assert_array_equal(one_generation(brs, mean)[2].mean,
+                                  one_generation(solvers.ars(8, variant="BRS"), mean)[2].mean)
+
+
+@pytest.mark.parametrize("n", [10, 100])
+@pytest.mark.parametrize("lam", [None, 64], ids=["default_lambda", "lambda_64"])
+def test_cma_pycma_constants_are_pycmas(n, lam):
+    """constants="pycma": c_sigma and d_sigma of pycma's CSA (es.adapt_sigma), the rest of es.sp."""
+    lam = lam or default_pop_size(n)
+    es = cma.CMAEvolutionStrategy(n * [0.0], 1.0, {"popsize": lam, "verbose": -9, "seed": 1})
+    c = cma_constants(n, lam, constants="pycma")
+    assert c.c_sigma == pytest.approx(es.adapt_sigma.cs, rel=1e-12)
+    assert c.d_sigma == pytest.approx(es.adapt_sigma.damps, rel=1e-12)
+    assert c.c_c == pytest.approx(es.sp.cc, rel=1e-12)
+    assert c.c_1 == pytest.approx(es.sp.c1, rel=1e-12)
+    assert c.c_mu == pytest.approx(es.sp.cmu, rel=1e-12)
+    assert c.mueff == pytest.approx(es.sp.weights.mueff, rel=1e-12)
+    np.testing.assert_allclose(c.weights, np.asarray(es.sp.weights), rtol=1e-12, atol=1e-15)
+    tutorial = cma_constants(n, lam)
+    assert c.c_sigma != pytest.approx(tutorial.c_sigma, rel=1e-3)    # the two sets do differ
+    for field in ("mu", "mueff", "c_c", "c_1", "c_mu", "chi_n", "decomposition_gap"):   # only c_sigma, d_sigma
+        assert getattr(c, field) == getattr(tutorial, field), field
+
+
+def test_cma_constants_choice_is_checked():
+    with pytest.raises(ValueError, match=r"cma_es: constants must be one of \('tutorial', 'pycma'\), got 'cma'"):
+        solvers.cma_es(8, constants="cma")
+    with pytest.raises(ValueError, match=r"sep_cma_es: constants must be one of \('tutorial', 'pycma'\)"):
+        solvers.sep_cma_es(8, constants="hansen")

@@ -46,6 +46,10 @@ class Solver(NamedTuple):
         elite for a GA), i.e. what one deploys.
       pop_size: the number of candidates ``ask`` returns (a Python int, never traced).
       name: the solver's registry name.
+      normalize_obs: the observation normalisation the algorithm requires of the rollout that scores its
+        candidates: ``True`` (running mean/std normalisation, e.g. ARS V2), ``False`` (raw observations,
+        e.g. ARS V1), or ``None`` (default: no requirement; the caller's setting decides). The generation
+        follows a ``True``/``False`` requirement and refuses an explicit setting that contradicts it.
     """
 
     init: Callable[[jax.Array, PyTree], Any]
@@ -55,6 +59,27 @@ class Solver(NamedTuple):
     center: Callable[[Any], PyTree]
     pop_size: int
     name: str
+    normalize_obs: bool | None = None
+
+
+def resolve_normalize_obs(solver: Solver, normalize_obs: bool | None, *, default: bool = True) -> bool:
+    """The observation normalisation to score ``solver``'s candidates with.
+
+    ``normalize_obs`` is the caller's setting (None: unset). A solver without a requirement
+    (``solver.normalize_obs is None``) gets the setting, or ``default`` when it is unset; a solver with one gets
+    its requirement when the setting is unset, and a ValueError naming both when the setting contradicts it.
+    """
+    required = getattr(solver, "normalize_obs", None)
+    if required is None:
+        return default if normalize_obs is None else bool(normalize_obs)
+    if normalize_obs is None or bool(normalize_obs) == required:
+        return required
+    raise ValueError(
+        f"{solver.name}: this solver requires normalize_obs={required} (its algorithm's observation "
+        f"normalisation), but normalize_obs={normalize_obs} was given; leave normalize_obs unset, or build the "
+        f"solver with settings that require {bool(normalize_obs)} (ARS: variant V2/V2-t normalises, V1/V1-t/BRS "
+        "do not)"
+    )
 
 
 class BestSoFar(NamedTuple):
