@@ -38,7 +38,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from evojax_rl import checks, memory, normalize
 from evojax_rl.policies.base import Policy
 from evojax_rl.rollout import EpisodeResult, RolloutConfig, make_rollout, rollout_config
-from evojax_rl.solvers.base import Solver
+from evojax_rl.solvers.base import Solver, resolve_normalize_obs
 from evojax_rl.tasks.base import Task
 
 # fold_in roles within a generation's key
@@ -191,14 +191,7 @@ def with_solver(rollout: RolloutConfig, solver: Solver) -> RolloutConfig:
     """``rollout`` with ``normalize_obs`` decided: left unset (None), the solver's requirement where it states
     one (``Solver.normalize_obs``: ARS's V1 and V2 variants), else on; set, it must agree with that requirement
     (a ValueError naming both otherwise)."""
-    required = getattr(solver, "normalize_obs", None)
-    if rollout.normalize_obs is None:
-        return rollout.replace(normalize_obs=True if required is None else bool(required))
-    if required is not None and bool(required) != rollout.normalize_obs:
-        raise ValueError(f"solver {solver.name!r} as configured runs with normalize_obs={bool(required)}, but the "
-                         f"rollout sets normalize_obs={rollout.normalize_obs}; leave normalize_obs unset or choose "
-                         "the solver's variant that matches")
-    return rollout
+    return rollout.replace(normalize_obs=resolve_normalize_obs(solver, rollout.normalize_obs))
 
 
 def _nan_max(values):

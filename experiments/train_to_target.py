@@ -13,9 +13,11 @@ solver must be ``openai_es``; they map onto evosax 0.3.2 as follows (both maximi
 * pop_size, mirrored sampling: ``Open_ES(population_size, use_antithetic_sampling=True)``;
 * sigma, sigma_decay, sigma_limit: ``std_schedule`` = estool's ``max(sigma * decay^t, limit)`` (evosax reads it
   one generation late, see ``bench_solvers.exponential_sigma``);
-* learning_rate, weight_decay: ``optax.chain(optax.add_decayed_weights(weight_decay), optax.adam(lr))``: the
-  optimiser sees ``-g + weight_decay * mean`` on both sides; learning_rate_decay and learning_rate_limit:
-  the same ``openai_es.decaying_adam`` in place of ``optax.adam`` on both sides;
+* learning_rate, weight_decay: ours adds OpenAI's l2coeff term before the division by sigma (its optimiser sees
+  ``(-g + weight_decay * mean) / sigma``), evosax's gradient is already divided by sigma, so its side is
+  ``optax.chain(optax.add_decayed_weights(weight_decay / sigma), optax.adam(lr))`` with the initial sigma
+  (exact while sigma stays at its start, as in the ant and humanoid configs); learning_rate_decay and
+  learning_rate_limit: the same ``openai_es.decaying_adam`` in place of ``optax.adam`` on both sides;
 * hidden: evosax's ``MLP(hidden + [actions], tanh hidden layers, tanh output)``, ours ``policies.mlp`` (tanh);
   policy ``linear``: evosax's ``MLP([actions], tanh output)`` with its mean started at zero, ours
   ``policies.linear`` (``tanh(obs @ w + b)``, zero start); output_init_scale ``s``: evosax's last ``Dense``
@@ -224,7 +226,8 @@ def build_evosax(config: dict, seed: int, probe) -> Run:
         layers[last] = {**layers[last], "kernel": scale * layers[last]["kernel"]}
         solution = {**solution, "params": layers}
     adam = decaying_adam(settings["learning_rate"], settings["learning_rate_decay"], settings["learning_rate_limit"])
-    optimizer = optax.chain(optax.add_decayed_weights(settings["weight_decay"]), adam)
+    # ours: (-g + weight_decay * mean) / sigma; evosax's gradient is -g / sigma already (see the module docstring)
+    optimizer = optax.chain(optax.add_decayed_weights(settings["weight_decay"] / settings["sigma"]), adam)
     es = Open_ES(population_size=config["pop_size"], solution=solution, use_antithetic_sampling=True,
                  optimizer=optimizer, std_schedule=exponential_sigma(settings["sigma"], settings["sigma_decay"],
                                                                      settings["sigma_limit"]))

@@ -133,6 +133,14 @@ def test_unset_normalisation_is_the_solvers_choice():
     assert with_solver(RolloutConfig(), asks_off).normalize_obs is False
     assert with_solver(RolloutConfig(), no_view).normalize_obs is True
     assert with_solver(RolloutConfig(normalize_obs=False), no_view).normalize_obs is False
-    with pytest.raises(ValueError, match=r"solver 'ars' as configured runs with normalize_obs=False, but the rollout "
-                                         r"sets normalize_obs=True; leave normalize_obs unset"):
+    with pytest.raises(ValueError, match=r"ars: this solver requires normalize_obs=False .* but normalize_obs=True "
+                                         r"was given; leave normalize_obs unset"):
         with_solver(RolloutConfig(normalize_obs=True), asks_off)
+    # Through the config: ARS's V1 runs without normalisation, and the generation is built accordingly.
+    from evojax_rl import runner
+    prepared = runner.prepare({"task": "cartpole", "solver": "ars", "pop_size": 8, "hidden": [4],
+                               "solver_options": {"variant": "V1"}})
+    assert prepared.rollout.normalize_obs is False
+    with pytest.raises(ValueError, match="ars: this solver requires normalize_obs=False"):
+        runner.prepare({"task": "cartpole", "solver": "ars", "pop_size": 8, "hidden": [4], "normalize_obs": True,
+                        "solver_options": {"variant": "V1"}})
