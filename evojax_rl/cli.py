@@ -212,7 +212,7 @@ def load_run(run_dir: str):
 
     try:
         record = rundir.read_record(run_dir)
-        config = config_lib.resolve(record["config"])
+        config = config_lib.from_record(record["config"])
     except ValueError as error:
         _fail(str(error))
     sweep = rundir.sweep_of(run_dir, record)

@@ -328,10 +328,38 @@ def legacy_identity(config: RunConfig, *, omit=("seeds_per_call", "generations")
             and not (key in _LEGACY_LATER_KEYS and value == _LEGACY_DEFAULTS[key])}
 
 
-def identities(config: RunConfig) -> list[dict]:
-    """Every identity under which a checkpoint of ``config`` may have been written: today's, then the legacy one."""
-    legacy = legacy_identity(config)
+def identities(config: RunConfig, record: Mapping | None = None) -> list[dict]:
+    """Every identity under which a checkpoint of ``config`` may have been written: today's, then the earlier
+    code's — computed from ``record`` (the run's config.json ``config`` as written) when it is an earlier
+    record, else from ``config``."""
+    if record is not None and is_legacy_record(record):
+        legacy = {key: value for key, value in record.items()
+                  if key not in ("seeds_per_call", "generations")
+                  and not (key in _LEGACY_LATER_KEYS and value == _LEGACY_DEFAULTS[key])}
+    else:
+        legacy = legacy_identity(config)
     return [identity(config)] + ([legacy] if legacy is not None else [])
+
+
+def is_legacy_record(record: Mapping) -> bool:
+    """Whether a config.json ``config`` was written by the code before this module (it lacks every key added
+    since: this module's code writes every key)."""
+    return set(record) <= set(_LEGACY_DEFAULTS)
+
+
+def from_record(record: Mapping) -> RunConfig:
+    """The :class:`RunConfig` of a run directory's config.json ``config``, migrated where the earlier code meant
+    something today's spells otherwise: an ARS run without normalisation and no variant named ran ARS V1 (V1-t
+    with top directions), which the default variant (V2) would now refuse."""
+    values = dict(record)
+    options = dict(values.get("solver_options") or {})
+    if (is_legacy_record(values) and values.get("solver") == "ars" and values.get("normalize_obs") is False
+            and not {"variant", "step_rule"} & set(options)):
+        top = options.get("top_directions")
+        pairs = int(values.get("pop_size", 0)) // 2
+        options["variant"] = "V1-t" if top is not None and top < pairs else "V1"
+        values["solver_options"] = options
+    return resolve(values)
 
 
 # ----------------------------------------------------------------------------------------------------------------

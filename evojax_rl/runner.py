@@ -99,7 +99,8 @@ def carry_template(prepared: Prepared):
 
 def load_carry(run_dir: str, prepared: Prepared):
     """``(carry, metadata)`` of RUN_DIR's checkpoint for its config (raises CheckpointError)."""
-    return rundir.load_checkpoint(run_dir, carry_template(prepared), config_lib.identities(prepared.config))
+    record = rundir.read_record(run_dir)["config"]
+    return rundir.load_checkpoint(run_dir, carry_template(prepared), config_lib.identities(prepared.config, record))
 
 
 def progress_line(status: dict, eval_episodes: int) -> str:
@@ -180,9 +181,10 @@ def _run_config(config, run_dir, resume, generations) -> RunConfig:
     if sweep is not None:
         raise ValueError(f"{run_dir} is seed {values.get('seed')} of the sweep {sweep}, whose checkpoint holds every "
                          f"seed: resume the sweep, --resume {sweep}")
+    config = config_lib.from_record(values)
     if generations is not None:
-        values["generations"] = checks.integer(generations, "generations", minimum=1)
-    return config_lib.resolve(values)
+        config = config.replace(generations=checks.integer(generations, "generations", minimum=1))
+    return config
 
 
 def _resume(run_dir: str, prepared: Prepared, generations: int | None, directories: list[str]):

@@ -113,7 +113,7 @@ def load(run_dir: str, which: str = "center", *, seed: int | None = None) -> Tra
     if sweep is not None:
         raise ValueError(f"{run_dir} is seed {record['config'].get('seed')} of the sweep {sweep}, whose checkpoint "
                          f"holds every seed: load({sweep!r}, seed={record['config'].get('seed')})")
-    config = config_lib.resolve(record["config"])
+    config = config_lib.from_record(record["config"])
     prepared = runner.prepare(config)
     carry, meta = runner.load_carry(run_dir, prepared)
     if config.sweep:

@@ -144,3 +144,21 @@ def test_unset_normalisation_is_the_solvers_choice():
     with pytest.raises(ValueError, match="ars: this solver requires normalize_obs=False"):
         runner.prepare({"task": "cartpole", "solver": "ars", "pop_size": 8, "hidden": [4], "normalize_obs": True,
                         "solver_options": {"variant": "V1"}})
+
+
+def test_an_earlier_ars_run_without_normalisation_migrates_to_v1():
+    """The earlier code ran ARS's step with normalisation as a separate key; a record with it off ran V1, which
+    the default variant (V2, which normalises) would now refuse on resume."""
+    with open(os.path.join(FIXTURES, "single_g2", "config.json")) as file:
+        earlier = json.load(file)["config"]
+    record = {**earlier, "solver": "ars", "normalize_obs": False}
+    assert config.is_legacy_record(record) and not config.is_legacy_record(config.resolve({}).to_dict())
+    assert config.from_record(record).solver_options == {"variant": "V1"}
+    assert config.from_record({**record, "solver_options": {"top_directions": 2}}).solver_options == {
+        "top_directions": 2, "variant": "V1-t"}
+    assert config.from_record({**record, "normalize_obs": True}).solver_options == {}      # V2: the default
+    prepared = runner.prepare(config.from_record(record))
+    assert prepared.rollout.normalize_obs is False
+    # Its checkpoint was fingerprinted from the record as written, without the variant the migration adds.
+    legacy = config.identities(config.from_record(record), record)[1]
+    assert legacy["solver_options"] == {} and legacy["normalize_obs"] is False
