@@ -5,16 +5,25 @@ is measured per program:
 
 - ``ours``: one full generation of evojax_rl (OpenAI-ES ask, every 1000-step rollout of an MLP 64-64 tanh
   policy with observation normalisation, tell, statistics), fixed-length scan (``early_exit=False``, the
-  same work as the baselines), timed per generation after compilation; on a CPU with the population
-  sharded over the CPU split into devices (``--cpu-devices``, default 1; ``auto``: the most cores dividing
-  the population, :mod:`evojax_rl.cpu`; ``--cpu-devices 1,auto`` measures both, side by side), and with
-  the rollout's episodes in blocks (``--block-sizes none,256``: ``make_generation(block_size=...)``);
-- ``raw``: ``bench_brax.py raw`` — brax stepping of the same batch with a cheap deterministic action
-  pattern, nothing else: the physics ceiling on this device;
-- ``evosax``: ``bench_brax.py evosax`` — evosax 0.3.2 Open_ES + BraxProblem (MLP 32-32) on the same
-  settings, the nearest peer.
+  same work as the baselines); on a CPU with the population sharded over the CPU split into devices
+  (``--cpu-devices``, default 1; ``auto``: the most cores dividing the population, :mod:`evojax_rl.cpu`;
+  ``--cpu-devices 1,auto`` measures both, side by side), and with the rollout's episodes in blocks
+  (``--block-sizes none,256``: ``make_generation(block_size=...)``);
+- ``raw``: the physics ceiling, ``../shared/peers/bench_brax.py raw``'s program (brax stepping of the same
+  batch with a cheap deterministic action pattern, nothing else) with the batch sharded over the same
+  devices as ours (plain brax and ``jax.sharding``, none of evojax_rl), one measurement per device count;
+- ``evosax``: ``bench_brax.py evosax``'s program, evosax 0.3.2 Open_ES + BraxProblem (MLP 32-32) on the
+  same settings, the nearest peer, on one device as a user runs it (it does not shard).
 
-and prints a markdown table with env steps per second and the ratios ours/raw and ours/evosax.
+Every side times ``--gens`` generations one by one after a first call, and :mod:`compile_watch` records
+whether JAX traced or compiled inside each timed call. evosax's generation retraces on its second call (the
+first call's output carry has strong dtypes where the initial carry had weak ones), so its first timed
+generation is a compile: the timed calls that compiled, which must come first, are counted with the first
+call as that side's compile (its own column: a one-off cost, not a per-generation one), and the
+per-generation time is the median of the timed calls after them. ``--gens`` must therefore be >= 3 when
+evosax is among the peers. A compile after a clean timed call fails the measurement. The script prints a
+markdown table with env steps per second, the ratios ours/raw (same devices) and ours/evosax, and a
+second table with every timed generation of every side, and the load average around each measurement.
 
 ``--early-exit ENV`` instead trains ENV for ``--gens`` generations twice, with the early-exit rollout and with
 the fixed-length scan, and reports per generation the env steps actually simulated and the wall time.
@@ -22,10 +31,8 @@ the fixed-length scan, and reports per generation the env steps actually simulat
 Usage (CPU here, GPU through the device tool with ``. .whl/prelude.sh`` first; same command on both):
 
     python experiments/bench_throughput.py --envs ant --backends mjx --pops 256 --steps 1000 --gens 3
+    python experiments/bench_throughput.py --envs ant --backends spring --pops 256 --gens 3 --cpu-devices 1,2
     python experiments/bench_throughput.py --early-exit hopper --pops 1024 --gens 30
-
-``--baseline PATH`` points at bench_brax.py (default: ``.whl/bench_brax.py`` if present, else
-``../shared/peers/bench_brax.py``).
 """
 
 from __future__ import annotations
@@ -40,14 +47,7 @@ import time
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
 sys.path.insert(0, ROOT)  # benchmark this checkout, installed or not
-
-
-def default_baseline() -> str:
-    for candidate in (os.path.join(ROOT, ".whl", "bench_brax.py"),
-                      os.path.join(ROOT, "..", "shared", "peers", "bench_brax.py")):
-        if os.path.exists(candidate):
-            return os.path.abspath(candidate)
-    return ""
+sys.path.insert(0, HERE)  # compile_watch
 
 
 def peak_gib():
@@ -56,25 +56,72 @@ def peak_gib():
     return round(stats["peak_bytes_in_use"] / 2**30, 2) if "peak_bytes_in_use" in stats else None
 
 
-def timed_generations(chunk, carry, key, gens: int):
-    """Compiles ``chunk`` (one generation) on its first call, then times ``gens`` calls one by one.
+MIN_GENS_WITH_EVOSAX = 3
 
-    Returns ``(compile_s, seconds [gens], metrics [gens])``; the first call's generation is not timed.
+
+def split_cpu(devices: int) -> None:
+    """Plain JAX's CPU split (no library code), for the peers: ``devices`` CPU devices, before JAX starts."""
+    import jax
+    if devices != 1:
+        jax.config.update("jax_num_cpu_devices", devices)
+
+
+def timed_calls(call, state, keys, label: str):
+    """Calls ``call(state, key) -> (state, out)`` once untimed-but-clocked (the compile), then once per key in
+    ``keys``, timing each call to ``block_until_ready`` and recording what JAX traced or compiled inside it.
+
+    Returns ``(first_s, seconds [len(keys)], compiled [len(keys)] (bool), outs [len(keys)])``.
     """
     import jax
+    from compile_watch import watch
 
     began = time.perf_counter()
-    carry, metrics = chunk(carry, key)
-    jax.block_until_ready(metrics)
-    compile_s = time.perf_counter() - began
-    seconds, per_generation = [], []
-    for _ in range(gens):
-        began = time.perf_counter()
-        carry, metrics = chunk(carry, key)
-        jax.block_until_ready(metrics)
-        seconds.append(time.perf_counter() - began)
-        per_generation.append(jax.tree_util.tree_map(lambda leaf: leaf[0], metrics))
-    return compile_s, seconds, per_generation
+    state, out = call(state, keys[0])
+    jax.block_until_ready(out)
+    first_s = time.perf_counter() - began
+    seconds, compiled, outs = [], [], []
+    for key in keys:
+        with watch() as seen:
+            began = time.perf_counter()
+            state, out = call(state, key)
+            jax.block_until_ready(out)
+            seconds.append(time.perf_counter() - began)
+        compiled.append(bool(seen))
+        outs.append(out)
+    return first_s, seconds, compiled, outs
+
+
+def steady_state(first_s: float, seconds: list[float], compiled: list[bool], label: str) -> dict:
+    """Splits timed calls into the one-off compile and the per-generation time.
+
+    Timed calls that traced or compiled (a retrace: evosax's second call) must come first; their time and
+    the first call's are the compile (``compile_s``, with ``retraces`` counting them); the per-generation time
+    is the median of the calls after them. A compile after a clean call, or no clean call at all, raises
+    :class:`compile_watch.CompiledInTimedRegion`: no per-generation figure would then be free of a compile.
+    """
+    import numpy as np
+    from compile_watch import CompiledInTimedRegion
+
+    retraces = 0
+    while retraces < len(compiled) and compiled[retraces]:
+        retraces += 1
+    late = [i for i, did in enumerate(compiled) if did and i >= retraces]
+    if late:
+        raise CompiledInTimedRegion(f"{label}: timed generation {late[0]} compiled after a generation that did "
+                                    "not; no steady state to report")
+    if retraces == len(seconds):
+        raise CompiledInTimedRegion(f"{label}: every one of the {len(seconds)} timed generations compiled; "
+                                    "time more generations (--gens)")
+    return {"compile_s": round(first_s + sum(seconds[:retraces]), 2), "retraces": retraces,
+            "sec_per_gen": round(float(np.median(seconds[retraces:])), 4),
+            "times": [round(t, 4) for t in seconds], "compiled": compiled}
+
+
+def generation_keys(gens: int):
+    """``gens`` generation keys, made (and their ``fold_in`` compiled) before any timing starts."""
+    import jax
+    key = jax.random.PRNGKey(0)
+    return jax.block_until_ready([jax.random.fold_in(key, g) for g in range(gens)])
 
 
 def worker(env: str, backend: str, pop: int, steps: int, gens: int, early_exit: bool,
@@ -88,7 +135,6 @@ def worker(env: str, backend: str, pop: int, steps: int, gens: int, early_exit: 
     cpu.split(cpu.devices_for(pop) if cpu_devices == "auto" else int(cpu_devices))
 
     import jax
-    import numpy as np
 
     from evojax_rl import policies, solvers, tasks
     from evojax_rl.evolve import make_chunk, make_generation
@@ -98,18 +144,115 @@ def worker(env: str, backend: str, pop: int, steps: int, gens: int, early_exit: 
     solver = solvers.openai_es(pop, sigma=0.05, learning_rate=0.01)
     init, step = make_generation(task, policy, solver, early_exit=early_exit, block_size=block_size)
     chunk = make_chunk(step, 1)
-    key = jax.random.PRNGKey(0)
-    compile_s, times, per_generation = timed_generations(chunk, jax.jit(init)(key), key, gens)
-    simulated = [float(m.steps_simulated) for m in per_generation]
-    alive = [int(m.env_steps) for m in per_generation]
-    best = [float(m.max_return) for m in per_generation]
-    median = float(np.median(times))
+    keys = generation_keys(gens)
+    carry = jax.block_until_ready(jax.jit(init)(jax.random.PRNGKey(0)))
+    first_s, times, compiled, outs = timed_calls(chunk, carry, keys, "ours")
+    per_generation = [jax.tree_util.tree_map(lambda leaf: leaf[0], metrics) for metrics in outs]
+    steady = steady_state(first_s, times, compiled, "ours")
     return {"mode": "ours", "env": env, "backend": backend, "pop": pop, "steps": steps,
             "device": str(jax.devices()[0].device_kind), "devices": len(jax.devices()), "block_size": block_size,
-            "compile_s": round(compile_s, 2),
-            "sec_per_gen": round(median, 4), "env_steps_per_s": round(pop * steps / median),
-            "simulated_steps_per_gen": simulated, "alive_steps_per_gen": alive, "max_return": best,
-            "times": [round(t, 4) for t in times], "peak_gib": peak_gib()}
+            **steady, "env_steps_per_s": round(pop * steps / steady["sec_per_gen"]),
+            "simulated_steps_per_gen": [float(m.steps_simulated) for m in per_generation],
+            "alive_steps_per_gen": [int(m.env_steps) for m in per_generation],
+            "max_return": [float(m.max_return) for m in per_generation], "peak_gib": peak_gib()}
+
+
+def raw_worker(env_name: str, backend: str, pop: int, steps: int, gens: int, devices: int = 1) -> dict:
+    """The physics ceiling on ``devices`` devices: plain brax and ``jax.sharding``, none of evojax_rl.
+
+    ``../shared/peers/bench_brax.py raw``'s program (``envs.create(..., auto_reset=False)``, no policy, a
+    deterministic action pattern ``sin(0.1 t + phase)`` per environment, the reward summed in a
+    ``lax.scan``), with the batch sharded over a one-axis mesh of ``devices`` devices (on a CPU split into that
+    many by ``jax_num_cpu_devices``; on a GPU the devices there are) by sharding constraints on the keys and
+    phases, so that XLA partitions the whole scan. One device is bench_brax.py's program as it is.
+    """
+    split_cpu(devices)
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+    from brax import envs
+    from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+    mesh_devices = jax.devices()[:devices] if jax.devices()[0].platform == "cpu" else jax.devices()
+    if pop % len(mesh_devices):
+        raise SystemExit(f"raw: pop {pop} must be divisible by the {len(mesh_devices)} devices")
+    if backend == "mjx" and mesh_devices[0].platform == "cpu" and len(mesh_devices) > 1:
+        # jaxlib 0.10.2's batched LAPACK Cholesky (MJX's solver) waits on the intra-op pool that the device
+        # executions occupy: this program hangs at 0 % CPU (RESULTS.md, "Physics throughput with the CPU
+        # split"). Plain brax has no way around it; evojax_rl routes MJX's Cholesky, which a raw stepper must not.
+        jaxlib_version = tuple(int(p) for p in jax.__version__.split(".")[:2])
+        if jaxlib_version < (0, 11):
+            return {"mode": "raw", "env": env_name, "backend": backend, "pop": pop, "steps": steps,
+                    "devices": len(mesh_devices), "error": "not run: MJX on a split CPU deadlocks in jaxlib "
+                    f"{jax.__version__}'s batched LAPACK Cholesky (no raw ceiling on {len(mesh_devices)} devices)"}
+    batch = NamedSharding(Mesh(np.asarray(mesh_devices), ("population",)), PartitionSpec("population"))
+    env = envs.create(env_name, backend=backend, episode_length=steps, auto_reset=False)
+
+    @jax.jit
+    def roll(_, key):
+        keys = jax.lax.with_sharding_constraint(jax.random.split(key, pop), batch)
+        s = jax.vmap(env.reset)(keys)
+        phase = jax.lax.with_sharding_constraint(
+            jax.random.uniform(key, (pop, env.action_size), maxval=6.28), batch)
+
+        def body(c, t):
+            s, r = c
+            s = jax.vmap(env.step)(s, jnp.sin(0.1 * t + phase))
+            return (s, r + s.reward), None
+
+        (s, r), _ = jax.lax.scan(body, (s, jnp.zeros(pop)), jnp.arange(steps, dtype=jnp.float32))
+        return None, jax.lax.with_sharding_constraint(r, batch)
+
+    keys = generation_keys(gens)
+    first_s, times, compiled, _ = timed_calls(roll, None, keys, "raw")
+    steady = steady_state(first_s, times, compiled, "raw")
+    return {"mode": "raw", "env": env_name, "backend": backend, "pop": pop, "steps": steps,
+            "device": str(mesh_devices[0].device_kind), "devices": len(mesh_devices), **steady,
+            "env_steps_per_s": round(pop * steps / steady["sec_per_gen"]), "peak_gib": peak_gib()}
+
+
+def evosax_worker(env_name: str, backend: str, pop: int, steps: int, gens: int) -> dict:
+    """evosax as a user runs it, on one device: ``bench_brax.py evosax``'s program.
+
+    evosax 0.3.2 ``Open_ES`` (Adam 0.01, sigma 0.05) with ``BraxProblem`` (MLP 32-32 tanh, one rollout per
+    candidate, observation normalisation), ask-eval-tell in one ``jax.jit``. Its generation retraces on its
+    second call (the carry's weak dtypes become strong), which :func:`steady_state` counts as compile.
+    """
+    import jax
+    import optax
+    from brax import envs
+    from evosax.algorithms import Open_ES
+    from evosax.problems.networks import MLP, tanh_output_fn
+    from evosax.problems.rl.brax import BraxProblem
+
+    e = envs.create(env_name, backend=backend)
+    policy = MLP(layer_sizes=(32, 32, e.action_size), output_fn=tanh_output_fn)
+    problem = BraxProblem(env_name, policy, episode_length=steps, num_rollouts=1,
+                          use_normalize_obs=True, env_kwargs={"backend": backend})
+    key = jax.random.key(0)
+    sol = problem.sample(key)
+    es = Open_ES(population_size=pop, solution=sol, optimizer=optax.adam(0.01),
+                 std_schedule=optax.constant_schedule(0.05))
+    params = es.default_params
+    carry = (es.init(key, sol, params), problem.init(key))
+
+    @jax.jit
+    def gen(carry, key):
+        state, pstate = carry
+        k1, k2, k3 = jax.random.split(key, 3)
+        population, state = es.ask(k1, state, params)
+        fitness, pstate, _ = problem.eval(k2, population, pstate)
+        state, _ = es.tell(k3, population, -fitness, state, params)
+        return (state, pstate), fitness.max()
+
+    keys = jax.block_until_ready([jax.random.fold_in(key, g) for g in range(gens)])
+    first_s, times, compiled, outs = timed_calls(gen, carry, keys, "evosax")
+    steady = steady_state(first_s, times, compiled, "evosax")
+    best = [float(f) for f in outs]
+    return {"mode": "evosax", "env": env_name, "backend": backend, "pop": pop, "steps": steps,
+            "device": str(jax.devices()[0].device_kind), "devices": 1, **steady,
+            "env_steps_per_s": round(pop * steps / steady["sec_per_gen"]), "best_last": best[-1],
+            "best_max": max(best), "peak_gib": peak_gib()}
 
 
 def early_exit_run(env: str, backend: str, pop: int, steps: int, gens: int) -> list[dict]:
@@ -132,7 +275,11 @@ def early_exit_run(env: str, backend: str, pop: int, steps: int, gens: int) -> l
         init, step = make_generation(task, policy, solver, early_exit=early)
         chunk = make_chunk(step, 1)
         key = jax.random.PRNGKey(0)
-        compile_s, times, per_generation = timed_generations(chunk, jax.jit(init)(key), key, gens)
+        # The same key every generation, as before: both runs follow one trajectory.
+        first_s, times, compiled, outs = timed_calls(chunk, jax.jit(init)(key), [key] * gens,
+                                                     f"early_exit={early}")
+        compile_s = steady_state(first_s, times, compiled, f"early_exit={early}")["compile_s"]
+        per_generation = [jax.tree_util.tree_map(lambda leaf: leaf[0], metrics) for metrics in outs]
         per_gen = [{"seconds": round(t, 4), "simulated": float(m.steps_simulated), "alive": int(m.env_steps),
                     "mean_length": round(float(m.mean_length), 1), "max_return": round(float(m.max_return), 1)}
                    for t, m in zip(times, per_generation)]
@@ -146,7 +293,7 @@ def early_exit_run(env: str, backend: str, pop: int, steps: int, gens: int) -> l
 def run_json(command: list[str], timeout: float) -> dict:
     """Runs a measurement in a fresh process; returns its last JSON line (or the error)."""
     try:
-        done = subprocess.run(command, capture_output=True, text=True, timeout=timeout,
+        done = subprocess.run(command, check=False, capture_output=True, text=True, timeout=timeout,
                               env=dict(os.environ, PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", "")))
     except subprocess.TimeoutExpired:
         return {"error": f"timed out after {timeout:.0f} s"}
@@ -168,51 +315,96 @@ def versions() -> str:
     return ", ".join(found)
 
 
-def main() -> int:
+PEERS = ("ours", "raw", "evosax")
+
+
+def parse_args(argv: list[str] | None = None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--envs", default="ant,humanoid,hopper,halfcheetah")
     parser.add_argument("--backends", default="mjx,spring")
     parser.add_argument("--pops", default="256,1024,4096")
     parser.add_argument("--steps", type=int, default=1000, help="episode length (default 1000)")
-    parser.add_argument("--gens", type=int, default=3, help="timed generations after compilation (default 3)")
-    parser.add_argument("--peers", default="ours,raw,evosax")
-    parser.add_argument("--baseline", default=default_baseline(), help="path of bench_brax.py")
+    parser.add_argument("--gens", type=int, default=3,
+                        help=f"timed generations after the first call (default 3; >= {MIN_GENS_WITH_EVOSAX} with "
+                             "evosax, whose second call retraces)")
+    parser.add_argument("--peers", default="ours,raw,evosax", help="comma list of ours, raw, evosax")
     parser.add_argument("--timeout", type=float, default=1800, help="seconds per measurement process")
     parser.add_argument("--early-exit", metavar="ENV", default=None,
                         help="instead: per-generation simulated steps and wall time, early exit vs fixed length")
     parser.add_argument("--json", metavar="PATH", default=None, help="also write every raw row here")
     parser.add_argument("--cpu-devices", default="1",
-                        help="comma list of CPU splits to measure ours with: 'auto' (the most cores dividing "
-                             "the population, evojax_rl.cpu) and/or counts, e.g. 1,auto; raw and evosax always "
-                             "run as they come (one device). No effect on a GPU (default: 1)")
+                        help="comma list of CPU splits to measure ours and raw with: 'auto' (the most cores "
+                             "dividing the population, evojax_rl.cpu) and/or counts, e.g. 1,auto; raw shards the "
+                             "same batch over the same devices, evosax runs on one device as it comes. No effect "
+                             "on a GPU (default: 1)")
     parser.add_argument("--block-sizes", default="none",
                         help="comma list of rollout block sizes to measure ours with (make_generation's "
                              "block_size): 'none' (the whole population at once) and/or ints, e.g. none,256; "
                              "each must divide the population (default: none)")
-    parser.add_argument("--worker", nargs=8,
-                        metavar=("ENV", "BACKEND", "POP", "STEPS", "GENS", "EARLY", "CPUS", "BLOCK"),
+    parser.add_argument("--worker", nargs=9,
+                        metavar=("MODE", "ENV", "BACKEND", "POP", "STEPS", "GENS", "EARLY", "CPUS", "BLOCK"),
                         help=argparse.SUPPRESS)
-    args = parser.parse_args()
-
+    args = parser.parse_args(argv)
     if args.worker:
-        env, backend, pop, steps, gens, early, cpus, block = args.worker
-        print(json.dumps(worker(env, backend, int(pop), int(steps), int(gens), early == "1", cpus,
-                                None if block == "none" else int(block))), flush=True)
-        return 0
-    splits = [part.strip() for part in args.cpu_devices.split(",") if part.strip()]
-    for part in splits:
+        return args
+    if args.gens < 1:
+        parser.error(f"--gens must be >= 1, got {args.gens}")
+    args.peers = [part.strip() for part in args.peers.split(",") if part.strip()]
+    for peer in args.peers:
+        if peer not in PEERS:
+            parser.error(f"unknown peer {peer!r} in --peers; choose from {', '.join(PEERS)}")
+    if "evosax" in args.peers and not args.early_exit and args.gens < MIN_GENS_WITH_EVOSAX:
+        parser.error(f"--gens must be >= {MIN_GENS_WITH_EVOSAX} when evosax is among --peers, got {args.gens}: "
+                     "evosax's jitted generation retraces on its second call, so its first timed generation is "
+                     "a compile, not a generation; its steady state is the median of the timed generations "
+                     "after the retrace, and that needs at least two")
+    args.splits = [part.strip() for part in args.cpu_devices.split(",") if part.strip()]
+    for part in args.splits:
         if part != "auto" and not (part.isdigit() and int(part) >= 1):
-            raise SystemExit(f"bench_throughput: --cpu-devices takes 'auto' or ints >= 1, got {part!r}")
-    blocks = [part.strip() for part in args.block_sizes.split(",") if part.strip()]
-    for part in blocks:
+            parser.error(f"--cpu-devices takes 'auto' or ints >= 1, got {part!r}")
+    args.blocks = [part.strip() for part in args.block_sizes.split(",") if part.strip()]
+    for part in args.blocks:
         if part != "none" and not (part.isdigit() and int(part) >= 1):
-            raise SystemExit(f"bench_throughput: --block-sizes takes 'none' or ints >= 1, got {part!r}")
-    variants = [(split, block) for split in splits for block in blocks]
+            parser.error(f"--block-sizes takes 'none' or ints >= 1, got {part!r}")
+    return args
+
+
+def run_worker(mode: str, env: str, backend: str, pop: str, steps: str, gens: str, early: str, cpus: str,
+               block: str) -> dict:
+    """The ``--worker`` entry: one measurement of one side in this process."""
+    pop, steps, gens = int(pop), int(steps), int(gens)
+    if mode == "ours":
+        return worker(env, backend, pop, steps, gens, early == "1", cpus, None if block == "none" else int(block))
+    if mode == "raw":
+        return raw_worker(env, backend, pop, steps, gens, int(cpus))
+    return evosax_worker(env, backend, pop, steps, gens)
+
+
+def cell(value, fmt="{:,}"):
+    return "—" if value is None else fmt.format(value)
+
+
+def times_cell(result: dict) -> str:
+    """Every timed generation, those that compiled (a retrace, counted as compile) marked with ``*``."""
+    if "times" not in result:
+        return "—"
+    return ", ".join(f"{t}{'*' * did}" for t, did in zip(result["times"], result.get("compiled", [])))
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    if args.worker:
+        print(json.dumps(run_worker(*args.worker)), flush=True)
+        return 0
 
     import jax
+
+    from evojax_rl.cpu import devices_for
     device = jax.devices()[0]
+    on_cpu = device.platform == "cpu"
     print(f"# bench_throughput {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}")
     print(f"device: {device.platform} / {device.device_kind} x{len(jax.devices())}; {versions()}")
+    print("load: " + " ".join(f"{x:.2f}" for x in os.getloadavg()) + " (1, 5, 15 min) at the start")
     print("command: python " + " ".join(sys.argv))
 
     if args.early_exit:
@@ -235,57 +427,76 @@ def main() -> int:
               f"({fixed['total_seconds'] / early['total_seconds']:.2f}x)")
         return 0
 
-    peers = args.peers.split(",")
-    if ("raw" in peers or "evosax" in peers) and not args.baseline:
-        raise SystemExit("bench_throughput: bench_brax.py not found; pass --baseline PATH or --peers ours")
+    peers = args.peers
     rows = []
-    print("\n| env | backend | pop | ours devices | ours block | ours steps/s | raw steps/s | evosax steps/s | "
-          "ours/raw | ours/evosax | ours peak GiB | evosax peak GiB | ours compile s |")
-    print("| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |", flush=True)
-
-    def cell(value, fmt="{:,}"):
-        return "—" if value is None else fmt.format(value)
+    print(f"\nsteps/s: pop x steps over the median timed generation after any retrace ({args.gens} timed); "
+          "compile s: the first call plus any timed call that traced or compiled (a retrace); raw shards the "
+          "same batch over ours' devices (plain brax + jax.sharding); evosax runs on one device, as a user runs it")
+    print("\n| env | backend | pop | ours devices | ours block | ours steps/s | raw devices | raw steps/s | "
+          "evosax steps/s (1 device) | ours/raw | ours/evosax | ours peak GiB | evosax peak GiB | ours compile s | "
+          "evosax compile s |")
+    print("| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
+          flush=True)
+    timings = []
 
     for env in args.envs.split(","):
         for backend in args.backends.split(","):
             for pop in [int(p) for p in args.pops.split(",")]:
+                # Each split as a device count; on a GPU every split is the GPU.
+                counts = {split: (devices_for(pop) if split == "auto" else int(split)) if on_cpu else 1
+                          for split in args.splits}
+                variants = [(split, block) for split in args.splits for block in args.blocks]
+                # The peers first, then ours for each variant: every row of one (env, backend, pop) compares
+                # against the same evosax measurement and the raw one on its own device count.
+                runs = [("raw", count, "none") for count in dict.fromkeys(counts.values())] if "raw" in peers else []
+                runs += [("evosax", 1, "none")] if "evosax" in peers else []
+                runs += [("ours", split, block) for split, block in variants] if "ours" in peers else []
                 found = {}
-                # The peers first, then ours for each CPU split: every row of one (env, backend, pop)
-                # compares against the same raw and evosax measurement.
-                runs = [(peer, None) for peer in peers if peer != "ours"]
-                runs += [("ours", variant) for variant in variants] if "ours" in peers else []
-                for peer, variant in runs:
-                    if peer == "ours":
-                        command = [sys.executable, os.path.abspath(__file__), "--worker", env, backend, str(pop),
-                                   str(args.steps), str(args.gens), "0", *variant]
-                    else:
-                        command = [sys.executable, args.baseline, peer, env, backend, str(pop), str(args.steps),
-                                   str(args.gens)]
-                    label = peer if variant is None else f"ours@{variant}"
+                for mode, cpus, block in runs:
+                    label = (mode, str(cpus), block)
+                    command = [sys.executable, os.path.abspath(__file__), "--worker", mode, env, backend, str(pop),
+                               str(args.steps), str(args.gens), "0", str(cpus), block]
+                    began, load_before = time.perf_counter(), os.getloadavg()[0]
                     found[label] = run_json(command, args.timeout)
-                    found[label].setdefault("mode", peer)
-                    if variant is not None:
-                        found[label].setdefault("cpu_devices", variant[0])
+                    found[label].update(mode=mode, env=env, backend=backend, pop=pop, label_devices=str(cpus),
+                                        block=block, wall_s=round(time.perf_counter() - began, 1),
+                                        load=f"{load_before:.2f}→{os.getloadavg()[0]:.2f}")
                     rows.append(found[label])
+                    timings.append(found[label])
+                    print(f"  {mode} devices={cpus} block={block}: {times_cell(found[label])} "
+                          f"({found[label]['wall_s']} s)", file=sys.stderr, flush=True)
                     if args.json:   # after every measurement: a run cut short keeps what it measured
                         with open(args.json, "w") as f:
                             json.dump(rows, f, indent=1)
 
-                raw = found.get("raw", {}).get("env_steps_per_s")
-                evo = found.get("evosax", {}).get("env_steps_per_s")
-                for variant in (variants if "ours" in peers else [None]):
-                    mine = found.get(f"ours@{variant}", {})
-                    ours = mine.get("env_steps_per_s")
-                    block = "—" if variant is None else variant[1]
-                    print(f"| {env} | {backend} | {pop} | {cell(mine.get('devices'), '{}')} | {block} | {cell(ours)} | "
-                          f"{cell(raw)} | {cell(evo)} | {cell(ours / raw if ours and raw else None, '{:.2f}')} | "
-                          f"{cell(ours / evo if ours and evo else None, '{:.2f}')} | "
-                          f"{cell(mine.get('peak_gib'), '{}')} | "
-                          f"{cell(found.get('evosax', {}).get('peak_gib'), '{}')} | "
-                          f"{cell(mine.get('compile_s'), '{}')} |", flush=True)
+                evo = found.get(("evosax", "1", "none"), {})
+                for split, block in (variants if "ours" in peers else [(None, "none")]):
+                    mine = found.get(("ours", split, block), {}) if split is not None else {}
+                    raw = found.get(("raw", str(counts[split]), "none"), {}) if split is not None else \
+                        next((r for key, r in found.items() if key[0] == "raw"), {})
+                    ours, raw_rate = mine.get("env_steps_per_s"), raw.get("env_steps_per_s")
+                    evo_rate = evo.get("env_steps_per_s")
+                    print(f"| {env} | {backend} | {pop} | {cell(mine.get('devices'), '{}')} | "
+                          f"{'—' if split is None else block} | {cell(ours)} | {cell(raw.get('devices'), '{}')} | "
+                          f"{cell(raw_rate)} | {cell(evo_rate)} | "
+                          f"{cell(ours / raw_rate if ours and raw_rate else None, '{:.2f}')} | "
+                          f"{cell(ours / evo_rate if ours and evo_rate else None, '{:.2f}')} | "
+                          f"{cell(mine.get('peak_gib'), '{}')} | {cell(evo.get('peak_gib'), '{}')} | "
+                          f"{cell(mine.get('compile_s'), '{}')} | {cell(evo.get('compile_s'), '{}')} |", flush=True)
                 for label, result in found.items():
                     if "error" in result:
-                        print(f"<!-- {env} {backend} {pop} {label} failed: {result['error'][-120:]!r} -->", flush=True)
+                        print(f"<!-- {env} {backend} {pop} {'@'.join(label)} failed: {result['error'][-160:]!r} -->",
+                              flush=True)
+
+    print("\nEvery timed generation, seconds (* : it traced or compiled, counted as compile, not as a generation):\n")
+    print("| env | backend | pop | side | devices | block | compile s (first call + retraces) | timed generations s | median s | load (1 min) before→after |")
+    print("| --- | --- | ---: | --- | ---: | ---: | ---: | --- | ---: | --- |")
+    for result in timings:
+        print(f"| {result['env']} | {result['backend']} | {result['pop']} | {result['mode']} | "
+              f"{result.get('devices', result['label_devices'])} | {result['block']} | "
+              f"{cell(result.get('compile_s'), '{}')} | {times_cell(result)} | "
+              f"{cell(result.get('sec_per_gen'), '{}')} | {result.get('load', '')} |")
+    print("\nload: " + " ".join(f"{x:.2f}" for x in os.getloadavg()) + " (1, 5, 15 min) at the end", flush=True)
     return 0
 
 
