@@ -17,7 +17,10 @@ Prints a markdown table, solver x function x dimension, with two measurements pe
   other processes hits all of them alike; the table shows the fastest of the repeats (``--repeats``, default
   5) and the ratio ``ours / peer`` (> 1: ours is faster). The fastest, not the median: on a shared machine
   the slow repeats measure the other processes (a busy moment can make a repeat several times slower), and
-  the header prints the load average before and after the run. Every repeat's time is in the JSON.
+  the header prints the load average before and after the run. Every repeat's time is printed under the table
+  and is in the JSON; ``--repeats`` must be >= 3. No timed call may contain a trace or a compilation on either
+  side: the benchmark listens to JAX's compile events (:mod:`compile_watch`) during every timed call and stops
+  with an error naming the cell, the implementation and the repeat if one happens.
 * **Evaluations to target**: the number of evaluated candidates (population x generations) until the best
   objective value seen so far satisfies ``f - f* < target``, within ``--budget`` generations. Here every
   algorithm runs at its natural population (``4 + floor(3 ln d)`` for CMA-ES, sep-CMA-ES and SNES; 1 for the
@@ -138,6 +141,12 @@ import optax  # noqa: E402
 from evojax_rl import functions, solvers  # noqa: E402
 from evojax_rl.solvers.cma_es import default_pop_size  # noqa: E402
 
+# compile_watch lives beside this file; a module importing this one may have only the root on sys.path.
+_HERE = os.path.dirname(os.path.abspath(__file__))
+if _HERE not in sys.path:
+    sys.path.insert(0, _HERE)
+from compile_watch import no_compile  # noqa: E402
+
 PEERS = ("ours", "pycma", "evosax")
 DEFAULT_TARGETS = {
     "sphere": 1e-6, "ellipsoid": 1e-6, "rosenbrock": 1e-6,
@@ -147,9 +156,10 @@ DEFAULT_TARGETS = {
 DEFAULTS = dict(functions="sphere,rastrigin", dimensions="10,100,1000", pop_size=256, generations=50,
                 generations_large=5, repeats=5, budget=2000, chunk=50, seeds=1, target_seconds=60.0)
 # --quick: one small cell per solver; chunk == generations lets the target runs reuse the timed program.
-QUICK = dict(functions="sphere", dimensions="10", pop_size=16, generations=10, generations_large=10, repeats=1,
+QUICK = dict(functions="sphere", dimensions="10", pop_size=16, generations=10, generations_large=10, repeats=3,
              budget=40, chunk=10, seeds=1, target_seconds=5.0)
 LARGE_DIMENSION = 1000
+MIN_REPEATS = 3  # every timing is printed; one or two calls cannot show whether they agree
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -455,13 +465,18 @@ def pycma_timer(spec: SolverSpec, pop: int, x0: np.ndarray, np_fn, length: int) 
     return once
 
 
-def interleaved(timers: dict[str, Callable[[], float]], repeats: int) -> dict[str, list[float]]:
-    """Runs every timer ``repeats`` times, alternating the order, so that background load hits all alike."""
+def interleaved(timers: dict[str, Callable[[], float]], repeats: int, cell: str = "") -> dict[str, list[float]]:
+    """Runs every timer ``repeats`` times, alternating the order, so that background load hits all alike.
+
+    Raises :class:`compile_watch.CompiledInTimedRegion` (naming ``cell``, the implementation and the repeat)
+    if JAX traces or compiles anything during a timed call: that timing would include a compile.
+    """
     seconds = {label: [] for label in timers}
     order = list(timers)
     for repeat in range(repeats):
         for label in (order if repeat % 2 == 0 else order[::-1]):
-            seconds[label].append(timers[label]())
+            with no_compile(f"{cell}{': ' if cell else ''}{label}, timed repeat {repeat}"):
+                seconds[label].append(timers[label]())
     return seconds
 
 
@@ -604,7 +619,7 @@ def bench_cell(spec: SolverSpec, function: str, dimension: int, args, cache: dic
             compiled, compile_s = compiled_scan(label, pop, length, carry, key)
             rows[label]["compile_s"] = round(compile_s, 3)
             timers[label] = jax_timer(compiled, carry, key, length)
-    seconds = interleaved(timers, args.repeats)
+    seconds = interleaved(timers, args.repeats, f"{spec.name} {function} d={dimension}")
     for label in impls:
         rows[label].update(pop=pop, timed_generations=length, seconds=[round(s, 6) for s in seconds[label]],
                            gens_per_s=length / min(seconds[label]))
@@ -759,6 +774,15 @@ def print_header(info: dict, args, targets: dict[str, float]) -> None:
     print(flush=True)
 
 
+def print_repeats(rows: list[dict]) -> None:
+    """Every timed call's seconds, per cell and implementation (the table shows the fastest)."""
+    print("\nEvery timed call (seconds per call of the timed generations, in the order run; none traced or "
+          "compiled: the benchmark checks it):")
+    for row in rows:
+        print(f"- {row['solver']} {row['function']} d={row['dim']} {row['impl']}: "
+              + ", ".join(f"{value:.6g}" for value in row["seconds"]))
+
+
 def print_footer(rows: list[dict], args) -> None:
     """Legend, the per-solver hyperparameter alignment and the rows timed over fewer generations."""
     print()
@@ -834,6 +858,9 @@ def parse_args(argv: list[str] | None = None):
     for name in ("pop_size", "generations", "generations_large", "repeats", "budget", "chunk", "seeds"):
         if getattr(args, name) < 1:
             parser.error(f"--{name.replace('_', '-')} must be >= 1")
+    if args.repeats < MIN_REPEATS:
+        parser.error(f"--repeats must be >= {MIN_REPEATS}, got {args.repeats}: every timed call is printed, and "
+                     "fewer cannot show whether the calls agree")
     return args
 
 
@@ -858,6 +885,7 @@ def main(argv: list[str] | None = None) -> None:
               f"({time.perf_counter() - cell_began:.1f} s)", file=sys.stderr, flush=True)
 
     print(table(rows, args))
+    print_repeats(rows)
     print_footer(rows, args)
     total = time.perf_counter() - began
     print(f"\nTotal benchmark time: {total:.0f} s; load average (1, 5, 15 min) at the end: {load_average()}")

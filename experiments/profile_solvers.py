@@ -90,10 +90,12 @@ def profile_one(label: str, args, spec, objective, x0) -> list[str]:
     carry = bench_solvers.warmed_carry(compiled, carry, key)
     start = jnp.asarray(args.generations, jnp.int32)
     best = float("inf")
-    for _ in range(args.repeats):
-        began = time.perf_counter()
-        jax.block_until_ready(compiled(carry, key, start))
-        best = min(best, time.perf_counter() - began)
+    for repeat in range(args.repeats):
+        # The benchmark's guard: a timed call that traced or compiled would time the compiler.
+        with bench_solvers.no_compile(f"{args.solver} {label}, untraced call {repeat}"):
+            began = time.perf_counter()
+            jax.block_until_ready(compiled(carry, key, start))
+            best = min(best, time.perf_counter() - began)
     lines = [f"### {label}: {best / args.generations * 1e3:.3f} ms per generation untraced "
              f"(best of {args.repeats} calls of {args.generations}; compile {compile_s:.1f} s)", ""]
     with tempfile.TemporaryDirectory() as trace_dir:
