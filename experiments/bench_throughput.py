@@ -180,11 +180,11 @@ def raw_worker(env_name: str, backend: str, pop: int, steps: int, gens: int, dev
         # jaxlib 0.10.2's batched LAPACK Cholesky (MJX's solver) waits on the intra-op pool that the device
         # executions occupy: this program hangs at 0 % CPU (RESULTS.md, "Physics throughput with the CPU
         # split"). Plain brax has no way around it; evojax_rl routes MJX's Cholesky, which a raw stepper must not.
-        jaxlib_version = tuple(int(p) for p in jax.__version__.split(".")[:2])
-        if jaxlib_version < (0, 11):
+        import jaxlib
+        if tuple(int(part) for part in jaxlib.__version__.split(".")[:2]) < (0, 11):
             return {"mode": "raw", "env": env_name, "backend": backend, "pop": pop, "steps": steps,
                     "devices": len(mesh_devices), "error": "not run: MJX on a split CPU deadlocks in jaxlib "
-                    f"{jax.__version__}'s batched LAPACK Cholesky (no raw ceiling on {len(mesh_devices)} devices)"}
+                    f"{jaxlib.__version__}'s batched LAPACK Cholesky (no raw ceiling on {len(mesh_devices)} devices)"}
     batch = NamedSharding(Mesh(np.asarray(mesh_devices), ("population",)), PartitionSpec("population"))
     env = envs.create(env_name, backend=backend, episode_length=steps, auto_reset=False)
 
