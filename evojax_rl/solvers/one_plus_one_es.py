@@ -89,7 +89,7 @@ def one_plus_one_es(
         return base.unflatten_population(unravel, flat_mean + state.sigma * noise), state
 
     def tell(state: OnePlusOneESState, population, fitness) -> OnePlusOneESState:
-        fitness = base.check_fitness(fitness, pop_size, solver=name)
+        fitness = base.check_fitness(fitness, pop_size, solver=name, params_dtype=state.sigma.dtype)
         base.check_population(population, state.mean, pop_size, solver=name)
         flat_population = base.flatten_population(population)
         # Offspring are compared with the parent's value from an earlier generation, so the shaped values
