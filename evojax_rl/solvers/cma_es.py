@@ -50,7 +50,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from evojax_rl import shaping as shaping_lib
-from evojax_rl.solvers import base
+from evojax_rl.solvers import base, termination
 
 MAX_CONDITION = 1e14
 MAX_LOG_SIGMA_CHANGE = 1.0
@@ -150,6 +150,7 @@ def cma_es(
     active: bool = True,
     constants: str = "tutorial",
     shaping: base.Shaping | None = None,
+    tolerances: dict | termination.Tolerances | None = None,
 ) -> base.Solver:
     """Builds a CMA-ES solver (full covariance, active CMA).
 
@@ -164,9 +165,12 @@ def cma_es(
         (pycma 4.x's CSA; see the module docstring). Default ``"tutorial"``.
       shaping: fitness transform applied before ranking (monotone transforms change nothing; weight decay
         does). Default :func:`evojax_rl.shaping.identity`.
+      tolerances: thresholds of ``stop`` (:class:`~evojax_rl.solvers.termination.Tolerances` or a dict of its
+        fields). Default pycma's.
 
     Returns:
-      A :class:`~evojax_rl.solvers.base.Solver`; its state is :class:`CMAESState`. The strategy constants for
+      A :class:`~evojax_rl.solvers.base.Solver` with ``stop`` (:func:`stop_conditions`, any of them); its
+      state is :class:`CMAESState`. The strategy constants for
       the params' size are available as ``cma_constants(n, pop_size, active=active, constants=constants)``.
     """
     name = "cma_es"
@@ -174,6 +178,7 @@ def cma_es(
     sigma = base.check_positive(sigma, "sigma", solver=name)
     constant_set = check_constants(constants, solver=name)
     shaping = base.check_shaping(shaping_lib.identity() if shaping is None else shaping, solver=name)
+    tolerances = termination.check_tolerances(tolerances, solver=name)
 
     def init(key: jax.Array, params) -> CMAESState:
         del key
@@ -270,8 +275,22 @@ def cma_es(
         new_state = jax.tree_util.tree_map(lambda new, old: jnp.where(informative, new, old), new_state, state)
         return new_state._replace(best=base.update_best(state.best, population, fitness), generation=generation)
 
+    def stop(state: CMAESState) -> jax.Array:
+        return termination.any_condition(stop_conditions(state, sigma0=sigma, tolerances=tolerances))
+
     return base.Solver(init=init, ask=ask, tell=tell, best=base.best_of, center=base.mean_of,
-                       pop_size=pop_size, name=name)
+                       pop_size=pop_size, name=name, stop=stop)
+
+
+def stop_conditions(state: CMAESState, *, sigma0: float,
+                    tolerances: termination.Tolerances = termination.Tolerances()) -> dict[str, jax.Array]:
+    """pycma's state criteria for a CMA-ES state (:func:`evojax_rl.solvers.termination.distribution_conditions`
+    with ``D``, ``B`` of the last decomposition and ``C``'s diagonal). ``tolconditioncov`` holds once the
+    decomposition's condition bound (1e14, section B.3) has become active."""
+    flat_mean, _ = base.flatten(state.mean)
+    return termination.distribution_conditions(
+        flat_mean, state.sigma, jnp.sqrt(jnp.diag(state.covariance)), sigma0=sigma0, tolerances=tolerances,
+        path=state.path_c, scales=state.scales, eigenvectors=state.eigenvectors, generation=state.generation)
 
 
 def _decompose(covariance: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:

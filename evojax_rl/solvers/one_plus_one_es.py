@@ -32,7 +32,7 @@ import jax
 import jax.numpy as jnp
 
 from evojax_rl import shaping as shaping_lib
-from evojax_rl.solvers import base
+from evojax_rl.solvers import base, termination
 
 SUCCESS_TARGET = 0.2
 
@@ -51,6 +51,7 @@ def one_plus_one_es(
     *,
     sigma: float = 1.0,
     shaping: base.Shaping | None = None,
+    tolerances: dict | termination.Tolerances | None = None,
 ) -> base.Solver:
     """Builds a (1+1)-ES (``pop_size=1``) or (1+lambda)-ES with the one-fifth success rule.
 
@@ -59,14 +60,18 @@ def one_plus_one_es(
       sigma: initial step size (> 0). Default 1.0.
       shaping: per-candidate fitness transform (see the module docstring). Default
         :func:`evojax_rl.shaping.identity`.
+      tolerances: thresholds of ``stop`` (:class:`~evojax_rl.solvers.termination.Tolerances` or a dict).
+        Default pycma's.
 
     Returns:
-      A :class:`~evojax_rl.solvers.base.Solver`; its state is :class:`OnePlusOneESState`.
+      A :class:`~evojax_rl.solvers.base.Solver` with ``stop`` (:func:`stop_conditions`); its state is
+      :class:`OnePlusOneESState`.
     """
     name = "one_plus_one_es"
     pop_size = base.check_pop_size(pop_size, minimum=1, solver=name)
     sigma = base.check_positive(sigma, "sigma", solver=name)
     shaping = base.check_shaping(shaping_lib.identity() if shaping is None else shaping, solver=name)
+    tolerances = termination.check_tolerances(tolerances, solver=name)
 
     def init(key: jax.Array, params) -> OnePlusOneESState:
         del key
@@ -122,5 +127,16 @@ def one_plus_one_es(
             generation=state.generation + 1,
         )
 
+    def stop(state: OnePlusOneESState) -> jax.Array:
+        return termination.any_condition(stop_conditions(state, sigma0=sigma, tolerances=tolerances))
+
     return base.Solver(init=init, ask=ask, tell=tell, best=base.best_of, center=base.mean_of,
-                       pop_size=pop_size, name=name)
+                       pop_size=pop_size, name=name, stop=stop)
+
+
+def stop_conditions(state: OnePlusOneESState, *, sigma0: float,
+                    tolerances: termination.Tolerances = termination.Tolerances()) -> dict[str, jax.Array]:
+    """pycma's state criteria for the isotropic ``N(x, sigma^2 I)`` (``C = I``: no path, no condition)."""
+    flat_mean, _ = base.flatten(state.mean)
+    return termination.distribution_conditions(
+        flat_mean, state.sigma, jnp.ones_like(flat_mean), sigma0=sigma0, tolerances=tolerances)

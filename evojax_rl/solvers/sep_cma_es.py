@@ -31,7 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from evojax_rl import shaping as shaping_lib
-from evojax_rl.solvers import base
+from evojax_rl.solvers import base, termination
 from evojax_rl.solvers.cma_es import (
     MAX_LOG_SIGMA_CHANGE,
     CMAConstants,
@@ -41,7 +41,7 @@ from evojax_rl.solvers.cma_es import (
     resolve_pop_size,
 )
 
-__all__ = ["CMAESState", "sep_cma_constants", "sep_cma_es"]
+__all__ = ["CMAESState", "sep_cma_constants", "sep_cma_es", "stop_conditions"]
 
 
 def sep_cma_constants(dimension: int, pop_size: int, *, constants: str = "tutorial") -> CMAConstants:
@@ -61,6 +61,7 @@ def sep_cma_es(
     sigma: float = 1.0,
     constants: str = "tutorial",
     shaping: base.Shaping | None = None,
+    tolerances: dict | termination.Tolerances | None = None,
 ) -> base.Solver:
     """Builds a separable (diagonal) CMA-ES solver.
 
@@ -71,9 +72,12 @@ def sep_cma_es(
       constants: the step-size constants ``c_sigma, d_sigma``, ``"tutorial"`` or ``"pycma"`` (see
         :mod:`evojax_rl.solvers.cma_es`). Default ``"tutorial"``.
       shaping: fitness transform applied before ranking. Default :func:`evojax_rl.shaping.identity`.
+      tolerances: thresholds of ``stop`` (:class:`~evojax_rl.solvers.termination.Tolerances` or a dict).
+        Default pycma's.
 
     Returns:
-      A :class:`~evojax_rl.solvers.base.Solver` whose state is a :class:`~evojax_rl.solvers.cma_es.CMAESState`
+      A :class:`~evojax_rl.solvers.base.Solver` with ``stop`` (:func:`stop_conditions`) whose state is a
+      :class:`~evojax_rl.solvers.cma_es.CMAESState`
       with ``covariance`` and ``scales`` of shape ``[n]`` (the diagonal) and an empty ``eigenvectors``.
     """
     name = "sep_cma_es"
@@ -81,6 +85,7 @@ def sep_cma_es(
     sigma = base.check_positive(sigma, "sigma", solver=name)
     constant_set = check_constants(constants, solver=name)
     shaping = base.check_shaping(shaping_lib.identity() if shaping is None else shaping, solver=name)
+    tolerances = termination.check_tolerances(tolerances, solver=name)
 
     def init(key: jax.Array, params) -> CMAESState:
         del key
@@ -164,5 +169,18 @@ def sep_cma_es(
         new_state = jax.tree_util.tree_map(lambda new, old: jnp.where(informative, new, old), new_state, state)
         return new_state._replace(best=base.update_best(state.best, population, fitness), generation=generation)
 
+    def stop(state: CMAESState) -> jax.Array:
+        return termination.any_condition(stop_conditions(state, sigma0=sigma, tolerances=tolerances))
+
     return base.Solver(init=init, ask=ask, tell=tell, best=base.best_of, center=base.mean_of,
-                       pop_size=pop_size, name=name)
+                       pop_size=pop_size, name=name, stop=stop)
+
+
+def stop_conditions(state: CMAESState, *, sigma0: float,
+                    tolerances: termination.Tolerances = termination.Tolerances()) -> dict[str, jax.Array]:
+    """pycma's state criteria for a diagonal covariance (``B = I``; no ``noeffectaxis``, as pycma with
+    ``CMA_diagonal=True``)."""
+    flat_mean, _ = base.flatten(state.mean)
+    return termination.distribution_conditions(
+        flat_mean, state.sigma, state.scales, sigma0=sigma0, tolerances=tolerances, path=state.path_c,
+        scales=state.scales)

@@ -23,7 +23,7 @@ import jax
 import jax.numpy as jnp
 
 from evojax_rl import shaping as shaping_lib
-from evojax_rl.solvers import base
+from evojax_rl.solvers import base, termination
 from evojax_rl.solvers.cma_es import resolve_pop_size
 
 
@@ -47,6 +47,7 @@ def snes(
     mean_learning_rate: float = 1.0,
     sigma_learning_rate: float | None = None,
     shaping: base.Shaping | None = None,
+    tolerances: dict | termination.Tolerances | None = None,
 ) -> base.Solver:
     """Builds an SNES solver.
 
@@ -59,9 +60,12 @@ def snes(
       sigma_learning_rate: ``eta_sigma`` (> 0). Default ``(3 + ln d) / (5 sqrt d)`` for the params' size d.
       shaping: fitness transform whose output serves as the utilities. Default
         :func:`evojax_rl.shaping.nes_utilities`.
+      tolerances: thresholds of ``stop`` (:class:`~evojax_rl.solvers.termination.Tolerances` or a dict).
+        Default pycma's.
 
     Returns:
-      A :class:`~evojax_rl.solvers.base.Solver`; its state is :class:`SNESState`.
+      A :class:`~evojax_rl.solvers.base.Solver` with ``stop`` (:func:`stop_conditions`); its state is
+      :class:`SNESState`.
     """
     name = "snes"
     pop_size = resolve_pop_size(pop_size, dimension, solver=name)
@@ -70,6 +74,7 @@ def snes(
     if sigma_learning_rate is not None:
         sigma_learning_rate = base.check_positive(sigma_learning_rate, "sigma_learning_rate", solver=name)
     shaping = base.check_shaping(shaping_lib.nes_utilities() if shaping is None else shaping, solver=name)
+    tolerances = termination.check_tolerances(tolerances, solver=name)
 
     def init(key: jax.Array, params) -> SNESState:
         del key
@@ -106,5 +111,21 @@ def snes(
             generation=state.generation + 1,
         )
 
+    def stop(state: SNESState) -> jax.Array:
+        return termination.any_condition(stop_conditions(state, sigma0=sigma, tolerances=tolerances))
+
     return base.Solver(init=init, ask=ask, tell=tell, best=base.best_of, center=base.mean_of,
-                       pop_size=pop_size, name=name)
+                       pop_size=pop_size, name=name, stop=stop)
+
+
+def stop_conditions(state: SNESState, *, sigma0: float,
+                    tolerances: termination.Tolerances = termination.Tolerances()) -> dict[str, jax.Array]:
+    """pycma's state criteria for ``N(mu, diag(sigma^2))``: the per-coordinate sigma plays ``sigma sqrt(C_ii)``
+    and ``D`` (no evolution path); ``tolupsigma`` is always False, as there is no global step size apart from
+    the axes."""
+    flat_mean, _ = base.flatten(state.mean)
+    conditions = termination.distribution_conditions(
+        flat_mean, state.sigma, jnp.ones_like(state.sigma), sigma0=sigma0, tolerances=tolerances,
+        scales=state.sigma)
+    conditions["tolupsigma"] = jnp.zeros((), bool)
+    return conditions
