@@ -22,6 +22,7 @@ from evojax_rl.solvers.cma_es import cma_es
 from evojax_rl.solvers.one_plus_one_es import one_plus_one_es
 from evojax_rl.solvers.openai_es import openai_es
 from evojax_rl.solvers.pepg import pepg
+from evojax_rl.solvers.restarts import bipop, ipop
 from evojax_rl.solvers.sep_cma_es import sep_cma_es
 from evojax_rl.solvers.simple_ga import simple_ga
 from evojax_rl.solvers.snes import snes
@@ -46,4 +47,6 @@ def get(name: str) -> Callable[..., Solver]:
     raise ValueError(f"unknown solver {name!r}: choose one of {', '.join(NAMES)}{closest_hint(name, NAMES)}")
 
 
-__all__ = ["Solver", "BestSoFar", "REGISTRY", "NAMES", "get", *NAMES]
+# Restart strategies wrap a factory (solvers.ipop(lambda p: solvers.cma_es(p, sigma=2.0), pop_size=10)); they are
+# not registry entries of their own.
+__all__ = ["Solver", "BestSoFar", "REGISTRY", "NAMES", "get", "ipop", "bipop", *NAMES]
