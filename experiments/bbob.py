@@ -134,7 +134,7 @@ def run_pycma(name: str, problem, budget: int, seed: int, max_restarts: int) -> 
         else:
             result = cma.fmin(problem, lambda: rng.uniform(-4, 4, n), 2.0, options, restarts=max_restarts,
                               bipop=name == "pycma-bipop")
-            restarts_used = len(result[-1].all_stoppings) - 2 if hasattr(result[-1], "all_stoppings") else -1
+            restarts_used = len(result[-2].all_stoppings) - 2 if hasattr(result[-2], "all_stoppings") else -1
     return {"evaluations": int(problem.evaluations), "success": bool(problem.final_target_hit),
             "restarts": restarts_used, "best": float(problem.best_observed_fvalue1)}
 
@@ -149,7 +149,13 @@ def main(argv=None) -> int:
     parser.add_argument("--budget-multiplier", type=float, default=1e5, help="evaluations per dimension")
     parser.add_argument("--max-restarts", type=int, default=9)
     parser.add_argument("--output", default="bbob_output", help="folder for exdata/ and results.jsonl")
+    parser.add_argument("--summarize", nargs="+", metavar="JSONL",
+                        help="print the table of earlier runs' results.jsonl files and exit")
     args = parser.parse_args(argv)
+    if args.summarize:
+        records = [json.loads(line) for path in args.summarize for line in open(path) if line.strip()]
+        print_table(records, [s for s in args.solvers if any(r["solver"] == s for r in records)])
+        return 0
 
     import jax
 
@@ -193,7 +199,14 @@ def ert(rows) -> float:
 
 
 def print_table(records, solver_names):
-    """Per (dimension, function): successes/trials and ERT of each solver, and ERT ratios to the last one."""
+    """Per (dimension, function): successes/trials and ERT of each solver, and ERT ratios to the last one, over
+    the trials (dimension, function, instance) that every solver has run."""
+    trial_sets = [{(r["dimension"], r["function"], r["instance"]) for r in records if r["solver"] == s}
+                  for s in solver_names]
+    common = set.intersection(*trial_sets) if trial_sets else set()
+    records = [r for r in records if (r["dimension"], r["function"], r["instance"]) in common]
+    totals = {s: sum(r["success"] for r in records if r["solver"] == s) for s in solver_names}
+    print(f"{len(common)} trials; final targets hit: " + ", ".join(f"{s} {n}" for s, n in totals.items()))
     keys = sorted({(r["dimension"], r["function"]) for r in records})
     header = "| D | f | " + " | ".join(f"{s} hits | {s} ERT" for s in solver_names)
     if len(solver_names) > 1:
