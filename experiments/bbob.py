@@ -154,6 +154,9 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     if args.summarize:
         records = [json.loads(line) for path in args.summarize for line in open(path) if line.strip()]
+        # A trial run twice (same solver, seed and problem: the same numbers) counts once.
+        records = list({(r["solver"], r["dimension"], r["function"], r["instance"]): r
+                        for r in reversed(records)}.values())
         print_table(records, [s for s in args.solvers if any(r["solver"] == s for r in records)])
         return 0
 
