@@ -29,7 +29,11 @@ candidates.
 
 Restarts draw their start from ``start(key) -> params`` when given (BBOB's uniform start in [-4, 4]^n),
 else restart from the initial params. The termination history is the wrapper's (the solver states keep their
-fields). After the last allowed restart the strategy keeps restarting at the largest population, so a scan
+fields); ``state.stop_bits`` names the history criteria of the last stop
+(:func:`~evojax_rl.solvers.termination.criteria_names`), while a stop by the solver's own ``stop`` alone sets
+no bit. The solver's sigma-relative criteria (tolfacupx, tolupsigma) refer to the factory's sigma, also in
+BIPOP's small runs, whose sigma is up to 100 times smaller (pycma refers them to the run's sigma0). After the
+last allowed restart the strategy keeps restarting at the largest population, so a scan
 of any length stays well defined; ``state.restarts`` and ``state.finished`` tell where the strategy ended.
 """
 
