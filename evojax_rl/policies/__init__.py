@@ -9,9 +9,10 @@ Each factory takes keyword hyperparameters and an output head, validates them in
     action, carry = policy.apply(params, obs, carry, key)   # one observation; vmap for populations
 
 Factories: :func:`linear` (ARS), :func:`mlp`, :func:`gru`, :func:`lstm`, :func:`constant` (the parameters
-are the action: benchmark functions as tasks), and :func:`from_flax` for any flax module. Heads
-(:mod:`evojax_rl.policies.heads`): :func:`continuous`, :func:`argmax`, :func:`softmax_sample`,
-:func:`single_value`.
+are the action: benchmark functions as tasks), :func:`conv` (a small conv net for images), and
+:func:`from_flax` for any flax module; :func:`batched` maps a per-example network over a flattened minibatch
+(classification tasks). Heads (:mod:`evojax_rl.policies.heads`): :func:`continuous`, :func:`identity`,
+:func:`argmax`, :func:`softmax_sample`, :func:`single_value`.
 """
 
 from __future__ import annotations
@@ -20,9 +21,11 @@ from typing import Any, Callable
 
 from evojax_rl.policies import _common, heads
 from evojax_rl.policies.base import Policy
+from evojax_rl.policies.batched import batched
 from evojax_rl.policies.constant import constant
+from evojax_rl.policies.conv import conv
 from evojax_rl.policies.flax_adapter import from_flax
-from evojax_rl.policies.heads import Head, argmax, continuous, single_value, softmax_sample
+from evojax_rl.policies.heads import Head, argmax, continuous, identity, single_value, softmax_sample
 from evojax_rl.policies.linear import linear
 from evojax_rl.policies.mlp import mlp
 from evojax_rl.policies.recurrent import gru, lstm
@@ -46,6 +49,6 @@ def make(name: str, **kwargs: Any) -> Policy:
 
 __all__ = [
     "Policy", "Head", "heads", "POLICIES", "NAMES", "make",
-    "linear", "mlp", "gru", "lstm", "constant", "from_flax",
-    "continuous", "argmax", "softmax_sample", "single_value",
+    "linear", "mlp", "gru", "lstm", "constant", "conv", "batched", "from_flax",
+    "continuous", "identity", "argmax", "softmax_sample", "single_value",
 ]

@@ -8,6 +8,7 @@ A :class:`Head` tells a policy factory how many raw output units the network nee
 - :func:`continuous`: ``tanh(raw)``, a float32 vector of length ``action_size`` in [-1, 1].
 - :func:`argmax`: the index of the largest of ``action_size`` logits, an int32 scalar.
 - :func:`softmax_sample`: an index drawn from ``softmax(logits / temperature)`` with the key, an int32 scalar.
+- :func:`identity`: the raw outputs themselves, unbounded float32 (scores such as a classifier's logits).
 - :func:`single_value`: the single-value output (SVO) of Ha's World Models thesis: one tanh unit whose range
   [-1, 1] is cut into ``num_actions`` equal intervals; the interval holding the value is the action.
 
@@ -59,6 +60,24 @@ def continuous() -> Head:
         return jnp.tanh(raw).astype(jnp.float32)
 
     return Head("continuous", False, False, units, act)
+
+
+def identity() -> Head:
+    """Unbounded scores: ``action = raw``, float32 ``[action_size]``; units = ``action_size``.
+
+    For tasks whose action is a vector of scores rather than a motor command in [-1, 1]: a classification
+    task takes a classifier's logits (a tanh would cap every logit at 1 and so every class probability below
+    ``e / (e + (C - 1) / e)``).
+    """
+
+    def units(action_size: int) -> int:
+        return _common.positive_int(action_size, "action_size", owner="identity head")
+
+    def act(raw: jax.Array, key: jax.Array | None) -> jax.Array:
+        del key  # deterministic
+        return jnp.asarray(raw, jnp.float32)
+
+    return Head("identity", False, False, units, act)
 
 
 def argmax() -> Head:
@@ -159,6 +178,7 @@ def single_value(num_actions: int) -> Head:
 # Heads that take no required argument, by name (single_value needs num_actions, so it is not here).
 HEADS: dict[str, Callable[[], Head]] = {
     "continuous": continuous,
+    "identity": identity,
     "argmax": argmax,
     "softmax_sample": softmax_sample,
 }
