@@ -563,7 +563,7 @@ def test_head_errors():
                                          r"got 4; build the head with single_value\(4\)"):
         P.linear(head=heads.single_value(3)).init(KEY, OBS, 4)
     with pytest.raises(ValueError, match=r"mlp: unknown head 'argmx': choose one of continuous, argmax, "
-                                         r"softmax_sample, single_value; did you mean 'argmax'\?"):
+                                         r"softmax_sample, identity, single_value; did you mean 'argmax'\?"):
         P.mlp(head="argmx")
     with pytest.raises(ValueError, match=r"gru: the single_value head needs the action count: "
                                          r"pass single_value\(num_actions\)"):

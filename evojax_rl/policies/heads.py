@@ -178,9 +178,9 @@ def single_value(num_actions: int) -> Head:
 # Heads that take no required argument, by name (single_value needs num_actions, so it is not here).
 HEADS: dict[str, Callable[[], Head]] = {
     "continuous": continuous,
-    "identity": identity,
     "argmax": argmax,
     "softmax_sample": softmax_sample,
+    "identity": identity,
 }
 
 
