@@ -4,10 +4,11 @@
   ``pendulum``, ``acrobot``, ``mountain_car_continuous``;
 - every brax environment on every backend (:func:`evojax_rl.tasks.brax`);
 - benchmark functions as one-step tasks (:func:`evojax_rl.tasks.function_task`);
-- gymnax environments, when gymnax is installed (:func:`evojax_rl.tasks.gymnax`).
+- gymnax environments, when gymnax is installed (:func:`evojax_rl.tasks.gymnax`);
+- supervised classification on minibatches (:func:`evojax_rl.tasks.classification`).
 
-``make(name, **kwargs)`` resolves a classic name, ``"brax:<env>"`` or a bare brax name (``"ant"``), or
-``"function:<name>"``.
+``make(name, **kwargs)`` resolves a classic name, ``"brax:<env>"`` or a bare brax name (``"ant"``),
+``"function:<name>"``, or ``"classification:<dataset>"`` (a name from :data:`evojax_rl.datasets.NAMES`).
 """
 
 from __future__ import annotations
@@ -16,24 +17,28 @@ from evojax_rl.suggest import closest_hint
 
 
 from evojax_rl.tasks import classic
-from evojax_rl.tasks.base import Task, TaskState
+from evojax_rl.tasks.base import Task, TaskState, evaluation_task
+from evojax_rl.tasks.classification import classification
 from evojax_rl.tasks.brax import BACKENDS, ENVIRONMENTS as BRAX_ENVIRONMENTS, brax
 from evojax_rl.tasks.function import function_task
 from evojax_rl.tasks.gymnax_adapter import gymnax
 
+from evojax_rl import datasets as _datasets
 from evojax_rl import functions as _functions
 
 
 def names() -> tuple[str, ...]:
     """Every name :func:`make` accepts."""
-    return (*classic.NAMES, *BRAX_ENVIRONMENTS, *(f"function:{n}" for n in _functions.NAMES))
+    return (*classic.NAMES, *BRAX_ENVIRONMENTS, *(f"function:{n}" for n in _functions.NAMES),
+            *(f"classification:{n}" for n in _datasets.NAMES))
 
 
 def make(name: str, **kwargs) -> Task:
     """Builds the task registered under ``name`` with its keyword arguments.
 
     Classic tasks take ``episode_length``; brax tasks ``backend``, ``episode_length`` and environment
-    keyword arguments; function tasks ``dimension``, ``shift`` and ``rotation``.
+    keyword arguments; function tasks ``dimension``, ``shift`` and ``rotation``; classification tasks
+    ``data_dir`` (for the IDX data sets), ``batch_size``, ``reward`` and ``eval_reward``.
     """
     if not isinstance(name, str):
         raise TypeError(f"task name must be a string, got {name!r}")
@@ -41,11 +46,14 @@ def make(name: str, **kwargs) -> Task:
         return classic.make(name, **kwargs)
     if name.startswith("function:"):
         return function_task(name.split(":", 1)[1], **kwargs)
+    if name.startswith("classification:"):
+        data_dir = kwargs.pop("data_dir", None)
+        return classification(_datasets.load(name.split(":", 1)[1], data_dir=data_dir), **kwargs)
     brax_name = name.split(":", 1)[1] if name.startswith("brax:") else name
     if brax_name in BRAX_ENVIRONMENTS:
         return brax(brax_name, **kwargs)
     raise ValueError(f"unknown task {name!r}: choose one of {', '.join(names())}{closest_hint(name, names())}")
 
 
-__all__ = ["Task", "TaskState", "make", "names", "brax", "function_task", "gymnax", "classic", "BACKENDS",
-           "BRAX_ENVIRONMENTS"]
+__all__ = ["Task", "TaskState", "evaluation_task", "make", "names", "brax", "function_task", "gymnax", "classic",
+           "classification", "BACKENDS", "BRAX_ENVIRONMENTS"]

@@ -16,6 +16,11 @@ convention; a task whose native range differs, such as Pendulum's torque in [-2,
 ``step``). Discrete tasks (``task.discrete``) take an int32 scalar in ``[0, task.action_size)``.
 
 Users plug in their own environments by building a :class:`Task` from their own reset/step functions.
+
+Held-out evaluation: ``task.evaluation`` is the task on which the deployed parameters are scored (the mean
+return of the centre on fresh episodes); ``None``, the default, is the task itself. A supervised task trains
+on minibatches of its training set and names, as its evaluation, a task whose episode walks through the test
+set (:func:`evojax_rl.tasks.classification`). :func:`evaluation_task` resolves it.
 """
 
 from __future__ import annotations
@@ -43,6 +48,9 @@ class Task(NamedTuple):
       action_size: continuous: length of the action vector; discrete: number of actions.
       discrete: whether actions are integer indices.
       episode_length: the default number of steps per episode (the time limit), e.g. 500 for CartPole-v1.
+      evaluation: the task the deployed parameters are evaluated on, with this task's ``obs_size``,
+        ``action_size`` and ``discrete`` (the same policy and observation statistics serve both); ``None``
+        (default): this task.
     """
 
     name: str
@@ -52,3 +60,21 @@ class Task(NamedTuple):
     action_size: int
     discrete: bool
     episode_length: int
+    evaluation: "Task | None" = None
+
+
+def evaluation_task(task: Task) -> Task:
+    """The task that scores ``task``'s deployed parameters: ``task.evaluation``, or ``task`` itself when unset.
+
+    Raises ValueError when the evaluation task's ``obs_size``, ``action_size`` or ``discrete`` differ from
+    ``task``'s (the policy and the frozen observation statistics are shared)."""
+    held_out = task.evaluation
+    if held_out is None:
+        return task
+    if not isinstance(held_out, Task):
+        raise TypeError(f"task {task.name!r}: evaluation must be a Task or None, got {held_out!r}")
+    for field in ("obs_size", "action_size", "discrete"):
+        if getattr(held_out, field) != getattr(task, field):
+            raise ValueError(f"task {task.name!r}: its evaluation task {held_out.name!r} has {field} "
+                             f"{getattr(held_out, field)!r}, the task {getattr(task, field)!r}; they must agree")
+    return held_out
