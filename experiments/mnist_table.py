@@ -171,7 +171,8 @@ def main(argv=None):
         print(f"{name:10s} train {train.mean():5.1f} +- {train.std():4.1f}  test {test.mean():5.1f} +- "
               f"{test.std():4.1f}  wall {wall:7.1f} s ({len(args.seeds)} seeds vmapped, compile included)",
               flush=True)
-    (out / "table.json").write_text(json.dumps({"header": header, "rows": rows}, indent=1))
+        # after every row, so that a run stopped part-way keeps the rows it finished
+        (out / "table.json").write_text(json.dumps({"header": header, "rows": rows}, indent=1))
     print("| row | train % | test % | source (60k/10k) train / test % | wall s |")
     print("| --- | --- | --- | --- | --- |")
     for name, row in rows.items():
