@@ -9,7 +9,7 @@ Each factory takes keyword hyperparameters and an output head, validates them in
     action, carry = policy.apply(params, obs, carry, key)   # one observation; vmap for populations
 
 Factories: :func:`linear` (ARS), :func:`mlp`, :func:`gru`, :func:`lstm`, :func:`constant` (the parameters
-are the action: benchmark functions as tasks), and :func:`from_flax` for any flax module. Heads (:mod:`evojax_rl.policies.heads`): :func:`continuous`, :func:`argmax`,
+are the action: benchmark functions as tasks), :func:`neat_network` (a NEAT genome's network), and :func:`from_flax` for any flax module. Heads (:mod:`evojax_rl.policies.heads`): :func:`continuous`, :func:`argmax`,
 :func:`softmax_sample`, :func:`single_value`.
 """
 
@@ -24,6 +24,7 @@ from evojax_rl.policies.flax_adapter import from_flax
 from evojax_rl.policies.heads import Head, argmax, continuous, single_value, softmax_sample
 from evojax_rl.policies.linear import linear
 from evojax_rl.policies.mlp import mlp
+from evojax_rl.policies.neat_network import neat_network
 from evojax_rl.policies.recurrent import gru, lstm
 
 POLICIES: dict[str, Callable[..., Policy]] = {
@@ -45,6 +46,6 @@ def make(name: str, **kwargs: Any) -> Policy:
 
 __all__ = [
     "Policy", "Head", "heads", "POLICIES", "NAMES", "make",
-    "linear", "mlp", "gru", "lstm", "constant", "from_flax",
+    "linear", "mlp", "gru", "lstm", "constant", "from_flax", "neat_network",
     "continuous", "argmax", "softmax_sample", "single_value",
 ]
