@@ -31,6 +31,7 @@ outputs ``activation(bias)``.
 
 from __future__ import annotations
 
+import math
 from typing import Callable
 
 import jax
@@ -113,7 +114,7 @@ def sort_genome(genome: dict) -> dict:
 
 def lookup(sorted_keys: jax.Array, queries: jax.Array) -> tuple[jax.Array, jax.Array]:
     """Row of each query in a sorted key column (padding as +inf) and whether it is there."""
-    rows = jnp.clip(jnp.searchsorted(sorted_keys, queries), 0, sorted_keys.shape[0] - 1)
+    rows = jnp.clip(jnp.searchsorted(sorted_keys, queries, method="compare_all"), 0, sorted_keys.shape[0] - 1)
     return rows, (sorted_keys[rows] == queries) & ~jnp.isnan(queries)
 
 
@@ -217,8 +218,8 @@ def activate(z: jax.Array, activation: jax.Array, options: tuple[str, ...]) -> j
 def _gene_counts(keys_a, valid_a, keys_b, valid_b):
     """Matched rows of a in b, and the disjoint and excess counts of the pair (neat-python counts both as
     disjoint; the NEAT paper's excess genes are those beyond the other genome's largest marking)."""
-    rows, matched = lookup(sort_key(jnp.where(valid_b, keys_b, jnp.nan)), jnp.where(valid_a, keys_a, jnp.nan))
-    matched = matched & valid_a
+    rows, matched = lookup(sort_key(keys_b), keys_a)        # keys_b is sorted; the masks only drop rows
+    matched = matched & valid_a & valid_b[rows]
     n_a, n_b, n_match = jnp.sum(valid_a), jnp.sum(valid_b), jnp.sum(matched)
     max_a = jnp.max(jnp.where(valid_a, keys_a, -jnp.inf))
     max_b = jnp.max(jnp.where(valid_b, keys_b, -jnp.inf))
@@ -261,28 +262,57 @@ def distance(a: dict, b: dict, *, disjoint_coefficient: float, excess_coefficien
     return (node_part + conn_part).astype(jnp.float32)
 
 
-def crossover(key: jax.Array, fitter: dict, other: dict, *, disable_probability: float = 0.75) -> dict:
+def crossover(uniform_nodes: jax.Array, uniform_conns: jax.Array, fitter: dict, other: dict, *,
+              disable_probability: float = 0.75) -> dict:
     """A child of two genomes, ``fitter`` the fitter parent (sec. 3.2; neat-python 2.0's
     ``configure_crossover``): the child has the fitter parent's genes, disjoint and excess included; each
     attribute of a matching gene (same innovation, same node key) comes from either parent with probability
-    1/2, and a matching connection disabled in either parent is disabled with ``disable_probability``."""
-    node_key, conn_key, disable_key = jax.random.split(key, 3)
+    1/2, and a matching connection disabled in either parent is disabled with ``disable_probability``.
+
+    The random numbers come in as uniforms on [0, 1): ``uniform_nodes [N, 5]`` (one per node attribute),
+    ``uniform_conns [C, 6]`` (one per connection attribute, then the disable draw), so that a population's
+    draws are one call (see :func:`draw`).
+    """
     nodes = fitter["nodes"]
     rows, matched = lookup(sort_key(other["nodes"][:, KEY]), nodes[:, KEY])
     mate = other["nodes"][rows]
-    pick = jax.random.bernoulli(node_key, 0.5, nodes.shape) & matched[:, None]
+    pick = (uniform_nodes < 0.5) & matched[:, None]
     pick = pick.at[:, KEY].set(False)
     nodes = jnp.where(pick, mate, nodes)
     conns = fitter["conns"]
     rows, matched = lookup(sort_key(other["conns"][:, INNOVATION]), conns[:, INNOVATION])
     mate = other["conns"][rows]
-    pick = jax.random.bernoulli(conn_key, 0.5, conns.shape) & matched[:, None]
+    pick = (uniform_conns[:, :5] < 0.5) & matched[:, None]
     pick = pick.at[:, :WEIGHT].set(False)                  # innovation, in, out: identical when matched
     child = jnp.where(pick, mate, conns)
     either_disabled = matched & ((conns[:, ENABLED] < 0.5) | (mate[:, ENABLED] < 0.5))
-    disable = either_disabled & jax.random.bernoulli(disable_key, disable_probability, matched.shape)
+    disable = either_disabled & (uniform_conns[:, 5] < disable_probability)
     child = child.at[:, ENABLED].set(jnp.where(disable, 0.0, child[:, ENABLED]))
     return {"nodes": nodes, "conns": child}
+
+
+def draw(key: jax.Array, batch: int, uniform: dict[str, tuple[int, ...]],
+         normal: dict[str, tuple[int, ...]] | None = None) -> dict[str, jax.Array]:
+    """Named blocks of random numbers, ``[batch, *shape]`` each: uniforms on [0, 1) and standard normals,
+    from one call per kind. Every ``jax.random`` call compiles to its own copy of the threefry hash, which
+    costs XLA's CPU compiler about half a second, so a NEAT generation draws everything in a few calls."""
+    normal = normal or {}
+    out = {}
+    for kind, shapes, sample in (("u", uniform, jax.random.uniform), ("z", normal, jax.random.normal)):
+        if not shapes:
+            continue
+        sizes = [math.prod(shape) for shape in shapes.values()]
+        block = sample(jax.random.fold_in(key, kind == "z"), (batch, sum(sizes)), jnp.float32)
+        start = 0
+        for (name, shape), size in zip(shapes.items(), sizes):
+            out[name] = block[:, start:start + size].reshape(batch, *shape)
+            start += size
+    return out
+
+
+def choose(uniform: jax.Array, mask: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """A uniformly random True index of ``mask`` (the largest of iid uniforms over it) and whether any."""
+    return jnp.argmax(jnp.where(mask, uniform, -1.0)), jnp.any(mask)
 
 
 # --------------------------------------------------------------------------------------------------------------
