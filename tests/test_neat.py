@@ -1,5 +1,6 @@
 """NEAT's genetic operators and population steps, exact against hand-made genomes and reference algorithms."""
 
+import importlib
 import math
 
 import jax
@@ -8,9 +9,10 @@ import numpy as np
 import pytest
 
 from evojax_rl import policies
-from evojax_rl.solvers import neat as neat_lib
 from evojax_rl.solvers import neat_genome as genes
 
+# The module (evojax_rl.solvers.neat is the factory function once the package is imported).
+neat_lib = importlib.import_module("evojax_rl.solvers.neat")
 NAN = float("nan")
 
 

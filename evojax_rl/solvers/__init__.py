@@ -18,6 +18,8 @@ from typing import Callable
 from evojax_rl.solvers.ars import ars
 from evojax_rl.solvers.base import BestSoFar, Solver
 from evojax_rl.solvers.cma_es import cma_es
+from evojax_rl.solvers.neat import neat
+from evojax_rl.solvers.neat_config import from_neat_python_config
 from evojax_rl.solvers.one_plus_one_es import one_plus_one_es
 from evojax_rl.solvers.openai_es import openai_es
 from evojax_rl.solvers.pepg import pepg
@@ -36,6 +38,9 @@ REGISTRY: dict[str, Callable[..., Solver]] = {
     "snes": snes,
 }
 NAMES = tuple(REGISTRY)
+# NEAT is not in REGISTRY: its factory needs num_inputs, num_outputs, max_nodes and max_conns from the task and
+# the policy (evojax_rl.policies.neat_network), which a name-only registry cannot give.
+neat.from_neat_python_config = from_neat_python_config
 
 
 def get(name: str) -> Callable[..., Solver]:
@@ -45,4 +50,4 @@ def get(name: str) -> Callable[..., Solver]:
     raise ValueError(f"unknown solver {name!r}: choose one of {', '.join(NAMES)}{closest_hint(name, NAMES)}")
 
 
-__all__ = ["Solver", "BestSoFar", "REGISTRY", "NAMES", "get", *NAMES]
+__all__ = ["Solver", "BestSoFar", "REGISTRY", "NAMES", "get", "neat", "from_neat_python_config", *NAMES]
