@@ -194,7 +194,7 @@ def aggregate(weights: jax.Array, mask: jax.Array | None, values: jax.Array, agg
             ordered = jnp.sort(jnp.where(mask, terms, jnp.inf), axis=0)
             low = jnp.clip((count - 1) // 2, 0, None)
             high = jnp.clip(count // 2, 0, None)
-            pick = lambda r: jnp.take_along_axis(ordered, r[None, :], axis=0)[0]   # noqa: E731
+            pick = lambda r, ordered=ordered: jnp.take_along_axis(ordered, r[None, :], axis=0)[0]   # noqa: E731
             value = jnp.where(empty, 0.0, 0.5 * (pick(low) + pick(high)))
         else:   # mean
             value = jnp.sum(jnp.where(mask, terms, 0.0), axis=0) / jnp.maximum(count, 1)
