@@ -168,6 +168,9 @@ def test_spawn_matches_hand_computation_and_neat_python():
                                jnp.asarray([0, 1, 2]), pop_size=10, min_size=1, elitism=0)
     assert np.asarray(spawn).tolist() == [4, 6, 0]
     reproduction = pytest.importorskip("neat.reproduction", reason="neat-python is the optional spawn reference")
+    # pop_size and min_size traced, so that the 30 cases share one compilation.
+    spawn_of = jax.jit(lambda af, sizes, remaining, pop_size, min_size: neat_lib.offspring(
+        af, sizes, remaining, jnp.arange(8), pop_size=pop_size, min_size=min_size, elitism=0))
     rng = np.random.default_rng(0)
     for trial in range(30):
         count = int(rng.integers(1, 7))
@@ -177,10 +180,9 @@ def test_spawn_matches_hand_computation_and_neat_python():
         min_size = int(rng.integers(1, 3))
         reference = reproduction.DefaultReproduction.compute_spawn(af.tolist(), sizes.tolist(), pop_size, min_size)
         reference = reproduction.DefaultReproduction._adjust_spawn_exact(None, reference, pop_size, min_size)
-        got = neat_lib.offspring(jnp.asarray(np.pad(af, (0, 8 - count)), jnp.float32),
-                                 jnp.asarray(np.pad(sizes, (0, 8 - count)), jnp.float32),
-                                 jnp.arange(8) < count, jnp.arange(8), pop_size=pop_size, min_size=min_size,
-                                 elitism=0)
+        got = spawn_of(jnp.asarray(np.pad(af, (0, 8 - count)), jnp.float32),
+                       jnp.asarray(np.pad(sizes, (0, 8 - count)), jnp.float32), jnp.arange(8) < count,
+                       jnp.asarray(pop_size), jnp.asarray(min_size))
         assert np.asarray(got)[:count].tolist() == reference, (af, sizes, pop_size, min_size)
         assert int(np.sum(got)) == pop_size
 
@@ -207,9 +209,9 @@ def split_everything():
     solver = neat_lib.neat(8, 1, 1, max_nodes=4, max_conns=6, node_add_prob=1.0, node_delete_prob=0.0,
                            conn_add_prob=0.0, conn_delete_prob=0.0, enabled_mutate_rate=0.0, elitism=0)
     key = jax.random.PRNGKey(0)
-    state = solver.init(key, policy.init(key, 1, 1))
-    population, state = solver.ask(key, state)
-    state = solver.tell(state, population, jnp.arange(8, dtype=jnp.float32))
+    state = jax.jit(solver.init)(key, policy.init(key, 1, 1))
+    population = state.population            # what the first ask returns
+    state = jax.jit(solver.tell)(state, population, jnp.arange(8, dtype=jnp.float32))
     children, state = jax.jit(solver.ask)(jax.random.PRNGKey(1), state)
     return solver, state, population, children
 

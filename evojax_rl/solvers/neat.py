@@ -37,6 +37,11 @@ Fixed sizes instead of growing lists: a mutation that needs a free node row or c
 none is skipped; a child that would found a species when all ``max_species`` slots are taken joins the closest
 species instead. The population before the first ``tell`` is the initial one (``initial_connection``).
 
+Where this differs from neat-python 2.0: a split picks among enabled connections only (neat-python: any),
+and identical splits of one generation share the new node's key, as the paper asks (neat-python gives each
+genome a new key, so its split genes never match); a split of a genome without connections does nothing
+(neat-python may add a connection instead); offspring of a species fill consecutive rows, elites first.
+
 ``center`` is the champion: the fittest genome of the last evaluated generation (an elite of the next one when
 ``elitism >= 1``); ``best`` the fittest genome evaluated so far with its raw fitness.
 """
@@ -381,7 +386,7 @@ def offspring(adjusted, previous, remaining, fitness_order, *, pop_size: int, mi
     num_species = adjusted.shape[0]
     af_sum = jnp.sum(jnp.where(remaining, adjusted, 0.0))
     target = jnp.where(af_sum > 0, jnp.maximum(min_size, adjusted / jnp.where(af_sum > 0, af_sum, 1.0) * pop_size),
-                       float(min_size))
+                       jnp.asarray(min_size, jnp.float32))
     half = (target - previous) * 0.5
     rounded = jnp.round(half)                         # Python's round: half to even, as jnp.round
     step = jnp.where(jnp.abs(rounded) > 0, rounded, jnp.sign(half))
