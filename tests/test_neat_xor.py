@@ -13,10 +13,12 @@ IDENTITY = heads.Head("identity", False, False, lambda units: units, lambda raw,
 INPUTS = jnp.asarray([[0, 0], [0, 1], [1, 0], [1, 1]], jnp.float32)
 TARGETS = jnp.asarray([0, 1, 1, 0], jnp.float32)
 MAX_NODES, MAX_CONNS = 24, 48
-# neat-python's XOR example settings and fitness (4 - sum of squared errors), with less structural churn: its
-# delete probabilities (0.5 for connections, 0.2 for nodes) undo much of the structure found.
+# neat-python's XOR example settings and fitness (4 - sum of squared errors), with less structural churn (its
+# delete probabilities, 0.5 for connections and 0.2 for nodes, undo much of the structure found) and the
+# dynamic threshold aiming at 10 species (threshold 3.0 leaves XOR 2-5); the best variant measured so far
+# (experiments/RESULTS.md, NEAT section: 14 of 20), short of the bar the slow test asserts.
 XOR_SETTINGS = dict(elitism=2, species_elitism=2, max_stagnation=20, conn_delete_prob=0.05, node_delete_prob=0.05,
-                    node_add_prob=0.2, conn_add_prob=0.3)
+                    node_add_prob=0.2, conn_add_prob=0.3, target_species=10)
 GENERATIONS = 100
 
 
@@ -49,8 +51,8 @@ def xor_run(pop_size: int = 150):
 
 @pytest.mark.slow
 def test_xor_is_solved_quickly():
-    # Two seeds, one compiled program: most of its time is the compilation of a NEAT generation (about
-    # 9 minutes on the loaded 2-core CPU of 2026-12-17), so even this small check is behind -m slow; the
+    # Two seeds, one compiled program: most of its time is the compilation of a NEAT generation (minutes on
+    # the loaded 2-core CPU of 2026-12-17), so even this small check is behind -m slow; the
     # default suite's generation test is tests/test_neat.py::test_one_generation_of_splits_shares_markings.
     run = jax.jit(xor_run())
     results = [run(jax.random.PRNGKey(seed)) for seed in (0, 1)]
