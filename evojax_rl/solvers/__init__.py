@@ -19,6 +19,8 @@ from typing import Callable
 from evojax_rl.solvers.ars import ars
 from evojax_rl.solvers.base import BestSoFar, Solver
 from evojax_rl.solvers.cma_es import cma_es
+from evojax_rl.solvers.neat import neat
+from evojax_rl.solvers.neat_config import from_neat_python_config
 from evojax_rl.solvers.one_plus_one_es import one_plus_one_es
 from evojax_rl.solvers.openai_es import openai_es
 from evojax_rl.solvers.pepg import pepg
@@ -38,6 +40,9 @@ REGISTRY: dict[str, Callable[..., Solver]] = {
     "snes": snes,
 }
 NAMES = tuple(REGISTRY)
+# NEAT is not in REGISTRY: its factory needs num_inputs, num_outputs, max_nodes and max_conns from the task and
+# the policy (evojax_rl.policies.neat_network), which a name-only registry cannot give.
+neat.from_neat_python_config = from_neat_python_config
 
 
 def get(name: str) -> Callable[..., Solver]:
@@ -48,5 +53,6 @@ def get(name: str) -> Callable[..., Solver]:
 
 
 # Restart strategies wrap a factory (solvers.ipop(lambda p: solvers.cma_es(p, sigma=2.0), pop_size=10)); they are
-# not registry entries of their own.
-__all__ = ["Solver", "BestSoFar", "REGISTRY", "NAMES", "get", "ipop", "bipop", *NAMES]
+# not registry entries of their own; nor is NEAT, whose factory takes the task's sizes.
+__all__ = ["Solver", "BestSoFar", "REGISTRY", "NAMES", "get", "ipop", "bipop", "neat", "from_neat_python_config",
+           *NAMES]
