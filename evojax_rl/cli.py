@@ -255,12 +255,14 @@ def run_render(args) -> int:
 
 def run_eval(args) -> int:
     from evojax_rl.evolve import make_evaluation
+    from evojax_rl.tasks.base import evaluation_task
 
     if args.episodes < 1:
         _fail(f"--episodes must be >= 1, got {args.episodes}")
     config, prepared, carry, meta = load_run(args.run_dir)
     pick = prepared.solver.best if args.best else prepared.solver.center
-    evaluate = make_evaluation(prepared.task, prepared.policy, episodes=args.episodes, rollout=prepared.rollout)
+    evaluate = make_evaluation(evaluation_task(prepared.task), prepared.policy, episodes=args.episodes,
+                               rollout=prepared.rollout)
     key = jax.random.PRNGKey(args.seed)
     if not config.sweep:
         params = pick(carry.solver_state)

@@ -39,7 +39,7 @@ from evojax_rl import checks, memory, normalize
 from evojax_rl.policies.base import Policy
 from evojax_rl.rollout import EpisodeResult, RolloutConfig, make_rollout, rollout_config
 from evojax_rl.solvers.base import Solver, resolve_normalize_obs
-from evojax_rl.tasks.base import Task
+from evojax_rl.tasks.base import Task, evaluation_task
 
 # fold_in roles within a generation's key
 ROLE_ASK, ROLE_RESET, ROLE_POLICY = 0, 1, 2
@@ -366,7 +366,7 @@ def evolve(
         # A resumed carry (host arrays from a checkpoint) gets the replicated placement init gives, so that
         # the first chunk compiles for the same input sharding as every later one.
         carry = jax.device_put(carry, NamedSharding(mesh, PartitionSpec()))
-    evaluate = make_evaluation(task, policy, episodes=eval_episodes, rollout=rollout)
+    evaluate = make_evaluation(evaluation_task(task), policy, episodes=eval_episodes, rollout=rollout)
 
     def score(carry, run_keys):
         center = solver.center(carry.solver_state)

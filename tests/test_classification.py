@@ -156,3 +156,5 @@ def test_digits_convergence_with_a_black_box_solver(task, policy):
     test = jax.jit(make_evaluation(task.evaluation, linear, episodes=1, normalize_obs=False))(
         result.center, result.obs_stats, jax.random.PRNGKey(0))
     assert float(test[0]) > 0.70
+    # evolve's own evaluation scores the task's evaluation task: the test-set accuracy, exactly
+    assert float(result.evaluations[-1]["mean"]) == pytest.approx(float(test[0]), abs=1e-6)
