@@ -80,9 +80,9 @@ def test_mjx_generation_on_two_cpu_devices_does_not_deadlock():
     env = {key: value for key, value in os.environ.items() if key != "XLA_FLAGS"}
     try:
         done = subprocess.run([sys.executable, "-c", SPLIT_MJX], capture_output=True, text=True, env=env,
-                              timeout=300)
+                              timeout=900)   # ~190 s on an idle 2-core CPU, 300 s beside another test worker
     except subprocess.TimeoutExpired:
-        pytest.fail("ant MJX at 256 episodes per CPU device did not finish in 300 s (the LAPACK deadlock?)")
+        pytest.fail("ant MJX at 256 episodes per CPU device did not finish in 900 s (the LAPACK deadlock?)")
     assert done.returncode == 0, done.stderr[-3000:]
     lines = dict(line.split(" ", 1) for line in done.stdout.strip().splitlines())
     assert lines["generation"] == "True"

@@ -64,20 +64,18 @@ def test_cli_splits_only_when_asked_and_resume_keeps_the_recorded_count(tmp_path
                                                       "cpu_devices": 4}))
     cli._split_cpu(None, None, str(tmp_path))           # the recorded count, whatever this machine has
     cli._split_cpu("8", None, str(tmp_path))            # an explicit flag wins
-    cli._split_cpu(None, {"pop_size": 15, "task": "cartpole"}, None)     # a new run: one device unless asked
-    cli._split_cpu("auto", {"pop_size": 15, "task": "cartpole"}, None)   # the most cores dividing 15
+    cli._split_cpu(None, 15, None)            # a new run (its population): one device unless asked
+    cli._split_cpu("auto", 15, None)          # the most cores dividing 15
     assert calls == [4, 8, 1, cpu.devices_for(15)]
     with pytest.raises(SystemExit, match=r"--cpu-devices must be 'auto' or an int >= 1 that divides the "
                                          r"population \(16\), got '3'; choose one of 1, 2, 4, 8, 16"):
-        cli._split_cpu("3", {"pop_size": 16, "task": "cartpole"}, None)
+        cli._split_cpu("3", 16, None)
 
 
 def test_cli_splits_mjx_tasks_too(monkeypatch):
     """MJX once deadlocked on a split CPU and was refused; its Cholesky is now pure JAX there (test_cholesky)."""
     calls = []
     monkeypatch.setattr(cpu, "split", lambda count: calls.append(count) or count)
-    ant = {"task": "ant", "backend": "mjx", "pop_size": 256, "episodes_per_candidate": 1}
     for count in ("2", "4"):
-        cli._split_cpu(count, ant, None)
-    cli._split_cpu("2", {**ant, "backend": "spring"}, None)
-    assert calls == [2, 4, 2]
+        cli._split_cpu(count, 256, None)       # the split depends on the population only, MJX or not
+    assert calls == [2, 4]

@@ -137,7 +137,7 @@ def test_on_generation_reports_every_generation_while_the_chunk_runs(cartpole, s
 
 
 def test_seeds_per_call_is_checked(cartpole):
-    with pytest.raises(ValueError, match=r"seeds_per_call must be None \(automatic\) or an int >= 1, got 0"):
+    with pytest.raises(ValueError, match=r"seeds_per_call must be an int >= 1 \(or absent for automatic\), got 0"):
         evolve(cartpole, small_policy(), solvers.openai_es(16, sigma=0.1), generations=2, seeds=[1, 2],
                seeds_per_call=0)
 

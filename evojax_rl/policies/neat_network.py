@@ -195,6 +195,6 @@ def neat_network(
             _, values = jax.lax.while_loop(lambda loop: loop[0] <= carry["depth"], body,
                                            (jnp.asarray(1, jnp.int32), values))
         raw = values[outputs]
-        return _common.head_act(head, raw, key, owner=owner), carry
+        return heads_lib.act(head, raw, key, owner=owner), carry
 
     return Policy("neat_network", init, initial_carry, apply)
