@@ -34,6 +34,7 @@ def test_a_timer_that_compiles_stops_the_benchmark_naming_cell_implementation_an
 
 
 def test_the_compiled_scans_time_without_compiling():
+    pytest.importorskip("evosax", reason="the peer side needs evosax (pip install '.[bench]'); not in the test extra")
     spec = bench_solvers.SPECS["snes"]
     objective = bench_solvers.functions.make("sphere", 4)
     key = jax.random.key(0)
