@@ -51,39 +51,56 @@ def test_routed_swaps_the_functions_and_always_restores_them():
     assert (jax.scipy.linalg.cho_factor, jax.scipy.linalg.cho_solve) == original
 
 
-# Ant on MJX with 256 episodes per device hung on two CPU devices with LAPACK's Cholesky (evojax_rl.cpu); this
-# runs a whole generation there, and compares the routed physics step with MJX's own on one device.
+# Ant on MJX with 256 episodes per device hung on two CPU devices inside LAPACK's batched Cholesky
+# (evojax_rl.cpu). The hang needs that custom call in the compiled program, so the guard reads the program:
+# the generation traced for two CPU devices at 256 episodes per device must hold no LAPACK call, where MJX's
+# own step (the positive control) holds one. Lowering traces without compiling, so this runs in seconds.
 SPLIT_MJX = textwrap.dedent("""
     import os
     os.environ.pop("XLA_FLAGS", None)
     from evojax_rl import cpu
     assert cpu.split(2) == 2
-    import jax, jax.numpy as jnp, numpy as np
+    import jax, jax.numpy as jnp
     from brax import envs
-    from evojax_rl import evolve, policies, solvers, tasks
+    from evojax_rl import policies, solvers, tasks
+    from evojax_rl.evolve import make_generation
 
+    key = jax.random.key(0)
     task = tasks.brax("ant", backend="mjx", episode_length=2)
-    result = evolve(task, policies.linear(), solvers.openai_es(512, sigma=0.1), generations=1, seed=0)
-    print("generation", np.isfinite(result.history["mean_return"]).all())
+    init, step = make_generation(task, policies.linear(), solvers.openai_es(512, sigma=0.1))
+    program = jax.jit(step).lower(jax.eval_shape(init, key), key).as_text()
+    print("generation", program.count("lapack"))
 
     env = envs.get_environment("ant", backend="mjx")
-    states = jax.vmap(env.reset)(jax.random.split(jax.random.key(0), 4))
-    actions = jax.random.uniform(jax.random.key(1), (4, env.action_size), minval=-1, maxval=1)
-    own = jax.jit(jax.vmap(env.step))(states, actions)
-    routed = jax.jit(jax.vmap(lambda s, a: task.step(task.reset(jax.random.key(0))._replace(env=s), a).env))(
-        states, actions)
-    print("difference", float(jnp.max(jnp.abs(own.obs - routed.obs))))
+    states = jax.eval_shape(jax.vmap(env.reset), jax.random.split(key, 512))
+    actions = jax.ShapeDtypeStruct((512, env.action_size), jnp.float32)
+    print("mjx", jax.jit(jax.vmap(env.step)).lower(states, actions).as_text().count("lapack"))
 """)
 
 
-def test_mjx_generation_on_two_cpu_devices_does_not_deadlock():
+def test_mjx_generation_on_two_cpu_devices_calls_no_lapack():
     env = {key: value for key, value in os.environ.items() if key != "XLA_FLAGS"}
-    try:
-        done = subprocess.run([sys.executable, "-c", SPLIT_MJX], capture_output=True, text=True, env=env,
-                              timeout=900)   # ~190 s on an idle 2-core CPU, 300 s beside another test worker
-    except subprocess.TimeoutExpired:
-        pytest.fail("ant MJX at 256 episodes per CPU device did not finish in 900 s (the LAPACK deadlock?)")
+    done = subprocess.run([sys.executable, "-c", SPLIT_MJX], capture_output=True, text=True, env=env, timeout=600)
     assert done.returncode == 0, done.stderr[-3000:]
-    lines = dict(line.split(" ", 1) for line in done.stdout.strip().splitlines())
-    assert lines["generation"] == "True"
-    assert float(lines["difference"]) < 1e-4, lines
+    # Only this script's lines: mujoco prints its own notes on stdout ("Failed to import warp...").
+    counts = {line.split(" ")[0]: int(line.split(" ")[1]) for line in done.stdout.splitlines()
+              if line.split(" ")[0] in ("generation", "mjx")}
+    assert counts["mjx"] > 0, counts          # the check sees LAPACK where MJX calls it
+    assert counts["generation"] == 0, counts  # and the split generation routes around every call
+
+
+def test_routed_mjx_step_equals_mjx_own():
+    from brax import envs
+
+    env = envs.get_environment("inverted_pendulum", backend="mjx")
+    states = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.key(0), 4))
+    actions = jax.random.uniform(jax.random.key(1), (4, env.action_size), minval=-1, maxval=1)
+
+    def both(states, actions):
+        own = jax.vmap(env.step)(states, actions)
+        with cholesky.routed():
+            routed = jax.vmap(env.step)(states, actions)
+        return own.obs, routed.obs
+
+    own, routed = jax.jit(both)(states, actions)
+    np.testing.assert_allclose(routed, own, rtol=1e-5, atol=1e-5)

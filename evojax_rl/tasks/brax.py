@@ -95,5 +95,11 @@ def brax(name_or_env: Any, backend: str = "mjx", episode_length: int = 1000, **e
         return TaskState(env=state, obs=state.obs, reward=jnp.asarray(state.reward, jnp.float32),
                          done=jnp.asarray(state.done) > 0.5)
 
-    return Task(name=name, reset=reset, step=step, obs_size=int(env.observation_size),
+    # brax's env.observation_size runs a reset eagerly, op by op: about a thousand small XLA compiles for an
+    # MJX model (over a minute for ant on a CPU). Tracing the reset for its shapes compiles nothing.
+    observation = jax.eval_shape(env.reset, jax.random.PRNGKey(0)).obs
+    if not hasattr(observation, "shape"):
+        raise TypeError(f"brax environment {name!r} observes a {type(observation).__name__}, not one array: "
+                        "a Task needs a flat observation vector")
+    return Task(name=name, reset=reset, step=step, obs_size=int(observation.shape[-1]),
                 action_size=int(env.action_size), discrete=False, episode_length=episode_length)
