@@ -37,7 +37,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from evojax_rl import checks, memory, normalize
 from evojax_rl.policies.base import Policy
-from evojax_rl.rollout import EpisodeResult, RolloutConfig, make_rollout, rollout_config
+from evojax_rl.rollout import EpisodeResult, RolloutConfig, is_host, make_rollout, rollout_config
 from evojax_rl.solvers.base import Solver, resolve_normalize_obs
 from evojax_rl.tasks.base import Task, evaluation_task
 
@@ -104,13 +104,18 @@ def make_generation(
     a generation. ``block_size`` must divide the ``pop_size x episodes_per_candidate`` batch and, where the
     population is sharded, be a multiple of the device count.
 
-    Both functions are pure; ``step`` is meant to be jit-compiled (``make_chunk`` does that).
+    Both functions are pure; ``step`` is meant to be jit-compiled (``make_chunk`` does that). For a task whose
+    episodes run on the host (:func:`evojax_rl.rollout.is_host`, e.g. :func:`evojax_rl.tasks.gymnasium`),
+    ``step`` is a :class:`HostStep` instead: the same ask (sampling, keys) and tell (fitness per candidate,
+    ``solver.tell``, statistics, metrics) compiled on either side of the host rollout, called from Python; the
+    population is then not sharded.
     """
     rollout = with_solver(rollout_config(rollout, **fields), solver)
     _check_layers(task, policy, solver)
     pop_size, episodes = solver.pop_size, rollout.episodes_per_candidate
     normalize_obs, block_size = rollout.normalize_obs, rollout.block_size
-    mesh = _default_mesh(mesh)
+    # A host task's episodes run on the host: there is nothing to shard, and its ask and tell run on one device.
+    mesh = None if is_host(task) else _default_mesh(mesh)
     if mesh is not None and pop_size % mesh.size:
         raise ValueError(f"pop_size {pop_size} must be divisible by the number of devices ({mesh.size}) "
                          f"to shard the population; use a multiple of {mesh.size}")
@@ -148,7 +153,8 @@ def make_generation(
             generation=jnp.zeros((), jnp.int32),
         ))
 
-    def step(carry: GenerationCarry, key: jax.Array):
+    def sample(carry: GenerationCarry, key: jax.Array):
+        """The generation's population, and each episode's parameters and keys [pop_size x episodes]."""
         population, solver_state = solver.ask(jax.random.fold_in(key, ROLE_ASK), carry.solver_state)
         population = shard(population)
         batch = pop_size * episodes
@@ -158,8 +164,10 @@ def make_generation(
         else:
             reset_keys = jax.random.split(jax.random.fold_in(key, ROLE_RESET), batch)
         policy_keys = jax.random.split(jax.random.fold_in(key, ROLE_POLICY), batch)
-        result: EpisodeResult = run_episodes(shard(params), shard(reset_keys), shard(policy_keys),
-                                        carry.obs_stats, carry.reward_stats)
+        return population, solver_state, shard(params), shard(reset_keys), shard(policy_keys)
+
+    def update(carry: GenerationCarry, population, solver_state, result: EpisodeResult):
+        """Fitness per candidate, the solver's tell, the statistics and the metrics."""
         candidate_fitness = jnp.mean(result.fitness.reshape(pop_size, episodes), axis=1)
         candidate_return = jnp.mean(result.total_return.reshape(pop_size, episodes), axis=1)
         solver_state = solver.tell(solver_state, population, candidate_fitness)
@@ -184,7 +192,55 @@ def make_generation(
         )
         return replicate(new_carry), metrics
 
+    if is_host(task):
+        return init, HostStep(jax.jit(sample), run_episodes, jax.jit(update))
+
+    def step(carry: GenerationCarry, key: jax.Array):
+        population, solver_state, params, reset_keys, policy_keys = sample(carry, key)
+        result = run_episodes(params, reset_keys, policy_keys, carry.obs_stats, carry.reward_stats)
+        return update(carry, population, solver_state, result)
+
     return init, step
+
+
+class HostStep(NamedTuple):
+    """A generation whose episodes run on the host: ``step(carry, key) -> (carry, metrics)`` as three calls.
+
+    ``sample(carry, key) -> (population, solver_state, params, reset_keys, policy_keys)`` and
+    ``update(carry, population, solver_state, episode_result) -> (carry, metrics)`` are jit-compiled halves of
+    :func:`make_generation`'s step; ``episodes`` is the task's host rollout between them."""
+
+    sample: Callable
+    episodes: Callable
+    update: Callable
+
+    def __call__(self, carry: GenerationCarry, key: jax.Array):
+        population, solver_state, params, reset_keys, policy_keys = self.sample(carry, key)
+        result = self.episodes(params, reset_keys, policy_keys, carry.obs_stats, carry.reward_stats)
+        return self.update(carry, population, solver_state, result)
+
+
+def host_map(function: Callable, in_axes=0) -> Callable:
+    """``jax.vmap``'s contract for a host function: calls ``function`` on each slice of the arguments' leading
+    axis (``in_axes``: 0 or None per argument, as vmap's) and stacks the results."""
+    def mapped(*args):
+        axes = (in_axes,) * len(args) if not isinstance(in_axes, (tuple, list)) else tuple(in_axes)
+        count = next(jax.tree_util.tree_leaves(arg)[0].shape[0] for arg, axis in zip(args, axes) if axis == 0)
+        parts = [function(*(arg if axis is None else jax.tree_util.tree_map(lambda leaf: leaf[index], arg)
+                            for arg, axis in zip(args, axes)))
+                 for index in range(count)]
+        return jax.tree_util.tree_map(lambda *leaves: jnp.stack(leaves), *parts)
+
+    return mapped
+
+
+def compiled(function: Callable, task: Task, *, batched: bool = False, in_axes=0) -> Callable:
+    """``function`` ready to call for ``task``: jit-compiled (vmapped when ``batched``) for a JAX task; for a host
+    task (:func:`evojax_rl.rollout.is_host`) called as it is (looped over the leading axis when ``batched``),
+    since its episodes leave the compiled program. For the results of :func:`make_evaluation`."""
+    if is_host(task):
+        return host_map(function, in_axes) if batched else function
+    return jax.jit(jax.vmap(function, in_axes=in_axes) if batched else function)
 
 
 def with_solver(rollout: RolloutConfig, solver: Solver) -> RolloutConfig:
@@ -240,6 +296,8 @@ def make_chunk(step: Callable, generations: int, *, seeds: int | None = None,
     program."""
     if isinstance(generations, bool) or not isinstance(generations, int) or generations < 1:
         raise ValueError(f"generations per chunk must be an int >= 1, got {generations!r}")
+    if isinstance(step, HostStep):
+        return _host_chunk(step, generations, seeds=seeds, on_generation=on_generation)
     # A sweep scans over generations with the seeds vmapped inside each (what vmap of the scan compiles to
     # anyway), so that a generation's callback sees every seed at once rather than one call per seed.
     batched_step = step if seeds is None else jax.vmap(step)
@@ -261,13 +319,36 @@ def make_chunk(step: Callable, generations: int, *, seeds: int | None = None,
     return jax.jit(chunk)
 
 
+def _host_chunk(step: HostStep, generations: int, *, seeds: int | None, on_generation) -> Callable:
+    """:func:`make_chunk` for a :class:`HostStep`: the generations (and a sweep's seeds, one after the other) in
+    a Python loop, with the same keys, carry and stacked metrics as the scanned chunk."""
+    def one_seed(carry, run_key):
+        carry, metrics = step(carry, jax.random.fold_in(run_key, carry.generation))
+        return carry, metrics
+
+    batched_step = one_seed if seeds is None else host_map(one_seed)
+
+    def chunk(carry, run_key):
+        history = []
+        for _ in range(generations):
+            carry, metrics = batched_step(carry, run_key)
+            if on_generation is not None:
+                on_generation(GenerationMetrics(*map(np.asarray, metrics)))
+            history.append(metrics)
+        axis = 0 if seeds is None else 1      # [generations] or, in a sweep, [seeds, generations]
+        return carry, jax.tree_util.tree_map(lambda *leaves: jnp.stack(leaves, axis=axis), *history)
+
+    return chunk
+
+
 def make_evaluation(task: Task, policy: Policy, *, episodes: int, rollout: RolloutConfig | None = None,
                     **fields) -> Callable:
     """``evaluate(params, obs_stats, key) -> returns [episodes]``: fresh episodes of one parameter set,
     plain return, observation statistics frozen, no early-exit bookkeeping beyond the done mask.
 
     ``rollout`` (and ``fields``, as for :func:`make_generation`) gives the episode length and the observation
-    normalisation; the episodes run as one batch (``block_size`` is for the training population)."""
+    normalisation; the episodes run as one batch (``block_size`` is for the training population). For a host
+    task the function runs its episodes on the host: call it through :func:`compiled`, not ``jax.jit``."""
     episodes = checks.integer(episodes, "episodes", minimum=1)
     run_episodes = make_rollout(task, policy, rollout_config(rollout, **fields).replace(block_size=None))
 
@@ -373,7 +454,7 @@ def evolve(
         key = jax.random.fold_in(jax.random.fold_in(run_keys, ROLE_EVAL), carry.generation)
         return evaluate(center, carry.obs_stats, key)
 
-    score = jax.jit(jax.vmap(score) if batched else score)
+    score = compiled(score, task, batched=batched)
 
     chunks: dict[Any, Callable] = {}   # by chunk length, and (length, seeds per call) for sweeps
     history: list[GenerationMetrics] = []
@@ -384,7 +465,8 @@ def evolve(
     if done >= generations:
         raise ValueError(f"the carry has already completed {done} generations; ask for more than that")
     count = len(seed_list)
-    group = {"size": min(seeds_per_call or count, count), "automatic": seeds_per_call is None}
+    # A host task's seeds run one after the other anyway: no memory to fit, no groups to size.
+    group = {"size": min(seeds_per_call or count, count), "automatic": seeds_per_call is None and not is_host(task)}
     while done < generations:
         length = min(eval_every, generations - done)
         if not batched:

@@ -161,6 +161,34 @@ def policy_observation(obs: jax.Array, obs_shift: jax.Array, obs_scale: jax.Arra
     return normalized if rollout.obs_clip is None else jnp.clip(normalized, -rollout.obs_clip, rollout.obs_clip)
 
 
+def fitness_value(rollout: RolloutConfig, total_return, discounted, weighted, length, reward_norm) -> jax.Array:
+    """The fitness variant ``rollout.fitness`` of episodes [N] from their streamed sums (see the module docstring):
+    ``total_return`` = sum_t r_t, ``discounted`` = sum_t discount^t r_t, ``weighted`` = sum_t (t + 1) r_t over
+    the alive steps, ``length`` the alive steps, ``reward_norm`` the frozen reward statistics (for
+    ``"standardized"``), with the survival bonus removed in closed form. Shared by the JAX rollout and the host
+    rollouts (:attr:`Task.host_rollout`), so that both score alike."""
+    fitness, discount, survival_bonus = rollout.fitness, rollout.discount, rollout.survival_bonus
+    length = jnp.asarray(length).astype(jnp.float32)
+    if fitness == "return":
+        return total_return - survival_bonus * length
+    if fitness == "discounted":
+        # sum_{t<T} gamma^t, the discounted count of alive steps (T itself when gamma = 1)
+        steps = length if discount == 1 else (1.0 - jnp.power(discount, length)) / (1.0 - discount)
+        return discounted - survival_bonus * steps
+    if fitness == "reward_to_go":
+        return weighted / jnp.maximum(length, 1.0) - survival_bonus * (length + 1.0) / 2.0
+    ready = reward_norm.count >= 2
+    mu = jnp.where(ready, reward_norm.mean, 0.0)
+    sigma = jnp.where(ready, jnp.sqrt(jnp.maximum(normalize.variance(reward_norm), 1e-8)), 1.0)
+    return (total_return - length * mu) / sigma
+
+
+def is_host(task: Task) -> bool:
+    """Whether ``task``'s episodes run on the host (:attr:`Task.host_rollout` set, e.g. a Gymnasium task): its
+    rollout, and so the generation's and the evaluation's episodes, are host calls, not jit-able."""
+    return getattr(task, "host_rollout", None) is not None
+
+
 def make_rollout(task: Task, policy: Policy, rollout: RolloutConfig | None = None, *, chunk_size: int = 16,
                  **fields) -> Callable[..., EpisodeResult]:
     """Builds ``rollout(params, reset_keys, policy_keys, obs_norm, reward_norm) -> EpisodeResult``.
@@ -184,11 +212,18 @@ def make_rollout(task: Task, policy: Policy, rollout: RolloutConfig | None = Non
     The returned function takes ``params`` (a pytree with leading axis N: one parameter set per episode),
     ``reset_keys`` [N] and ``policy_keys`` [N] (PRNG keys), and the frozen ``obs_norm`` and ``reward_norm``
     statistics (see :mod:`evojax_rl.normalize`). It is pure and jit-able; vmap it for several seeds.
+
+    A task whose episodes run on the host (:func:`is_host`: ``task.host_rollout`` set, e.g.
+    :func:`evojax_rl.tasks.gymnasium`) builds its own function with this signature and result, from host
+    values; it is called, not jitted or vmapped (:func:`evojax_rl.evolve.make_generation` splits the generation
+    around it).
     """
     rollout = rollout_config(rollout, **fields)
+    if is_host(task):
+        return task.host_rollout(policy, rollout)
     episode_length = rollout.length(task)
     checks.integer(episode_length, "episode_length", minimum=1)
-    fitness, discount, survival_bonus = rollout.fitness, rollout.discount, rollout.survival_bonus
+    discount = rollout.discount
     early_exit, block_size = rollout.early_exit, rollout.block_size
     chunk_size = checks.integer(chunk_size, "chunk_size", minimum=1)
     # The largest chunk no longer than asked that divides the episode: the last chunk then ends exactly at the
@@ -267,20 +302,7 @@ def make_rollout(task: Task, policy: Policy, rollout: RolloutConfig | None = Non
             acc = jax.tree_util.tree_map(from_blocks, acc)
             steps_simulated = jnp.sum(steps)
 
-        length = acc.length.astype(jnp.float32)
-        if fitness == "return":
-            value = acc.total_return - survival_bonus * length
-        elif fitness == "discounted":
-            # sum_{t<T} gamma^t, the discounted count of alive steps (T itself when gamma = 1)
-            steps = length if discount == 1 else (1.0 - jnp.power(discount, length)) / (1.0 - discount)
-            value = acc.discounted - survival_bonus * steps
-        elif fitness == "reward_to_go":
-            value = acc.weighted / jnp.maximum(length, 1.0) - survival_bonus * (length + 1.0) / 2.0
-        else:
-            ready = reward_norm.count >= 2
-            mu = jnp.where(ready, reward_norm.mean, 0.0)
-            sigma = jnp.where(ready, jnp.sqrt(jnp.maximum(normalize.variance(reward_norm), 1e-8)), 1.0)
-            value = (acc.total_return - length * mu) / sigma
+        value = fitness_value(rollout, acc.total_return, acc.discounted, acc.weighted, acc.length, reward_norm)
         return EpisodeResult(
             total_return=acc.total_return,
             fitness=value,

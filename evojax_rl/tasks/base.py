@@ -21,6 +21,14 @@ Held-out evaluation: ``task.evaluation`` is the task on which the deployed param
 return of the centre on fresh episodes); ``None``, the default, is the task itself. A supervised task trains
 on minibatches of its training set and names, as its evaluation, a task whose episode walks through the test
 set (:func:`evojax_rl.tasks.classification`). :func:`evaluation_task` resolves it.
+
+Host tasks: an environment that is not written in JAX (a Gymnasium environment, stepped by worker processes)
+cannot offer pure ``reset``/``step``. It declares ``task.host_rollout`` instead: a factory
+``host_rollout(policy, rollout_config) -> rollout`` whose result has the signature and the
+:class:`~evojax_rl.rollout.EpisodeResult` of :func:`evojax_rl.rollout.make_rollout`'s function, but runs its
+episodes on the host and is called, not traced. ``make_rollout`` returns it for such a task, and
+:func:`evojax_rl.evolve.make_generation` then compiles the ask and the tell on either side of it; solvers,
+policies and ``evolve`` see the same protocol. :func:`evojax_rl.tasks.gymnasium` is the one host task.
 """
 
 from __future__ import annotations
@@ -51,6 +59,9 @@ class Task(NamedTuple):
       evaluation: the task the deployed parameters are evaluated on, with this task's ``obs_size``,
         ``action_size`` and ``discrete`` (the same policy and observation statistics serve both); ``None``
         (default): this task.
+      host_rollout: ``None`` (default) for a JAX task; for a task whose episodes run on the host,
+        ``host_rollout(policy, rollout_config)`` building its rollout (see the module docstring). Its
+        ``reset`` and ``step`` then raise, naming the task.
     """
 
     name: str
@@ -61,6 +72,7 @@ class Task(NamedTuple):
     discrete: bool
     episode_length: int
     evaluation: "Task | None" = None
+    host_rollout: Callable | None = None
 
 
 def evaluation_task(task: Task) -> Task:
