@@ -5,10 +5,12 @@
 - every brax environment on every backend (:func:`evojax_rl.tasks.brax`);
 - benchmark functions as one-step tasks (:func:`evojax_rl.tasks.function_task`);
 - gymnax environments, when gymnax is installed (:func:`evojax_rl.tasks.gymnax`);
-- supervised classification on minibatches (:func:`evojax_rl.tasks.classification`).
+- supervised classification on minibatches (:func:`evojax_rl.tasks.classification`);
+- any Gymnasium environment, its episodes run on the host in worker processes (:func:`evojax_rl.tasks.gymnasium`).
 
 ``make(name, **kwargs)`` resolves a classic name, ``"brax:<env>"`` or a bare brax name (``"ant"``),
-``"function:<name>"``, or ``"classification:<dataset>"`` (a name from :data:`evojax_rl.datasets.NAMES`).
+``"function:<name>"``, ``"classification:<dataset>"`` (a name from :data:`evojax_rl.datasets.NAMES`), or
+``"gymnasium:<id>"`` (any registered Gymnasium id, e.g. ``"gymnasium:LunarLander-v3"``).
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ from evojax_rl.tasks.classification import classification
 from evojax_rl.tasks.brax import BACKENDS, ENVIRONMENTS as BRAX_ENVIRONMENTS, brax
 from evojax_rl.tasks.function import function_task
 from evojax_rl.tasks.gymnax_adapter import gymnax
+from evojax_rl.tasks.gymnasium import WorkerError, gymnasium
 
 from evojax_rl import datasets as _datasets
 from evojax_rl import functions as _functions
@@ -38,7 +41,8 @@ def make(name: str, **kwargs) -> Task:
 
     Classic tasks take ``episode_length``; brax tasks ``backend``, ``episode_length`` and environment
     keyword arguments; function tasks ``dimension``, ``shift`` and ``rotation``; classification tasks
-    ``data_dir`` (for the IDX data sets), ``batch_size``, ``reward`` and ``eval_reward``.
+    ``data_dir`` (for the IDX data sets), ``batch_size``, ``reward`` and ``eval_reward``; Gymnasium tasks
+    ``num_envs``, ``workers`` and ``gymnasium.make``'s keyword arguments.
     """
     if not isinstance(name, str):
         raise TypeError(f"task name must be a string, got {name!r}")
@@ -46,14 +50,17 @@ def make(name: str, **kwargs) -> Task:
         return classic.make(name, **kwargs)
     if name.startswith("function:"):
         return function_task(name.split(":", 1)[1], **kwargs)
+    if name.startswith("gymnasium:"):
+        return gymnasium(name.split(":", 1)[1], **kwargs)
     if name.startswith("classification:"):
         data_dir = kwargs.pop("data_dir", None)
         return classification(_datasets.load(name.split(":", 1)[1], data_dir=data_dir), **kwargs)
     brax_name = name.split(":", 1)[1] if name.startswith("brax:") else name
     if brax_name in BRAX_ENVIRONMENTS:
         return brax(brax_name, **kwargs)
-    raise ValueError(f"unknown task {name!r}: choose one of {', '.join(names())}{closest_hint(name, names())}")
+    raise ValueError(f"unknown task {name!r}: choose one of {', '.join(names())}, or gymnasium:<id> for any "
+                     f"Gymnasium id{closest_hint(name, names())}")
 
 
 __all__ = ["Task", "TaskState", "evaluation_task", "make", "names", "brax", "function_task", "gymnax", "classic",
-           "classification", "BACKENDS", "BRAX_ENVIRONMENTS"]
+           "classification", "gymnasium", "WorkerError", "BACKENDS", "BRAX_ENVIRONMENTS"]

@@ -1,0 +1,525 @@
+"""Any Gymnasium environment as a task: episodes on the host, in worker processes; everything else compiled.
+
+``gymnasium("LunarLander-v3")`` is a :class:`~evojax_rl.tasks.base.Task` whose ``host_rollout`` runs the
+episodes of a batch of policies in Gymnasium's vector environments, while the solver's ask and tell, fitness
+shaping and the merge of the observation statistics stay compiled (:func:`evojax_rl.evolve.make_generation`
+splits the generation around this rollout). It is the only place where a rollout leaves JAX.
+
+How a batch of ``N`` episodes runs (``N`` = population x episodes per candidate, or the evaluation's
+episodes):
+
+- ``num_envs`` environments ("slots") are stepped together, spread over ``workers`` processes: with
+  ``workers > 1`` a ``gymnasium.vector.AsyncVectorEnv`` of ``workers`` sub-environments, each of which is a
+  group of ``num_envs / workers`` environments stepped in turn in its process; with ``workers=1`` a
+  ``SyncVectorEnv`` of one such group in this process. A group presents itself to the vector environment as one
+  environment whose observation is the rows ``(observation, reward, terminated, truncated, started)`` of its
+  environments and whose action is the rows ``(action, command, next seed)``: one round trip through the vector
+  environment's pipes and shared memory steps every environment, and resets those whose episode ended with the
+  next episode's seed, so a reset costs no extra round trip.
+- Per step the policy is applied to all ``num_envs`` observations by ONE jitted, vmapped call (the
+  observation normalised with the frozen statistics and clipped, as in the JAX rollout; each slot's parameters
+  gathered from the batch by its episode's index; a recurrent policy's carry restarted when its slot starts an
+  episode).
+- Early stop: a slot whose episode ended (terminated, truncated, or ``episode_length`` steps) starts the next
+  episode not yet run; at the end of the batch, slots with nothing left idle. Finished episodes are never
+  stepped again, so a generation costs the alive steps of its episodes (plus nothing for the dead ones).
+- Scoring: the return, the discounted return, the reward-to-go sums, the alive length and the observation and
+  reward statistics accumulate on the host exactly as the JAX rollout accumulates them (float32 sums, the
+  same masks), and :func:`evojax_rl.rollout.fitness_value` turns them into the same fitness variants with the
+  same survival-bonus removal. ``early_exit`` and ``block_size`` concern the JAX rollout: here finished
+  episodes stop anyway, and ``num_envs`` is the block.
+
+Seeds: episode ``i`` of candidate ``j`` of generation ``g`` resets with the 32-bit seed drawn from its reset
+key, ``bits(split(fold_in(fold_in(PRNGKey(run seed), g), ROLE_RESET), N)[j * episodes + i])`` (the reset keys
+of :func:`~evojax_rl.evolve.make_generation`; with common random numbers, the same for every ``j``). An
+episode is thereby a function of (run seed, g, j, i), the parameters and the frozen statistics only, whichever
+slot or worker runs it: results do not depend on ``num_envs`` or ``workers``, a run is reproducible and a
+resumed run continues bit for bit.
+
+Spaces: observations must be a ``Box`` of shape ``(n,)`` (or a ``Discrete``, given to the policy one-hot);
+actions a ``Discrete`` (the policy's int action, offset by the space's ``start``) or a ``Box`` of shape
+``(n,)``, whose bounded dimensions receive the policy's ``[-1, 1]`` mapped affinely onto ``[low, high]``
+(the Task convention; unbounded dimensions take the action as it is). Anything else (``Dict``, ``Tuple``,
+``MultiBinary``, ``MultiDiscrete``, images) is refused when the task is made, naming the space.
+
+Failures: an exception in an environment ends the rollout with a :class:`WorkerError` carrying the
+environment's traceback, and so does a worker process that dies; the vector environment is closed, and a run
+keeps its last checkpoint (the runner writes one after every chunk).
+"""
+
+from __future__ import annotations
+
+import difflib
+import functools
+import multiprocessing
+import signal
+import traceback
+from typing import Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from evojax_rl import checks, normalize
+from evojax_rl.tasks.base import Task
+
+# Commands, one per environment and step (the action row's second-to-last column).
+IDLE, RESET, STEP, LAST = 0, 1, 2, 3
+# Columns after the observation in a group's observation rows.
+REWARD, TERMINATED, TRUNCATED, STARTED = range(4)
+# Time limit of an environment whose registration names none (brax's episodes are as long).
+DEFAULT_EPISODE_LENGTH = 1000
+# Environments per worker process by default: enough that a step's policy call and pipe round trips are shared
+# by many environment steps (experiments/RESULTS.md, "Gymnasium host rollouts").
+ENVS_PER_WORKER = 8
+
+
+# Worker processes start through multiprocessing's fork server, which imports the main script in each of them.
+_GUARD = ("the worker processes import the main script again (multiprocessing's forkserver start, as spawn): a "
+          "script that runs a gymnasium task with workers > 1 must keep its code under "
+          "`if __name__ == \"__main__\":`, or use workers=1")
+
+
+class WorkerError(RuntimeError):
+    """A Gymnasium environment raised, or a worker process died, during a rollout; the message carries the
+    environment's traceback (or the process's exit code)."""
+
+
+class _GroupError(Exception):
+    """Raised inside a worker with the formatted traceback as its message, so that it reaches the main process
+    (Gymnasium's AsyncVectorEnv re-raises the exception's type and value there, and only logs the trace)."""
+
+
+class Spaces(NamedTuple):
+    """What the policy sees of an environment's spaces (checked by :func:`spaces_of`)."""
+
+    obs_size: int                 # length of the observation vector
+    one_hot: bool                 # a Discrete observation, given one-hot
+    action_size: int              # discrete: number of actions; continuous: length of the action vector
+    discrete: bool
+    action_start: int             # Discrete's start
+    low: np.ndarray | None        # continuous: the Box's bounds (float64), else None
+    high: np.ndarray | None
+
+    @property
+    def action_width(self) -> int:
+        """Columns of one action in a command row."""
+        return 1 if self.discrete else self.action_size
+
+
+def _supported() -> str:
+    return ("observations: a Box of shape (n,) or a Discrete (one-hot); actions: a Discrete or a Box of shape "
+            "(n,)")
+
+
+def spaces_of(env_id: str, observation_space, action_space) -> Spaces:
+    """The :class:`Spaces` of an environment, or a ValueError naming the space it cannot take."""
+    from gymnasium import spaces
+
+    if isinstance(observation_space, spaces.Box) and len(observation_space.shape) == 1:
+        obs_size, one_hot = int(observation_space.shape[0]), False
+    elif isinstance(observation_space, spaces.Discrete):
+        obs_size, one_hot = int(observation_space.n), True
+    else:
+        image = isinstance(observation_space, spaces.Box) and len(observation_space.shape) >= 2
+        what = (" (an image or a matrix: the policies take a flat vector; flatten it with a wrapper such as "
+                "gymnasium.wrappers.FlattenObservation in an environment of your own, or give it a pixel policy)"
+                if image else "")
+        raise ValueError(f"Gymnasium environment {env_id!r} has observation space {observation_space}{what}, which "
+                         f"a policy cannot take; gymnasium tasks take {_supported()}")
+    if isinstance(action_space, spaces.Discrete):
+        return Spaces(obs_size, one_hot, int(action_space.n), True, int(action_space.start), None, None)
+    if (isinstance(action_space, spaces.Box) and len(action_space.shape) == 1
+            and np.issubdtype(action_space.dtype, np.floating)):
+        return Spaces(obs_size, one_hot, int(action_space.shape[0]), False, 0,
+                      np.asarray(action_space.low, np.float64), np.asarray(action_space.high, np.float64))
+    raise ValueError(f"Gymnasium environment {env_id!r} has action space {action_space}, which a policy cannot "
+                     f"produce; gymnasium tasks take {_supported()}")
+
+
+def _observation(space: Spaces, obs) -> np.ndarray:
+    if space.one_hot:
+        vector = np.zeros(space.obs_size)
+        vector[int(obs)] = 1.0
+        return vector
+    return np.asarray(obs, np.float64).reshape(space.obs_size)
+
+
+def _action(space: Spaces, row: np.ndarray):
+    if space.discrete:
+        return int(row[0]) + space.action_start
+    action = np.clip(row, -1.0, 1.0)
+    bounded = np.isfinite(space.low) & np.isfinite(space.high)
+    mapped = space.low + (action + 1.0) * 0.5 * (space.high - space.low)
+    return np.where(bounded, mapped, row).astype(np.float32)
+
+
+class EnvGroup:
+    """``count`` environments of one id, presented to a Gymnasium vector environment as one environment (see the
+    module docstring): ``step(commands [count, action_width + 2])`` returns rows ``[count, obs_size + 4]``.
+
+    Duck-typed rather than a ``gymnasium.Env`` subclass, so that importing this module does not import
+    Gymnasium; the vector environments need only the attributes set here."""
+
+    def __init__(self, env_id: str, make_kwargs: dict, count: int):
+        import gymnasium
+        from gymnasium import spaces
+
+        if multiprocessing.parent_process() is not None:
+            # In a worker: Ctrl-C is the main process's to handle (it stops after the next checkpoint); the workers
+            # must not die of the same SIGINT that the terminal sends to the whole process group.
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+        self.envs = [gymnasium.make(env_id, **make_kwargs) for _ in range(count)]
+        self.env_id = env_id
+        self.space = spaces_of(env_id, self.envs[0].observation_space, self.envs[0].action_space)
+        width = self.space.obs_size
+        self.observation_space = spaces.Box(-np.inf, np.inf, (count, width + 4), np.float64)
+        self.action_space = spaces.Box(-np.inf, np.inf, (count, self.space.action_width + 2), np.float64)
+        self.metadata: dict = {}
+        self.render_mode = None
+        self.spec = None
+        self._rows = np.zeros((count, width + 4))
+
+    def reset(self, *, seed=None, options=None):
+        return self._rows.copy(), {}
+
+    def step(self, commands):
+        try:
+            return self._step(np.asarray(commands)), 0.0, False, False, {}
+        except Exception:
+            raise _GroupError(f"environment {self.env_id!r} raised:\n{traceback.format_exc()}") from None
+
+    def _step(self, commands: np.ndarray) -> np.ndarray:
+        rows, space, width = self._rows, self.space, self.space.obs_size
+        for row, command, env in zip(rows, commands, self.envs):
+            mode, seed = int(command[-2]), int(command[-1])
+            row[width:] = 0.0
+            if mode == IDLE:
+                continue
+            if mode == RESET:
+                obs, _ = env.reset(seed=seed)
+                row[:width] = _observation(space, obs)
+                row[width + STARTED] = 1.0
+                continue
+            obs, reward, terminated, truncated, _ = env.step(_action(space, command[:-2]))
+            row[width + REWARD], row[width + TERMINATED], row[width + TRUNCATED] = reward, terminated, truncated
+            if (terminated or truncated or mode == LAST) and seed >= 0:
+                obs, _ = env.reset(seed=seed)
+                row[width + STARTED] = 1.0
+            row[:width] = _observation(space, obs)
+        return rows.copy()
+
+    def close(self):
+        for env in self.envs:
+            env.close()
+
+
+def _make_group(env_id: str, make_kwargs: dict, count: int) -> EnvGroup:
+    return EnvGroup(env_id, make_kwargs, count)
+
+
+class _Slots(NamedTuple):
+    """The host-side state of the slots during a batch (NumPy arrays [num_envs])."""
+
+    episode: np.ndarray    # int: the episode each slot runs, -1 when idle
+    reserved: np.ndarray   # int: the episode it starts when that one ends, -1 for none
+    time: np.ndarray       # int32: steps taken in the running episode
+
+
+class HostRollout:
+    """A Gymnasium task's ``host_rollout``: ``host_rollout(policy, rollout_config)`` returns
+    ``rollout(params, reset_keys, policy_keys, obs_norm, reward_norm) -> EpisodeResult`` with the contract of
+    :func:`evojax_rl.rollout.make_rollout`, running on the host (see the module docstring).
+
+    The vector environment is started at the first rollout (so that building the task, e.g. to load a
+    checkpoint, starts no process) and kept for the next ones; :meth:`close` stops it."""
+
+    def __init__(self, env_id: str, make_kwargs: dict, space: Spaces, num_envs: int, workers: int,
+                 episode_length: int):
+        self.env_id, self.make_kwargs, self.space = env_id, dict(make_kwargs), space
+        self.num_envs, self.workers, self.episode_length = num_envs, workers, episode_length
+        self._envs = None
+        self._episode_length = None
+        self._runs: dict = {}
+
+    def close(self) -> None:
+        """Stops the worker processes (a later rollout starts them again)."""
+        envs, self._envs = self._envs, None
+        if envs is not None:
+            try:
+                envs.close(terminate=True) if self.workers > 1 else envs.close()
+            except Exception:   # a broken vector environment: its processes are daemons and go with us
+                pass
+
+    def __del__(self):
+        self.close()
+
+    def _vector_env(self, episode_length: int):
+        if self._envs is not None and self._episode_length == episode_length:
+            return self._envs
+        self.close()
+        from gymnasium.vector import AsyncVectorEnv, AutoresetMode, SyncVectorEnv
+
+        # The rollout's time limit is the environment's: Gymnasium's TimeLimit truncates where the rollout stops.
+        kwargs = {**self.make_kwargs, "max_episode_steps": episode_length}
+        make = functools.partial(_make_group, self.env_id, kwargs, self.num_envs // self.workers)
+        if self.workers == 1:
+            envs = SyncVectorEnv([make], autoreset_mode=AutoresetMode.DISABLED)
+        else:
+            if multiprocessing.current_process().daemon:
+                raise RuntimeError(_GUARD)
+            # forkserver, not fork: this process runs JAX's threads, which a fork would copy mid-flight. The fork
+            # server imports this module (and with it JAX) once, so that each worker starts without importing it.
+            multiprocessing.get_context("forkserver").set_forkserver_preload([__name__])
+            try:
+                envs = AsyncVectorEnv([make] * self.workers, context="forkserver",
+                                      autoreset_mode=AutoresetMode.DISABLED)
+            except (EOFError, OSError) as error:
+                raise WorkerError(f"the Gymnasium worker processes of {self.env_id!r} did not start "
+                                  f"({type(error).__name__}: {error}); {_GUARD}") from error
+        envs.reset()
+        self._envs, self._episode_length = envs, episode_length
+        return envs
+
+    def _step(self, envs, commands: np.ndarray) -> np.ndarray:
+        groups = commands.reshape(self.workers, self.num_envs // self.workers, -1)
+        try:
+            rows = envs.step(groups)[0]
+        except Exception as error:
+            message = self._failure(envs, error)
+            self.close()
+            raise WorkerError(message) from error
+        return np.asarray(rows).reshape(self.num_envs, -1)
+
+    def _failure(self, envs, error: Exception) -> str:
+        if isinstance(error, _GroupError) or any(isinstance(arg, _GroupError) for arg in error.args):
+            return f"a Gymnasium worker failed: {error}"
+        for process in getattr(envs, "processes", []):
+            process.join(timeout=0.5)   # a process whose pipe broke is exiting: let it be reaped
+        died = [(index, process.exitcode) for index, process in enumerate(getattr(envs, "processes", []))
+                if process.exitcode is not None]
+        if died:
+            return (f"Gymnasium worker process {died[0][0]} of {self.env_id!r} died (exit code {died[0][1]}) "
+                    f"during a rollout: {type(error).__name__}: {error}")
+        return (f"Gymnasium environment {self.env_id!r} failed: {type(error).__name__}: {error}\n"
+                + "".join(traceback.format_exception(error)))
+
+    def __call__(self, policy, rollout) -> Callable:
+        if rollout.block_size is not None:
+            raise ValueError(f"block_size {rollout.block_size} is for JAX rollouts; a gymnasium task runs its "
+                             f"episodes {self.num_envs} at a time (num_envs): leave block_size unset")
+        key = (policy, rollout)
+        try:
+            hash(key)
+        except TypeError:   # an unhashable policy (arrays in its fields): not cached
+            return self._build(policy, rollout)
+        # The generation's and the evaluation's rollouts are alike: one compiled policy step serves both.
+        if key not in self._runs:
+            self._runs[key] = self._build(policy, rollout)
+        return self._runs[key]
+
+    def _build(self, policy, rollout) -> Callable:
+        from evojax_rl.rollout import EpisodeResult, fitness_value, policy_observation
+
+        space, slots_count = self.space, self.num_envs
+        discount = np.float32(rollout.discount)
+
+        @jax.jit
+        def act(params, episode, time, obs, carries, fresh, policy_keys, obs_shift, obs_scale):
+            slot_params = jax.tree_util.tree_map(lambda leaf: leaf[episode], params)
+            restart = jax.vmap(policy.initial_carry)(slot_params)
+            carries = jax.tree_util.tree_map(
+                lambda new, old: jnp.where(fresh.reshape(fresh.shape + (1,) * (old.ndim - 1)), new, old),
+                restart, carries)
+            seen = policy_observation(obs, obs_shift, obs_scale, rollout)
+            keys = jax.vmap(jax.random.fold_in)(policy_keys[episode], time)
+            return jax.vmap(policy.apply)(slot_params, seen, carries, keys)
+
+        @jax.jit
+        def first_carries(params):
+            return jax.vmap(policy.initial_carry)(
+                jax.tree_util.tree_map(lambda leaf: leaf[jnp.zeros(slots_count, jnp.int32)], params))
+
+        seeds_of = jax.jit(jax.vmap(lambda key: jax.random.bits(key, (), jnp.uint32)))
+
+        def run(params, reset_keys, policy_keys, obs_norm, reward_norm) -> EpisodeResult:
+            episode_length = self.episode_length if rollout.episode_length is None else rollout.episode_length
+            seeds = np.asarray(seeds_of(reset_keys)).astype(np.int64)
+            batch = seeds.shape[0]
+            envs = self._vector_env(episode_length)
+            obs_shift, obs_scale = normalize.standardizer(obs_norm)
+            shift = np.asarray(obs_shift, np.float64)
+            reward_shift = float(np.where(np.asarray(reward_norm.count) > 0, np.asarray(reward_norm.mean), 0.0))
+            total = np.zeros(batch, np.float32)
+            discounted = np.zeros(batch, np.float32)
+            weighted = np.zeros(batch, np.float32)
+            length = np.zeros(batch, np.int32)
+            obs_sums = [0.0, np.zeros(space.obs_size), np.zeros(space.obs_size)]    # count, sum, sum of squares
+            reward_sums = [0.0, 0.0, 0.0]
+            slots = _Slots(np.full(slots_count, -1), np.full(slots_count, -1), np.zeros(slots_count, np.int32))
+            queue = iter(range(batch))
+            width = space.obs_size
+            commands = np.zeros((slots_count, space.action_width + 2))
+            # First round: every slot starts an episode and reserves the one after.
+            for slot in range(min(slots_count, batch)):
+                slots.episode[slot] = next(queue)
+                commands[slot, -2], commands[slot, -1] = RESET, seeds[slots.episode[slot]]
+            for slot in range(slots_count):
+                slots.reserved[slot] = next(queue, -1) if slots.episode[slot] >= 0 else -1
+            rows = self._step(envs, commands)
+            obs = rows[:, :width]
+            fresh = slots.episode >= 0
+            carries = first_carries(params)
+            steps = 0
+            while np.any(slots.episode >= 0):
+                active = slots.episode >= 0
+                index = np.maximum(slots.episode, 0).astype(np.int32)
+                actions, carries = act(params, index, slots.time, obs.astype(np.float32), carries, fresh,
+                                       policy_keys, obs_shift, obs_scale)
+                actions = np.asarray(actions).reshape(slots_count, -1)
+                last = slots.time + 1 >= episode_length
+                commands[:] = 0.0
+                commands[:, :space.action_width] = actions
+                commands[:, -2] = np.where(active, np.where(last, LAST, STEP), IDLE)
+                commands[:, -1] = np.where(slots.reserved >= 0, seeds[np.maximum(slots.reserved, 0)], -1)
+                starting = {}
+                for slot in np.flatnonzero(~active):   # idle slots take what another slot has reserved
+                    holders = np.flatnonzero(slots.reserved >= 0)
+                    if holders.size == 0:
+                        break
+                    holder = holders[0]
+                    starting[slot], slots.reserved[holder] = slots.reserved[holder], -1
+                    commands[holder, -1] = -1
+                    commands[slot, -2], commands[slot, -1] = RESET, seeds[starting[slot]]
+                rows = self._step(envs, commands)
+                steps += int(np.sum(active))
+                reward = rows[:, width + REWARD].astype(np.float32)
+                ended = active & ((rows[:, width + TERMINATED] > 0) | (rows[:, width + TRUNCATED] > 0) | last)
+                # The alive step of every active slot, accumulated as the JAX rollout accumulates it.
+                ran = slots.episode[active]
+                paid, time = reward[active], slots.time[active].astype(np.float32)
+                total[ran] += paid
+                discounted[ran] += discount ** time * paid
+                weighted[ran] += (time + np.float32(1.0)) * paid
+                length[ran] += 1
+                deviation = obs[active] - shift
+                obs_sums[0] += deviation.shape[0]
+                obs_sums[1] += deviation.sum(axis=0)
+                obs_sums[2] += (deviation**2).sum(axis=0)
+                reward_deviation = paid.astype(np.float64) - reward_shift
+                reward_sums[0] += paid.shape[0]
+                reward_sums[1] += reward_deviation.sum()
+                reward_sums[2] += (reward_deviation**2).sum()
+                slots.time[active] += 1
+                fresh = np.zeros(slots_count, bool)
+                for slot in np.flatnonzero(ended):
+                    following = slots.reserved[slot]
+                    slots.episode[slot] = following
+                    if following >= 0:
+                        slots.time[slot], fresh[slot], slots.reserved[slot] = 0, True, next(queue, -1)
+                for slot, following in starting.items():
+                    slots.episode[slot], slots.time[slot], fresh[slot] = following, 0, True
+                    slots.reserved[slot] = next(queue, -1)
+                obs = rows[:, :width]
+            fitness = fitness_value(rollout, jnp.asarray(total), jnp.asarray(discounted), jnp.asarray(weighted),
+                                    jnp.asarray(length), reward_norm)
+            return EpisodeResult(
+                total_return=jnp.asarray(total), fitness=fitness, length=jnp.asarray(length),
+                obs_stats=_stats(*obs_sums, shift), reward_stats=_stats(*reward_sums, reward_shift),
+                steps_simulated=jnp.asarray(steps, jnp.float32))
+
+        return run
+
+
+def _stats(count: float, total, squares, shift) -> normalize.RunningStats:
+    """:func:`evojax_rl.normalize.from_shifted_sums` for sums accumulated on the host (float64)."""
+    total, squares = np.asarray(total, np.float64), np.asarray(squares, np.float64)
+    safe = max(count, 1.0)
+    mean = np.where(count > 0, shift + total / safe, 0.0)
+    m2 = np.where(count > 0, np.maximum(squares - total**2 / safe, 0.0), 0.0)
+    return normalize.RunningStats(jnp.asarray(count, jnp.float32), jnp.asarray(mean, jnp.float32),
+                                  jnp.asarray(m2, jnp.float32))
+
+
+def _unknown_id(env_id: str, error: Exception) -> ValueError:
+    import gymnasium
+
+    names = list(gymnasium.registry)
+    close = difflib.get_close_matches(env_id, names, n=5, cutoff=0.5)
+    hint = f"; did you mean {', '.join(repr(name) for name in close)}?" if close else ""
+    return ValueError(f"unknown Gymnasium id {env_id!r} ({error}){hint} (gymnasium.pprint_registry() lists them)")
+
+
+def _not_a_host_step(name: str):
+    def refuse(*args, **kwargs):
+        raise TypeError(f"task {name!r} runs its episodes on the host (Gymnasium): it has no pure reset/step; run "
+                        "it through evojax_rl.rollout.make_rollout (evolve and the CLI do)")
+    return refuse
+
+
+def gymnasium(env_id: str, *, num_envs: int | None = None, workers: int | None = None, **make_kwargs) -> Task:
+    """A Gymnasium environment as a host task (see the module docstring).
+
+    Args:
+      env_id: a registered Gymnasium id, e.g. ``"CartPole-v1"``, ``"LunarLander-v3"`` (needs the ``box2d``
+        extra) or ``"my_package.envs:MyEnv-v0"`` (Gymnasium imports the module first, in every worker too).
+      num_envs: environments stepped together, each step's policy batch; a multiple of ``workers``. Default:
+        ``8 x workers``.
+      workers: worker processes stepping them (``1``: in this process, no subprocess). Default: the usable
+        cores (:func:`evojax_rl.cpu.usable_cores`), at most ``num_envs`` and dividing it.
+      **make_kwargs: keyword arguments of ``gymnasium.make`` (e.g. ``continuous=True``, ``max_episode_steps``).
+
+    Returns:
+      A :class:`Task` named ``"gymnasium:<env_id>"`` with ``host_rollout`` set (its ``reset`` and ``step``
+      raise); ``episode_length`` is the id's time limit (``max_episode_steps``; 1000 where it names none).
+
+    Raises:
+      ValueError: an unknown id (with Gymnasium's close names), spaces a policy cannot take (naming the space),
+        or ``num_envs``/``workers`` that are not positive ints or do not divide.
+    """
+    import gymnasium as gym
+    from gymnasium import error as gym_error
+
+    from evojax_rl import cpu
+
+    if not isinstance(env_id, str) or not env_id:
+        raise ValueError(f"env_id must be a Gymnasium id such as 'CartPole-v1', got {env_id!r}")
+    num_envs = checks.integer(num_envs, "num_envs", minimum=1, optional=True, absent=f"{ENVS_PER_WORKER} x workers")
+    workers = checks.integer(workers, "workers", minimum=1, optional=True, absent="the usable cores")
+    if workers is None:
+        workers = cpu.usable_cores() if num_envs is None else min(cpu.usable_cores(), num_envs)
+        while num_envs is not None and num_envs % workers:
+            workers -= 1
+    if num_envs is None:
+        num_envs = ENVS_PER_WORKER * workers
+    if num_envs % workers:
+        raise ValueError(f"num_envs {num_envs} must be a multiple of workers {workers} (every worker steps as many "
+                         f"environments); e.g. num_envs={workers * max(1, num_envs // workers)}")
+    try:
+        env = gym.make(env_id, **make_kwargs)
+    except (gym_error.NameNotFound, gym_error.VersionNotFound, gym_error.NamespaceNotFound,
+            gym_error.UnregisteredEnv) as error:
+        raise _unknown_id(env_id, error) from None
+    except gym_error.DependencyNotInstalled as error:
+        extra = ' (pip install "evojax_rl[box2d]")' if "box2d" in str(error).lower() else ""
+        raise ValueError(f"Gymnasium environment {env_id!r} needs a package that is not installed{extra}: "
+                         f"{error}") from None
+    try:
+        space = spaces_of(env_id, env.observation_space, env.action_space)
+        episode_length = (env.spec.max_episode_steps if env.spec is not None else None) or DEFAULT_EPISODE_LENGTH
+    finally:
+        env.close()
+    host = HostRollout(env_id, make_kwargs, space, num_envs, workers, int(episode_length))
+    name = f"gymnasium:{env_id}"
+    return Task(name, _not_a_host_step(name), _not_a_host_step(name), obs_size=space.obs_size,
+                action_size=space.action_size, discrete=space.discrete, episode_length=int(episode_length),
+                host_rollout=host)
+
+
+def close(task: Task) -> None:
+    """Stops the worker processes of a Gymnasium task (they stop with this process anyway)."""
+    if isinstance(task.host_rollout, HostRollout):
+        task.host_rollout.close()
+
+
+__all__ = ["gymnasium", "close", "WorkerError", "Spaces", "spaces_of", "EnvGroup", "HostRollout"]
