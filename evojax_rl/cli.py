@@ -19,6 +19,7 @@ import numpy as np
 
 from evojax_rl import functions, solvers
 from evojax_rl.checkpoint import CheckpointError
+from evojax_rl.tasks.gymnasium import WorkerError
 from evojax_rl.optimize import optimize
 from evojax_rl.suggest import closest_hint
 
@@ -198,7 +199,8 @@ def run_list() -> int:
     from evojax_rl.rollout import FITNESS_VARIANTS
 
     print("solvers:  " + ", ".join(solvers.NAMES))
-    print("tasks:    " + ", ".join(tasks.names()))
+    print("tasks:    " + ", ".join(tasks.names()) + ", gymnasium:<id> (any Gymnasium id, e.g. "
+          "gymnasium:LunarLander-v3; episodes on the host)")
     print("backends: " + ", ".join(tasks.BACKENDS) + " (brax tasks)")
     print("policies: " + ", ".join(policies.NAMES))
     print("fitness:  " + ", ".join(FITNESS_VARIANTS))
@@ -233,6 +235,10 @@ def run_render(args) -> int:
 
     config, prepared, carry, meta = load_run(args.run_dir)
     task, policy, solver = prepared.task, prepared.policy, prepared.solver
+    if task.host_rollout is not None:
+        _fail(f"no replay for task {task.name!r}: its episodes run in Gymnasium, on the host; brax and "
+              "classic-control tasks can be rendered (evojax_rl.load(RUN_DIR).act drives a Gymnasium env made with "
+              "render_mode='rgb_array')")
     which = ""
     if config.sweep:   # a sweep: replay its first seed
         carry = jax.tree_util.tree_map(lambda leaf: leaf[0], carry)
@@ -254,7 +260,7 @@ def run_render(args) -> int:
 
 
 def run_eval(args) -> int:
-    from evojax_rl.evolve import make_evaluation
+    from evojax_rl.evolve import compiled, make_evaluation
     from evojax_rl.tasks.base import evaluation_task
 
     if args.episodes < 1:
@@ -267,11 +273,12 @@ def run_eval(args) -> int:
     if not config.sweep:
         params = pick(carry.solver_state)
         params = params[0] if args.best else params
-        returns = np.asarray(jax.jit(evaluate)(params, carry.obs_stats, key))[None]
+        returns = np.asarray(compiled(evaluate, prepared.task)(params, carry.obs_stats, key))[None]
     else:                             # every seed of a sweep, on the same fresh episodes
         chosen = jax.vmap(pick)(carry.solver_state)
         chosen = chosen[0] if args.best else chosen
-        returns = np.asarray(jax.jit(jax.vmap(evaluate, in_axes=(0, 0, None)))(chosen, carry.obs_stats, key))
+        returns = np.asarray(compiled(evaluate, prepared.task, batched=True, in_axes=(0, 0, None))(
+            chosen, carry.obs_stats, key))
     report = {"generation": meta["generation"], "parameters": "best" if args.best else "center",
               "episodes": args.episodes, "mean": float(returns.mean(axis=1).mean()),
               "std": float(returns.std(axis=1).mean()), "seed": args.seed}
@@ -293,7 +300,8 @@ def block_size_hint(config, platform: str, devices: int) -> str | None:
     config = config_lib.resolve(config)
     episodes = config.pop_size * config.rollout.episodes_per_candidate
     block = 128 * devices
-    physics = config.task not in classic.NAMES and not config.task.startswith("function:")
+    physics = (config.task not in classic.NAMES and not config.task.startswith("function:")
+               and not config_lib.is_gymnasium_task(config.task))   # a host task has no JAX blocks
     if (not physics or platform != "cpu" or devices < 2 or config.rollout.block_size is not None
             or episodes <= 256 * devices or episodes % block):
         return None
@@ -474,6 +482,9 @@ def run_train(args) -> int:
         return 130
     except CheckpointError as error:
         _fail(str(error))
+    except WorkerError as error:   # a Gymnasium environment raised or its worker died: the checkpoint stands
+        _fail(f"{error}\nthe run stopped; its last checkpoint is intact"
+              + (f": continue with evojax-rl train --resume {run_dir}" if run_dir else ""))
     except ValueError as error:   # a resumed run's config is checked inside train (e.g. --generations 0)
         if args.resume is None:
             raise

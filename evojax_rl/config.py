@@ -86,10 +86,17 @@ class RunConfig:
     """
 
     task: str = checks.setting(
-        "inverted_pendulum", "task name: classic control, a brax environment or function:<name>; `evojax-rl list` "
-        "lists them", _task)
+        "inverted_pendulum", "task name: classic control, a brax environment, function:<name>, "
+        "classification:<dataset> or gymnasium:<id> (any Gymnasium id); `evojax-rl list` lists them", _task)
     backend: str = checks.setting(
         "mjx", "brax backend: mjx, spring, positional, generalized (ignored by non-brax tasks)", _backend)
+    num_envs: int | None = checks.setting(
+        None, "gymnasium:* tasks: environments stepped together, a multiple of workers (default: 8 per worker)",
+        lambda v, n: checks.integer(v, n, minimum=1, optional=True, absent="8 per worker"), identity=False)
+    workers: int | None = checks.setting(
+        None, "gymnasium:* tasks: worker processes stepping the environments, 1 for none (default: the usable "
+        "cores); results do not depend on it or on num_envs",
+        lambda v, n: checks.integer(v, n, minimum=1, optional=True, absent="the usable cores"), identity=False)
     solver: str = checks.setting("snes", f"one of {', '.join(solvers.NAMES)}", _solver)
     pop_size: int = checks.setting(32, "population size", lambda v, n: checks.integer(v, n, minimum=2))
     sigma: float | None = checks.setting(
@@ -238,6 +245,14 @@ def resolve(values: Mapping[str, Any] | RunConfig | None = None, *, names: Names
         raise ValueError(f"{names('discount')} applies to fitness 'discounted' only, got fitness "
                          f"{checked['fitness']!r} with discount {checked['discount']!r}; drop {names('discount')} or "
                          "choose fitness 'discounted'")
+    if not is_gymnasium_task(checked["task"]):
+        for key in ("num_envs", "workers"):
+            if checked[key] is not None:
+                raise ValueError(f"{names(key)} applies to gymnasium:* tasks only, got task {checked['task']!r}; drop "
+                                 f"{names(key)}")
+    elif checked["block_size"] is not None:
+        raise ValueError(f"{names('block_size')} is for JAX rollouts; a gymnasium task runs its episodes num_envs at a "
+                         f"time: drop {names('block_size')}")
     block, batch = checked["block_size"], checked["pop_size"] * checked["episodes_per_candidate"]
     if block is not None and batch % block:
         raise ValueError(f"{names('block_size')} {block} must divide the batch of {batch} episodes (pop_size "
@@ -498,6 +513,11 @@ def describe_policy(config: RunConfig | Mapping) -> str:
         return f"{kind.upper()} {hidden[0]}"
     scale = get("output_init_scale", 1.0)
     return f"MLP {hidden}" + ("" if scale == 1.0 else f", output layer started at {scale:g}×")
+
+
+def is_gymnasium_task(name: str) -> bool:
+    """Whether a config's ``task`` names a Gymnasium environment (``gymnasium:<id>``, run on the host)."""
+    return name.startswith("gymnasium:")
 
 
 def is_brax_task(name: str) -> bool:

@@ -55,7 +55,12 @@ def build(config: Mapping[str, Any] | RunConfig):
     """``(task, policy, solver)`` for a config; errors are ValueError/TypeError naming the value."""
     config = config_lib.resolve(config)
     name = config.task
-    task = tasks.make(name, backend=config.backend) if is_brax_task(name) else tasks.make(name)
+    if is_brax_task(name):
+        task = tasks.make(name, backend=config.backend)
+    elif config_lib.is_gymnasium_task(name):
+        task = tasks.make(name, num_envs=config.num_envs, workers=config.workers)
+    else:
+        task = tasks.make(name)
     head = policies.argmax() if task.discrete else policies.continuous()
     if config.policy == "linear":
         policy = policies.linear(head=head)
@@ -216,7 +221,8 @@ def _header() -> dict:
 def _versions() -> dict:
     import importlib.metadata as metadata
     out = {}
-    for package in ("evojax_rl", "jax", "jaxlib", "brax", "mujoco", "mujoco-mjx", "optax", "numpy"):
+    for package in ("evojax_rl", "jax", "jaxlib", "brax", "mujoco", "mujoco-mjx", "optax", "numpy", "gymnasium",
+                    "box2d"):
         try:
             out[package] = metadata.version(package)
         except metadata.PackageNotFoundError:
