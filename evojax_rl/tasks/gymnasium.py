@@ -241,6 +241,7 @@ class HostRollout:
         self._envs = None
         self._episode_length = None
         self._runs: dict = {}
+        self._acts: dict = {}
 
     def close(self) -> None:
         """Stops the worker processes (a later rollout starts them again)."""
@@ -318,11 +319,18 @@ class HostRollout:
             self._runs[key] = self._build(policy, rollout)
         return self._runs[key]
 
-    def _build(self, policy, rollout) -> Callable:
-        from evojax_rl.rollout import EpisodeResult, fitness_value, policy_observation
+    def _policy_step(self, policy, normalize_obs, obs_clip) -> Callable:
+        """The jitted policy step over the slots, shared by every rollout with this policy and normalisation."""
+        from evojax_rl.rollout import RolloutConfig, policy_observation
 
-        space, slots_count = self.space, self.num_envs
-        discount = np.float32(rollout.discount)
+        key = (policy, normalize_obs, obs_clip)
+        try:
+            return self._acts[key]
+        except TypeError:   # an unhashable policy
+            key = None
+        except KeyError:
+            pass
+        seeing = RolloutConfig(normalize_obs=normalize_obs, obs_clip=obs_clip)
 
         @jax.jit
         def act(params, episode, time, obs, carries, fresh, policy_keys, obs_shift, obs_scale):
@@ -331,20 +339,28 @@ class HostRollout:
             carries = jax.tree_util.tree_map(
                 lambda new, old: jnp.where(fresh.reshape(fresh.shape + (1,) * (old.ndim - 1)), new, old),
                 restart, carries)
-            seen = policy_observation(obs, obs_shift, obs_scale, rollout)
+            seen = policy_observation(obs, obs_shift, obs_scale, seeing)
             keys = jax.vmap(jax.random.fold_in)(policy_keys[episode], time)
             return jax.vmap(policy.apply)(slot_params, seen, carries, keys)
 
-        @jax.jit
-        def first_carries(params):
-            return jax.vmap(policy.initial_carry)(
-                jax.tree_util.tree_map(lambda leaf: leaf[jnp.zeros(slots_count, jnp.int32)], params))
+        if key is not None:
+            self._acts[key] = act
+        return act
 
-        seeds_of = jax.jit(jax.vmap(lambda key: jax.random.bits(key, (), jnp.uint32)))
+    def _build(self, policy, rollout) -> Callable:
+        from evojax_rl.rollout import EpisodeResult, fitness_value
+
+        space, slots_count = self.space, self.num_envs
+        discount = np.float32(rollout.discount)
+        act = self._policy_step(policy, rollout.normalize_obs, rollout.obs_clip)
+
+        def first_carries(params):   # any valid carries: act restarts every slot's at its first step
+            return jax.eval_shape(lambda p: jax.vmap(policy.initial_carry)(
+                jax.tree_util.tree_map(lambda leaf: leaf[jnp.zeros(slots_count, jnp.int32)], p)), params)
 
         def run(params, reset_keys, policy_keys, obs_norm, reward_norm) -> EpisodeResult:
             episode_length = self.episode_length if rollout.episode_length is None else rollout.episode_length
-            seeds = np.asarray(seeds_of(reset_keys)).astype(np.int64)
+            seeds = np.asarray(_seeds_of(reset_keys)).astype(np.int64)
             batch = seeds.shape[0]
             envs = self._vector_env(episode_length)
             obs_shift, obs_scale = normalize.standardizer(obs_norm)
@@ -369,7 +385,7 @@ class HostRollout:
             rows = self._step(envs, commands)
             obs = rows[:, :width]
             fresh = slots.episode >= 0
-            carries = first_carries(params)
+            carries = jax.tree_util.tree_map(lambda leaf: jnp.zeros(leaf.shape, leaf.dtype), first_carries(params))
             steps = 0
             while np.any(slots.episode >= 0):
                 active = slots.episode >= 0
@@ -429,6 +445,13 @@ class HostRollout:
                 steps_simulated=jnp.asarray(steps, jnp.float32))
 
         return run
+
+
+@jax.jit
+@jax.vmap
+def _seeds_of(key):
+    """An episode's reset seed: 32 random bits of its reset key."""
+    return jax.random.bits(key, (), jnp.uint32)
 
 
 def _stats(count: float, total, squares, shift) -> normalize.RunningStats:
