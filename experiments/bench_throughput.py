@@ -28,11 +28,20 @@ second table with every timed generation of every side, and the load average aro
 ``--early-exit ENV`` instead trains ENV for ``--gens`` generations twice, with the early-exit rollout and with
 the fixed-length scan, and reports per generation the env steps actually simulated and the wall time.
 
+``--host`` measures the Gymnasium host rollout instead (:func:`evojax_rl.tasks.gymnasium`, ``--envs`` are
+Gymnasium ids): env steps per second of whole generations of ours (OpenAI-ES ask, every episode of an MLP
+64-64 policy on ``--num-envs`` environments over ``--workers`` processes, one policy call per step, tell),
+timed after a first generation that compiles, beside two host ceilings with random actions and no policy:
+the same environment groups and worker processes stepped by ``--gens``-generations' worth of random commands
+(``groups``), and Gymnasium's own vector environment of as many environments (``gymnasium.make_vec``, async
+with one process per environment, or sync for ``--workers 1``; ``vector``), both with resets as episodes end.
+
 Usage (CPU here, GPU through the device tool with ``. .whl/prelude.sh`` first; same command on both):
 
     python experiments/bench_throughput.py --envs ant --backends mjx --pops 256 --steps 1000 --gens 3
     python experiments/bench_throughput.py --envs ant --backends spring --pops 256 --gens 3 --cpu-devices 1,2
     python experiments/bench_throughput.py --early-exit hopper --pops 1024 --gens 30
+    python experiments/bench_throughput.py --host --envs CartPole-v1,LunarLander-v3 --pops 64 --gens 3
 """
 
 from __future__ import annotations
@@ -290,6 +299,67 @@ def early_exit_run(env: str, backend: str, pop: int, steps: int, gens: int) -> l
     return rows
 
 
+def host_run(env_id: str, pop: int, gens: int, workers: int | None, num_envs: int | None) -> dict:
+    """Ours on a Gymnasium id (whole generations, timed after the first) and the two random-action ceilings."""
+    import gymnasium
+    import jax
+    import numpy as np
+
+    from evojax_rl import policies, solvers, tasks
+    from evojax_rl.evolve import make_chunk, make_generation
+    from evojax_rl.tasks.gymnasium import RESET, STEP
+
+    task = tasks.gymnasium(env_id, num_envs=num_envs, workers=workers)
+    workers, num_envs = task.host_rollout.workers, task.host_rollout.num_envs
+    head = policies.argmax() if task.discrete else policies.continuous()
+    init, step = make_generation(task, policies.mlp((64, 64), head=head), solvers.openai_es(pop))
+    chunk = make_chunk(step, 1)
+    run_key = jax.random.PRNGKey(0)
+    carry = jax.jit(init)(run_key)
+    began = time.perf_counter()
+    carry, _ = chunk(carry, run_key)
+    first_s = time.perf_counter() - began
+    times, steps = [], 0
+    for _ in range(gens):
+        began = time.perf_counter()
+        carry, metrics = chunk(carry, run_key)
+        steps += int(np.sum(np.asarray(metrics.env_steps)))
+        times.append(round(time.perf_counter() - began, 3))
+    ours = steps / sum(times)
+    task.host_rollout.close()
+
+    # The same groups and processes, random actions, each environment reset as its episode ends.
+    envs = task.host_rollout._vector_env(task.episode_length)
+    space, rng = task.host_rollout.space, np.random.default_rng(0)
+    commands = np.zeros((num_envs, space.action_width + 2))
+    commands[:, -2], commands[:, -1] = RESET, np.arange(num_envs)
+    task.host_rollout._step(envs, commands)
+    commands[:, -2], commands[:, -1] = STEP, np.arange(num_envs)   # reset with a seed when an episode ends
+    iterations = max(1, steps // num_envs)
+    began = time.perf_counter()
+    for _ in range(iterations):
+        if space.discrete:
+            commands[:, 0] = rng.integers(space.action_size, size=num_envs)
+        else:
+            commands[:, :space.action_size] = rng.uniform(-1, 1, (num_envs, space.action_size))
+        task.host_rollout._step(envs, commands)
+    groups = iterations * num_envs / (time.perf_counter() - began)
+    task.host_rollout.close()
+
+    # Gymnasium's own vector environment of num_envs environments (one process each when workers > 1).
+    vector = gymnasium.make_vec(env_id, num_envs=num_envs, vectorization_mode="async" if workers > 1 else "sync",
+                                **({"vector_kwargs": {"context": "forkserver"}} if workers > 1 else {}))
+    vector.reset(seed=0)
+    vector.action_space.seed(0)
+    began = time.perf_counter()
+    for _ in range(iterations):
+        vector.step(vector.action_space.sample())
+    bare = iterations * num_envs / (time.perf_counter() - began)
+    vector.close()
+    return {"env": env_id, "pop": pop, "workers": workers, "num_envs": num_envs, "ours": ours, "groups": groups,
+            "vector": bare, "first_s": round(first_s, 2), "times": times, "steps": steps}
+
+
 def run_json(command: list[str], timeout: float) -> dict:
     """Runs a measurement in a fresh process; returns its last JSON line (or the error)."""
     try:
@@ -305,7 +375,7 @@ def run_json(command: list[str], timeout: float) -> dict:
 
 def versions() -> str:
     import importlib.metadata as md
-    names = ["jax", "jaxlib", "brax", "mujoco", "mujoco-mjx", "evosax", "numpy"]
+    names = ["jax", "jaxlib", "brax", "mujoco", "mujoco-mjx", "evosax", "numpy", "gymnasium", "box2d"]
     found = []
     for name in names:
         try:
@@ -341,6 +411,13 @@ def parse_args(argv: list[str] | None = None):
                         help="comma list of rollout block sizes to measure ours with (make_generation's "
                              "block_size): 'none' (the whole population at once) and/or ints, e.g. none,256; "
                              "each must divide the population (default: none)")
+    parser.add_argument("--host", action="store_true",
+                        help="instead: the Gymnasium host rollout on the --envs ids (Gymnasium ids) against bare "
+                             "vector-env loops with random actions")
+    parser.add_argument("--workers", type=int, default=None,
+                        help="--host: worker processes (default: the task's, the usable cores)")
+    parser.add_argument("--num-envs", type=int, default=None,
+                        help="--host: environments stepped together (default: the task's, 8 per worker)")
     parser.add_argument("--worker", nargs=9,
                         metavar=("MODE", "ENV", "BACKEND", "POP", "STEPS", "GENS", "EARLY", "CPUS", "BLOCK"),
                         help=argparse.SUPPRESS)
@@ -407,6 +484,23 @@ def main(argv: list[str] | None = None) -> int:
     print("load: " + " ".join(f"{x:.2f}" for x in os.getloadavg()) + " (1, 5, 15 min) at the start")
     print("command: python " + " ".join(sys.argv))
 
+    if args.host:
+        rows = [host_run(env_id, int(args.pops.split(",")[0]), args.gens, args.workers, args.num_envs)
+                for env_id in args.envs.split(",")]
+        if args.json:
+            with open(args.json, "w") as f:
+                json.dump(rows, f, indent=1)
+        print("\n| env | pop | workers x envs | ours steps/s | groups (random) steps/s | vector (random) steps/s "
+              "| ours / groups | ours / vector | compile + first generation s | timed generations s |")
+        print("| --- | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: | --- |")
+        for row in rows:
+            print(f"| {row['env']} | {row['pop']} | {row['workers']} x {row['num_envs'] // row['workers']} | "
+                  f"{row['ours']:,.0f} | {row['groups']:,.0f} | {row['vector']:,.0f} | "
+                  f"{row['ours'] / row['groups']:.2f} | {row['ours'] / row['vector']:.2f} | {row['first_s']} | "
+                  f"{', '.join(map(str, row['times']))} |")
+        print("load: " + " ".join(f"{x:.2f}" for x in os.getloadavg()) + " (1, 5, 15 min) at the end")
+        return 0
+
     if args.early_exit:
         backend = args.backends.split(",")[0]
         pop = int(args.pops.split(",")[0])
@@ -416,9 +510,10 @@ def main(argv: list[str] | None = None) -> int:
                 json.dump(rows, f, indent=1)
         early, fixed = rows
         where = backend if args.early_exit != "cartpole" else "pure JAX"
-        print(f"\n{args.early_exit} ({where}), pop {pop}, {early['episode_length']}-step limit, {args.gens} generations; "
-              f"compile early {early['compile_s']} s, fixed {fixed['compile_s']} s\n")
-        print("| gen | mean length | steps simulated (early) | steps simulated (fixed) | s/gen early | s/gen fixed | speed-up |")
+        print(f"\n{args.early_exit} ({where}), pop {pop}, {early['episode_length']}-step limit, {args.gens} "
+              f"generations; compile early {early['compile_s']} s, fixed {fixed['compile_s']} s\n")
+        print("| gen | mean length | steps simulated (early) | steps simulated (fixed) | s/gen early | s/gen fixed "
+              "| speed-up |")
         print("| ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
         for g, (a, b) in enumerate(zip(early["generations"], fixed["generations"])):
             print(f"| {g} | {a['mean_length']} | {a['simulated']:.0f} | {b['simulated']:.0f} | {a['seconds']} | "
@@ -489,7 +584,8 @@ def main(argv: list[str] | None = None) -> int:
                               flush=True)
 
     print("\nEvery timed generation, seconds (* : it traced or compiled, counted as compile, not as a generation):\n")
-    print("| env | backend | pop | side | devices | block | compile s (first call + retraces) | timed generations s | median s | load (1 min) before→after |")
+    print("| env | backend | pop | side | devices | block | compile s (first call + retraces) | timed generations s "
+          "| median s | load (1 min) before→after |")
     print("| --- | --- | ---: | --- | ---: | ---: | ---: | --- | ---: | --- |")
     for result in timings:
         print(f"| {result['env']} | {result['backend']} | {result['pop']} | {result['mode']} | "
