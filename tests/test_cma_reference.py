@@ -93,5 +93,6 @@ def test_large_population_solves_shifted_rastrigin_100d():
         return jax.lax.scan(step, state, jnp.arange(800))[0]
 
     mean = np.asarray(solver.center(run(jax.random.PRNGKey(0))))
-    assert np.max(np.abs(mean - 10.0)) < 0.5, f"coordinates outside the global basin: {np.sum(np.abs(mean - 10) >= 0.5)}"
+    outside = np.sum(np.abs(mean - 10) >= 0.5)
+    assert np.max(np.abs(mean - 10.0)) < 0.5, f"coordinates outside the global basin: {outside}"
     assert float(objective.fn(jnp.asarray(mean))) < 1e-2

@@ -143,7 +143,8 @@ def test_species_assignment_matches_neat_python_speciate():
     fields = {"alive": jnp.asarray(alive), "key": jnp.asarray(key), "created": jnp.zeros(slots, jnp.int32),
               "last_improved": jnp.zeros(slots, jnp.int32), "best": jnp.zeros(slots),
               "representatives": {"x": jnp.asarray(reps)}, "next_key": jnp.asarray(8)}
-    found = neat_lib.speciate({"x": jnp.asarray(values)}, fields, 1.3, 5, distance=lambda a, b: jnp.abs(a["x"] - b["x"]))
+    found = neat_lib.speciate({"x": jnp.asarray(values)}, fields, 1.3, 5,
+                              distance=lambda a, b: jnp.abs(a["x"] - b["x"]))
     expected_reps, expected_members = reference_speciate(values.tolist(), {4: 1.0, 7: 8.5}, 1.3, 8)
     species = np.asarray(found["species"])
     slot_keys = np.asarray(found["key"])

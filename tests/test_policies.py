@@ -582,7 +582,8 @@ def test_make_errors():
     with pytest.raises(ValueError, match=r"unknown policy 'mpl': choose one of linear, mlp, gru, lstm, constant; "
                                          r"did you mean 'mlp'\?"):
         P.make("mpl")
-    with pytest.raises(ValueError, match=r"unknown policy 'transformer': choose one of linear, mlp, gru, lstm, constant$"):
+    with pytest.raises(ValueError,
+                       match=r"unknown policy 'transformer': choose one of linear, mlp, gru, lstm, constant$"):
         P.make("transformer")
 
 

@@ -27,7 +27,8 @@ def test_one_plus_one_es_allows_one_offspring_but_not_zero():
 
 @pytest.mark.parametrize("name", ["openai_es", "pepg", "ars"])
 def test_odd_pop_size_with_mirrored_sampling(name):
-    with pytest.raises(ValueError, match=rf"{name}: pop_size must be even with antithetic \(mirrored\) sampling, got 7"):
+    with pytest.raises(ValueError,
+                       match=rf"{name}: pop_size must be even with antithetic \(mirrored\) sampling, got 7"):
         solvers.get(name)(pop_size=7)
 
 
@@ -52,7 +53,8 @@ def test_non_number_hyperparameter():
 @pytest.mark.parametrize("name", solvers.NAMES)
 def test_non_float_leaves(name):
     solver = solvers.get(name)(pop_size=8)
-    with pytest.raises(TypeError, match=r"every leaf of params must be a float array; \['layer'\]\['w'\] has dtype int32"):
+    with pytest.raises(TypeError,
+                       match=r"every leaf of params must be a float array; \['layer'\]\['w'\] has dtype int32"):
         solver.init(KEY, {"layer": {"w": jnp.zeros(3, jnp.int32), "b": jnp.zeros(2)}})
     # A list of Python floats is a pytree of Python scalars, not of arrays: say so, with the leaf's path.
     with pytest.raises(TypeError, match=r"every leaf of params must be a float array; \[0\] has type float"):
@@ -65,7 +67,8 @@ def test_fitness_shape_and_dtype(name):
     state = solver.init(KEY, jnp.zeros(3))
     population, state = solver.ask(KEY, state)
     pop = solver.pop_size
-    with pytest.raises(ValueError, match=rf"{name}: fitness must have shape \({pop},\) \(one value per candidate\), got \({pop + 1},\)"):
+    wrong = rf"{name}: fitness must have shape \({pop},\) \(one value per candidate\), got \({pop + 1},\)"
+    with pytest.raises(ValueError, match=wrong):
         solver.tell(state, population, jnp.zeros(pop + 1))
     with pytest.raises(ValueError, match=rf"fitness must have shape \({pop},\)"):
         jax.jit(solver.tell)(state, population, jnp.zeros((pop, 1)))
