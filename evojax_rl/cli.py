@@ -198,11 +198,12 @@ def run_list() -> int:
     from evojax_rl import policies, tasks
     from evojax_rl.rollout import FITNESS_VARIANTS
 
-    print("solvers:  " + ", ".join(solvers.NAMES))
+    print("solvers:  " + ", ".join(solvers.ALL_NAMES))
     print("tasks:    " + ", ".join(tasks.names()) + ", gymnasium:<id> (any Gymnasium id, e.g. "
           "gymnasium:LunarLander-v3; episodes on the host)")
     print("backends: " + ", ".join(tasks.BACKENDS) + " (brax tasks)")
-    print("policies: " + ", ".join(policies.NAMES))
+    print("policies: " + ", ".join(policies.NAMES) + ", " + ", ".join(
+        f"{name} (with solver {name}, its default there)" for name in policies.SIZED))
     print("fitness:  " + ", ".join(FITNESS_VARIANTS))
     return 0
 

@@ -29,8 +29,11 @@ from evojax_rl.rollout import RolloutConfig
 from evojax_rl.suggest import closest_hint
 
 # The policies a config can name (constant, whose parameters are the action, only for benchmark functions, where
-# it is the default; from_flax needs Python).
-POLICIES = ("mlp", "linear", "gru", "lstm", "constant")
+# it is the default; neat, a NEAT genome's network, only with solver neat, where it is the default; from_flax needs
+# Python).
+POLICIES = ("mlp", "linear", "gru", "lstm", "constant", "neat")
+# Solvers that evolve the network itself, with the one policy that runs their genomes (the default with them).
+TOPOLOGY_POLICIES = {"neat": "neat"}
 
 
 def _task(value, name):
@@ -47,9 +50,9 @@ def _backend(value, name):
 
 
 def _solver(value, name):
-    if value not in solvers.NAMES:
-        raise ValueError(f"unknown solver {value!r}: choose from {', '.join(solvers.NAMES)}"
-                         + closest_hint(str(value), solvers.NAMES))
+    if value not in solvers.ALL_NAMES:
+        raise ValueError(f"unknown solver {value!r}: choose from {', '.join(solvers.ALL_NAMES)}"
+                         + closest_hint(str(value), solvers.ALL_NAMES))
     return value
 
 
@@ -68,6 +71,14 @@ def _seeds(value, name):
     if not valid:
         raise ValueError(f"{name} must be a non-empty list of distinct ints >= 0, got {value!r}")
     return tuple(value)
+
+
+def _neat_config(value, name):
+    if value is None:
+        return None
+    if not isinstance(value, str) or not value:
+        raise ValueError(f"{name} must be the path of a neat-python config file (INI), got {value!r}")
+    return value
 
 
 def _table(value, name):
@@ -97,14 +108,15 @@ class RunConfig:
         None, "gymnasium:* tasks: worker processes stepping the environments, 1 for none (default: the usable "
         "cores); results do not depend on it or on num_envs",
         lambda v, n: checks.integer(v, n, minimum=1, optional=True, absent="the usable cores"), identity=False)
-    solver: str = checks.setting("snes", f"one of {', '.join(solvers.NAMES)}", _solver)
+    solver: str = checks.setting("snes", f"one of {', '.join(solvers.ALL_NAMES)}", _solver)
     pop_size: int = checks.setting(32, "population size", lambda v, n: checks.integer(v, n, minimum=2))
     sigma: float | None = checks.setting(
         None, "initial noise scale (default: the solver's own, e.g. 0.1 for openai_es, 1.0 for snes and cma_es)",
         lambda v, n: checks.number(v, n, low=0.0, include_low=False, optional=True, absent="the solver's own"))
     policy: str = checks.setting(
-        "mlp", "mlp, linear (zero start, as ARS; no hidden layers), gru or lstm (one layer of hidden[0] units), or "
-        "constant (the parameters are the action: function:* tasks, where it is the default)", _policy)
+        "mlp", "mlp, linear (zero start, as ARS; no hidden layers), gru or lstm (one layer of hidden[0] units), "
+        "constant (the parameters are the action: function:* tasks, where it is the default), or neat (a NEAT "
+        "genome's network: solver neat, where it is the default)", _policy)
     hidden: tuple[int, ...] = checks.setting(
         (16,), "hidden layer sizes of the MLP (comma-separated on the command line)", checks.int_list)
     output_init_scale: float = checks.setting(
@@ -128,7 +140,12 @@ class RunConfig:
         lambda v, n: checks.integer(v, n, minimum=1, optional=True, absent="automatic"), identity=False)
     solver_options: dict = checks.setting(
         {}, "further keyword arguments of the solver's factory, e.g. {learning_rate = 0.05} for openai_es "
-        "(--set solver_options.NAME=VALUE)", _table, flag="")
+        "(--set solver_options.NAME=VALUE); for neat, max_nodes and max_conns (the genome's rows) and "
+        "neat-python's settings by name", _table, flag="")
+    neat_config: str | None = checks.setting(
+        None, "solver neat: a neat-python config file (INI) whose settings fill solver_options (keys given there "
+        "win) and whose pop_size and seed are the run's unless given; read once, when the run starts (its "
+        "config.json keeps the settings)", _neat_config, identity=False)
     rollout: RolloutConfig = dataclasses.field(default_factory=RolloutConfig)
 
     def __post_init__(self):
@@ -144,7 +161,7 @@ class RunConfig:
 
     def replace(self, **changes) -> "RunConfig":
         """A copy with ``changes`` (flat keys, checked as :func:`resolve` checks them)."""
-        return resolve({**self.to_dict(), **changes})
+        return resolve({**self.to_dict(), **changes}, files=False)
 
     @property
     def sweep(self) -> bool:
@@ -213,12 +230,16 @@ def flag_of(key: str) -> str:
     return spelled or "--" + key.replace("_", "-")
 
 
-def resolve(values: Mapping[str, Any] | RunConfig | None = None, *, names: Names | None = None) -> RunConfig:
+def resolve(values: Mapping[str, Any] | RunConfig | None = None, *, names: Names | None = None,
+            files: bool = True) -> RunConfig:
     """A :class:`RunConfig` from flat keys (a config file's table, ``config.json``'s ``config``, flags).
 
     Absent keys take their defaults; every key and value is checked, and a ValueError names the key (or, per
     ``names``, the flag) and what is allowed. An unknown key gets a "did you mean" hint. Task-dependent
-    defaults: a ``function:*`` task without a policy, hidden sizes or output scale gets the constant policy.
+    defaults: a ``function:*`` task without a policy, hidden sizes or output scale gets the constant policy;
+    solver ``neat`` the ``neat`` policy. With ``files`` (default), a ``neat_config`` file is read into
+    ``solver_options`` (and ``pop_size``, ``seed``); a recorded config (``config.json``, :func:`from_record`)
+    holds its settings already and is resolved without reading it.
     """
     if isinstance(values, RunConfig):
         return values
@@ -229,6 +250,8 @@ def resolve(values: Mapping[str, Any] | RunConfig | None = None, *, names: Names
         key = unknown[0]
         raise ValueError(f"unknown config key {key!r}: allowed keys are {', '.join(KEYS)}"
                          + closest_hint(key, KEYS, cutoff=0.5))
+    if files and values.get("neat_config") is not None:
+        values = _read_neat_config(values, names)
     merged = {**DEFAULTS, **values}
     checked = {}
     for key in KEYS:
@@ -240,6 +263,7 @@ def resolve(values: Mapping[str, Any] | RunConfig | None = None, *, names: Names
         # are the action, searches it directly (an MLP's tanh head would confine it to [-1, 1]). A config that
         # sizes an MLP keeps it.
         checked["policy"] = "constant"
+    _check_topology(checked, values, names)
     _check_policy(checked, values, names, function_task)
     if checked["discount"] != DEFAULTS["discount"] and checked["fitness"] != "discounted":
         raise ValueError(f"{names('discount')} applies to fitness 'discounted' only, got fitness "
@@ -262,6 +286,61 @@ def resolve(values: Mapping[str, Any] | RunConfig | None = None, *, names: Names
                          "runs the seeds in seeds; drop seed")
     rollout = RolloutConfig(**{key: checked[key] for key in ROLLOUT_KEYS})
     return RunConfig(**{key: checked[key] for key in RUN_KEYS}, rollout=rollout)
+
+
+def _read_neat_config(values: dict, names: Names) -> dict:
+    """``values`` with a neat-python config file's settings under ``solver_options`` (the options given win),
+    its sizes as ``solver_options.num_inputs``/``num_outputs`` (the runner checks them against the task), and its
+    ``pop_size`` and ``seed`` where the values do not set them. Its ``[NEAT]`` fitness threshold is no stopping
+    rule here: a run trains its ``generations``."""
+    path = _neat_config(values["neat_config"], names("neat_config"))
+    solver = values.get("solver", DEFAULTS["solver"])
+    if solver != "neat":
+        raise ValueError(f"{names('neat_config')} {path!r} is a neat-python config: it applies to solver 'neat' only, "
+                         f"got solver {solver!r}; set solver = 'neat' or drop {names('neat_config')}")
+    try:
+        loaded = solvers.from_neat_python_config(path)
+    except FileNotFoundError as error:
+        raise ValueError(f"{names('neat_config')}: {error}") from None
+    except ValueError as error:
+        raise ValueError(f"{names('neat_config')}: {error}") from None
+    options = {key: list(value) if isinstance(value, tuple) else value for key, value in loaded.settings.items()}
+    options.update(num_inputs=loaded.num_inputs, num_outputs=loaded.num_outputs)
+    given = values.get("solver_options") or {}
+    read = {**values, "solver_options": {**options, **(given if isinstance(given, dict) else {})}}
+    if not isinstance(given, dict):
+        read["solver_options"] = given      # _table names the bad value
+    read.setdefault("pop_size", loaded.pop_size)
+    if loaded.seed is not None and "seed" not in values and "seeds" not in values:
+        read["seed"] = loaded.seed
+    return read
+
+
+def _check_topology(checked: dict, given: Mapping, names: Names) -> None:
+    """A solver that evolves the network (neat) runs its own policy: implied when absent, required when given;
+    the other solvers' policies do not run its genomes, and ``sigma`` and ``hidden`` mean nothing to it."""
+    solver, policy = checked["solver"], checked["policy"]
+    own = TOPOLOGY_POLICIES.get(solver)
+    if own is None:
+        if policy in TOPOLOGY_POLICIES.values():
+            needs = next(s for s, p in TOPOLOGY_POLICIES.items() if p == policy)
+            raise ValueError(f"{names('policy')} {policy!r} runs the genomes of solver {needs!r}, got "
+                             f"{names('solver')} {solver!r}; set solver = {needs!r} or choose {names('policy')} from "
+                             f"{', '.join(p for p in POLICIES if p not in TOPOLOGY_POLICIES.values())}")
+        return
+    if "policy" in given and policy != own:
+        raise ValueError(f"{names('solver')} {solver!r} evolves the network itself and runs it as policy {own!r}, got "
+                         f"{names('policy')} {policy!r}; drop {names('policy')} or set it to {own!r}")
+    checked["policy"] = own
+    if checked["sigma"] is not None:
+        raise ValueError(f"{names('sigma')} is not a setting of solver {solver!r} (its mutation scales are "
+                         "solver_options.weight_mutate_power and bias_mutate_power), got "
+                         f"{names('sigma')} {checked['sigma']!r}; drop {names('sigma')}")
+    if "hidden" in given and tuple(given["hidden"] or ()) != ():
+        raise ValueError(f"solver {solver!r} grows its hidden nodes: {names('hidden')} does not apply, got "
+                         f"{names('hidden')} {list(checked['hidden'])!r}; drop {names('hidden')} (the genome's rows "
+                         "are solver_options.max_nodes and max_conns)")
+    checked["hidden"] = ()
 
 
 def _check_policy(checked: dict, given: Mapping, names: Names, function_task: bool) -> None:
@@ -374,7 +453,7 @@ def from_record(record: Mapping) -> RunConfig:
         pairs = int(values.get("pop_size", 0)) // 2
         options["variant"] = "V1-t" if top is not None and top < pairs else "V1"
         values["solver_options"] = options
-    return resolve(values)
+    return resolve(values, files=False)
 
 
 # ----------------------------------------------------------------------------------------------------------------
@@ -499,6 +578,10 @@ def read_file(path: str) -> dict:
             raise ValueError(f"--config {path}: not valid TOML ({error})") from None
     if not isinstance(loaded, dict):
         raise ValueError(f"--config {path}: expected a table of keys, got {type(loaded).__name__}")
+    neat_file = loaded.get("neat_config")
+    if isinstance(neat_file, str) and neat_file and not os.path.isabs(neat_file):
+        # A config file names its neat-python file relative to itself, so that the pair can move together.
+        loaded["neat_config"] = os.path.normpath(os.path.join(os.path.dirname(path), neat_file))
     return loaded
 
 
@@ -508,6 +591,11 @@ def describe_policy(config: RunConfig | Mapping) -> str:
     kind = get("policy", "mlp")
     if kind in ("linear", "constant"):
         return kind
+    if kind == "neat":
+        options = get("solver_options", None) or {}
+        sizes = [f"{options[key]} {what}" for key, what in (("max_nodes", "nodes"), ("max_conns", "connections"))
+                 if key in options]
+        return "NEAT network" + (f" (at most {', '.join(sizes)})" if sizes else "")
     hidden = tuple(get("hidden", ()))
     if kind in ("gru", "lstm"):
         return f"{kind.upper()} {hidden[0]}"

@@ -15,6 +15,7 @@ chunks fell alike (``eval_every`` divides the generations it had).
 from __future__ import annotations
 
 import contextlib
+import importlib
 import inspect
 import signal
 import sys
@@ -27,6 +28,7 @@ import numpy as np
 from evojax_rl import checks, policies, rundir, solvers, tasks
 from evojax_rl import config as config_lib
 from evojax_rl.config import RunConfig, describe_policy, is_brax_task  # noqa: F401 (the runner's vocabulary)
+from evojax_rl.suggest import closest_hint
 from evojax_rl.evolve import GenerationMetrics, Result, evolve, make_generation, with_solver
 from evojax_rl.config import format_seeds, parse_seeds  # noqa: F401 (re-exported for scripts)
 
@@ -62,6 +64,9 @@ def build(config: Mapping[str, Any] | RunConfig):
     else:
         task = tasks.make(name)
     head = policies.argmax() if task.discrete else policies.continuous()
+    if config.solver in solvers.SIZED:
+        policy, solver = build_neat(config, task, head)
+        return task, policy, solver
     if config.policy == "linear":
         policy = policies.linear(head=head)
     elif config.policy == "constant":
@@ -82,6 +87,67 @@ def build(config: Mapping[str, Any] | RunConfig):
         allowed = [p for p in inspect.signature(factory).parameters if p not in ("pop_size", "sigma")]
         raise ValueError(f"solver_options for {config.solver}: {error}; allowed: {', '.join(allowed)}") from None
     return task, policy, solver
+
+
+# NEAT's genome rows where solver_options leaves them out: room for NEAT_SPARE_NODES new nodes beyond the initial
+# ones, and for each of them the two connections of its split and one more.
+NEAT_SPARE_NODES = 10
+# The solver_options of neat that are not neat-python settings (evojax_rl.solvers.neat.SETTINGS): the genome's
+# rows, and the sizes a neat_config file gave (checked against the task's).
+NEAT_SIZE_OPTIONS = ("max_nodes", "max_conns", "num_inputs", "num_outputs")
+
+
+def neat_sizes(num_inputs: int, num_outputs: int, settings: Mapping[str, Any]) -> dict[str, int]:
+    """The default ``max_nodes`` and ``max_conns`` of a NEAT run: the initial genome (``num_hidden`` hidden nodes,
+    every connection of ``initial_connection="full_direct"``, self-loops when recurrent) and room for
+    :data:`NEAT_SPARE_NODES` new nodes, three connections each."""
+    neat_lib = importlib.import_module("evojax_rl.solvers.neat")
+    hidden = settings["num_hidden"]
+    initial = len(neat_lib.initial_pairs(num_inputs, num_outputs, hidden, direct=True,
+                                         feed_forward=settings["feed_forward"]))
+    return {"max_nodes": num_inputs + num_outputs + hidden + NEAT_SPARE_NODES,
+            "max_conns": initial + 3 * NEAT_SPARE_NODES}
+
+
+def build_neat(config: RunConfig, task, head):
+    """``(policy, solver)`` of a NEAT run: ``solvers.neat`` with the task's sizes and ``solver_options``, and the
+    ``policies.neat_network`` that runs its genomes, with the same rows (``max_nodes``, ``max_conns``), activation
+    and aggregation sets, and feed-forward or recurrent evaluation. Errors name the key and what is allowed."""
+    neat_lib = importlib.import_module("evojax_rl.solvers.neat")
+    options = dict(config.solver_options)
+    units = head.units(task.action_size)
+    unknown = [key for key in options if key not in neat_lib.SETTINGS and key not in NEAT_SIZE_OPTIONS]
+    if unknown:
+        allowed = [*NEAT_SIZE_OPTIONS[:2], *neat_lib.SETTINGS]
+        raise ValueError(f"solver_options for neat: unknown key {unknown[0]!r}; allowed: {', '.join(allowed)}"
+                         f"{closest_hint(unknown[0], allowed)}")
+    for key, actual, what in (("num_inputs", task.obs_size, f"the obs_size of task {config.task!r}"),
+                              ("num_outputs", units, f"the units of head {head.name!r} for the action_size "
+                                                     f"{task.action_size} of task {config.task!r}")):
+        if key in options and options.pop(key) != actual:
+            source = f"neat_config {config.neat_config!r}" if config.neat_config else "solver_options"
+            raise ValueError(f"{source}: {key} = {config.solver_options[key]!r} does not fit: it must be {actual}, "
+                             f"{what}")
+    sizes = {key: options.pop(key) for key in NEAT_SIZE_OPTIONS[:2] if key in options}
+    settings = neat_lib.check_settings(options, solver="solver_options for neat")
+    sizes = {**neat_sizes(task.obs_size, units, settings), **sizes}
+    least = task.obs_size + units + settings["num_hidden"]
+    for key in ("max_nodes", "max_conns"):
+        checks.positive_int(sizes[key], f"solver_options.{key}")
+    if sizes["max_nodes"] < least:
+        raise ValueError(f"solver_options.max_nodes must be >= num_inputs + num_outputs + num_hidden = "
+                         f"{task.obs_size} + {units} + {settings['num_hidden']} = {least} (task {config.task!r}: "
+                         f"obs_size {task.obs_size}, head {head.name!r} with {units} units; the input pins are node "
+                         f"rows too), got {sizes['max_nodes']}")
+    policy = policies.neat_network(task.obs_size, units, sizes["max_nodes"], sizes["max_conns"], head=head,
+                                   recurrent=not settings["feed_forward"],
+                                   activations=settings["activation_options"],
+                                   aggregations=settings["aggregation_options"])
+    try:
+        solver = solvers.neat(config.pop_size, task.obs_size, units, **sizes, **options)
+    except ValueError as error:
+        raise ValueError(f"solver_options for neat: {str(error).removeprefix('neat: ')}") from None
+    return policy, solver
 
 
 def prepare(config: Mapping[str, Any] | RunConfig) -> Prepared:

@@ -50,7 +50,7 @@ class Trained:
             return jax.vmap(one)(obs, carry, keys)
 
         self._step = jax.jit(step)
-        self._recurrent = bool(jax.tree_util.tree_leaves(policy.initial_carry(params)))
+        self._recurrent = policy.is_recurrent(params)
 
     def task(self):
         """The run's task (:class:`~evojax_rl.tasks.base.Task`), built as training built it."""

@@ -184,7 +184,7 @@ def test_report_refuses_rows_that_are_not_distinct_seeds_of_one_config(tmp_path,
 def test_list_policies_are_the_ones_train_takes(capsys):
     from evojax_rl import policies
 
-    assert set(config.POLICIES) == set(policies.NAMES)
+    assert set(config.POLICIES) == set(policies.NAMES) | set(policies.SIZED)
     assert main(["list"]) == 0
     assert "policies: " + ", ".join(policies.NAMES) in capsys.readouterr().out
 

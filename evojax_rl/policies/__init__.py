@@ -35,6 +35,9 @@ from evojax_rl.policies.recurrent import gru, lstm
 POLICIES: dict[str, Callable[..., Policy]] = {
     "linear": linear, "mlp": mlp, "gru": gru, "lstm": lstm, "constant": constant}
 NAMES = tuple(POLICIES)
+# Policies whose factory takes the sizes of the solver's genomes (max_nodes, max_conns, the activation sets) as
+# well as the task's: a run builds them together with their solver (evojax_rl.runner), never by name alone.
+SIZED: dict[str, Callable[..., Policy]] = {"neat": neat_network}
 
 
 def make(name: str, **kwargs: Any) -> Policy:
@@ -50,7 +53,7 @@ def make(name: str, **kwargs: Any) -> Policy:
 
 
 __all__ = [
-    "Policy", "Head", "heads", "POLICIES", "NAMES", "make",
+    "Policy", "Head", "heads", "POLICIES", "NAMES", "SIZED", "make",
     "linear", "mlp", "gru", "lstm", "constant", "conv", "batched", "from_flax", "neat_network",
     "continuous", "identity", "argmax", "softmax_sample", "single_value",
 ]

@@ -26,9 +26,19 @@ class Policy(NamedTuple):
       initial_carry: ``initial_carry(params) -> carry``, the recurrent state at the start of an episode
         (``()`` when the policy has none).
       apply: ``apply(params, obs, carry, key) -> (action, carry)``.
+      recurrent: whether the carry is state that ``apply`` changes from step to step, so that an action depends
+        on the episode so far. ``None`` (the default): whenever ``initial_carry`` is non-empty. A feed-forward
+        policy whose carry is a per-episode constant (NEAT's phenotype, built once per episode) says False.
     """
 
     name: str
     init: Callable[[jax.Array, int, int], Any]
     initial_carry: Callable[[Any], Any]
     apply: Callable[[Any, jax.Array, Any, jax.Array], tuple[jax.Array, Any]]
+    recurrent: bool | None = None
+
+    def is_recurrent(self, params) -> bool:
+        """:attr:`recurrent`, or, where it is None, whether ``initial_carry(params)`` has any leaves."""
+        if self.recurrent is not None:
+            return self.recurrent
+        return bool(jax.tree_util.tree_leaves(self.initial_carry(params)))

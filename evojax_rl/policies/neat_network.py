@@ -106,8 +106,8 @@ def neat_network(
         Default ``("sum",)``.
 
     Returns:
-      ``Policy("neat_network", init, initial_carry, apply)``: ``init(key, obs_size, action_size)`` gives
-      :func:`minimal_genome` (the solver's template; ``solvers.neat`` draws its own population);
+      ``Policy("neat_network", init, initial_carry, apply, recurrent=recurrent)``: ``init(key, obs_size,
+      action_size)`` gives :func:`minimal_genome` (the solver's template; ``solvers.neat`` draws its own population);
       ``initial_carry(params)`` the phenotype ``{"weights": [N, N], "mask": [N, N] bool (only with an
       aggregation other than sum), "level": int32 [N], "depth": int32 []}`` plus ``"values": [N]`` in
       recurrent mode; ``apply(params, obs [num_inputs], carry, key) -> (action, carry)``.
@@ -197,4 +197,6 @@ def neat_network(
         raw = values[outputs]
         return heads_lib.act(head, raw, key, owner=owner), carry
 
-    return Policy("neat_network", init, initial_carry, apply)
+    # The feed-forward carry is the phenotype, the same at every step: no state (evojax_rl.load's act may start
+    # from initial_carry at each call).
+    return Policy("neat_network", init, initial_carry, apply, recurrent=recurrent)

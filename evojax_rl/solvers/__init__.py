@@ -40,8 +40,13 @@ REGISTRY: dict[str, Callable[..., Solver]] = {
     "snes": snes,
 }
 NAMES = tuple(REGISTRY)
-# NEAT is not in REGISTRY: its factory needs num_inputs, num_outputs, max_nodes and max_conns from the task and
-# the policy (evojax_rl.policies.neat_network), which a name-only registry cannot give.
+# Factories that take the task's sizes besides pop_size, ``factory(pop_size, num_inputs, num_outputs, **options)``:
+# a name-only registry cannot build them, so REGISTRY and NAMES (the solvers of any parameter pytree) leave them
+# out; evojax_rl.runner builds them from the task together with the policy their genomes need (NEAT:
+# evojax_rl.policies.neat_network, with max_nodes, max_conns and the activation sets shared by both).
+SIZED: dict[str, Callable[..., Solver]] = {"neat": neat}
+# Every solver a run config can name.
+ALL_NAMES = NAMES + tuple(SIZED)
 neat.from_neat_python_config = from_neat_python_config
 
 
@@ -49,10 +54,14 @@ def get(name: str) -> Callable[..., Solver]:
     """The factory registered under ``name``; a ValueError lists the names and suggests the closest."""
     if name in REGISTRY:
         return REGISTRY[name]
+    if name in SIZED:
+        raise ValueError(f"solver {name!r} takes the task's sizes: build it with solvers.{name}(pop_size, num_inputs, "
+                         f"num_outputs, ...) (evojax_rl.runner.build does, from a run config); solvers.get gives "
+                         f"{', '.join(NAMES)}")
     raise ValueError(f"unknown solver {name!r}: choose one of {', '.join(NAMES)}{closest_hint(name, NAMES)}")
 
 
 # Restart strategies wrap a factory (solvers.ipop(lambda p: solvers.cma_es(p, sigma=2.0), pop_size=10)); they are
-# not registry entries of their own; nor is NEAT, whose factory takes the task's sizes.
-__all__ = ["Solver", "BestSoFar", "REGISTRY", "NAMES", "get", "ipop", "bipop", "neat", "from_neat_python_config",
-           *NAMES]
+# not registry entries of their own; NEAT, whose factory takes the task's sizes, is in SIZED.
+__all__ = ["Solver", "BestSoFar", "REGISTRY", "NAMES", "SIZED", "ALL_NAMES", "get", "ipop", "bipop", "neat",
+           "from_neat_python_config", *NAMES]

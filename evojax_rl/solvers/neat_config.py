@@ -183,8 +183,8 @@ def from_neat_python_config(path: str | os.PathLike) -> NeatPythonConfig:
             if not known:
                 names = [*_GENOME_ONLY, *(k for k in neat_lib.SETTINGS if k.startswith(_GENOME_PREFIXES)),
                          *_SIZE_KEYS] if section == "DefaultGenome" else list(allowed)
-                raise ValueError(f"{path}: unknown or unsupported key {key!r} in [{section}]"
-                                 f"{closest_hint(key, names)}")
+                raise ValueError(f"{path}: unknown or unsupported key {key!r} in [{section}]; the keys of "
+                                 f"[{section}] here are {', '.join(names)}{closest_hint(key, names)}")
             kind = _kind_of(key)
             if kind is list:
                 settings[key] = tuple(parser.get(section, key).split())
