@@ -17,6 +17,7 @@ from collections import defaultdict
 
 import numpy as np
 
+from evojax_rl import solvers
 from evojax_rl.config import is_brax_task
 from evojax_rl.rundir import CONFIG, METRICS, read_metrics, read_record
 
@@ -71,6 +72,43 @@ def _check_group(key: tuple, members: list[dict]) -> None:
         if differ:
             raise ValueError(f"{where}: {members[0]['dir']} and {run['dir']} differ in {', '.join(differ)}; a row "
                              "averages seeds of one configuration (report them separately)")
+
+
+def champion(run_dir: str):
+    """``(genome, num_outputs, generation)`` of a NEAT run's champion (the centre of its last checkpoint; of its
+    own seed for a sweep's ``seed_<k>/``). Raises ValueError or CheckpointError naming what is missing."""
+    from evojax_rl import runner, rundir, trained
+
+    record = read_record(run_dir)
+    sweep = rundir.sweep_of(run_dir, record)
+    loaded = trained.load(sweep, seed=record["config"].get("seed")) if sweep else trained.load(run_dir)
+    task = loaded.task()
+    return loaded.params, runner.head_for(task).units(task.action_size), loaded.generation
+
+
+def _networks(key: tuple, members: list[dict], out_dir: str, plots: bool) -> list[str]:
+    """Per NEAT run of a row: its champion's size in words and, with ``plots``, its network as a PNG."""
+    from evojax_rl import neat_draw
+    from evojax_rl.checkpoint import CheckpointError
+
+    task, backend, solver = key
+    lines = []
+    for run in sorted(members, key=lambda run: run["config"].get("seed", 0)):
+        seed = run["config"].get("seed")
+        where = f"{task} ({backend}), {solver}, seed {seed}"
+        try:
+            genome, num_outputs, generation = champion(run["dir"])
+        except (ValueError, CheckpointError) as error:
+            lines.append(f"{where}: no network drawn ({error})")
+            continue
+        words = f"{where}: champion after generation {generation}, {neat_draw.describe(genome, num_outputs)}"
+        if not plots:
+            lines.append(f"{words} (its drawing needs matplotlib: pip install matplotlib)")
+            continue
+        name = f"{task}_{backend}_{solver}_network_seed{seed}.png".replace("/", "_").replace(":", "_")
+        neat_draw.draw(genome, os.path.join(out_dir, name), num_outputs=num_outputs, title=words)
+        lines.append(f"{words}\n\n![{where}: champion network]({name})")
+    return lines
 
 
 def matplotlib_available() -> bool:
@@ -142,7 +180,10 @@ def write_report(run_dirs: list[str], out_dir: str, *, threshold: float | None =
         figure.savefig(os.path.join(out_dir, name), dpi=110)
         plt.close(figure)
         images.append(f"![{task} ({backend}), {solver}]({name})")
-    text = "# evojax_rl report\n\n" + "\n".join(rows) + "\n\n" + "\n\n".join(images) + "\n"
+    networks = [line for key, members in sorted(groups.items()) if key[2] in solvers.SIZED
+                for line in _networks(key, members, out_dir, plots)]
+    text = ("# evojax_rl report\n\n" + "\n".join(rows) + "\n\n" + "\n\n".join(images) + "\n"
+            + ("\n## Champion networks\n\n" + "\n\n".join(networks) + "\n" if networks else ""))
     with open(os.path.join(out_dir, "report.md"), "w") as file:
         file.write(text)
     return text

@@ -53,6 +53,11 @@ class Prepared(NamedTuple):
     rollout: Any      # config.rollout with what the solver decides filled in (evolve.with_solver)
 
 
+def head_for(task):
+    """The output head a run puts on its policy: argmax for discrete actions, tanh (continuous) otherwise."""
+    return policies.argmax() if task.discrete else policies.continuous()
+
+
 def build(config: Mapping[str, Any] | RunConfig):
     """``(task, policy, solver)`` for a config; errors are ValueError/TypeError naming the value."""
     config = config_lib.resolve(config)
@@ -63,7 +68,7 @@ def build(config: Mapping[str, Any] | RunConfig):
         task = tasks.make(name, num_envs=config.num_envs, workers=config.workers)
     else:
         task = tasks.make(name)
-    head = policies.argmax() if task.discrete else policies.continuous()
+    head = head_for(task)
     if config.solver in solvers.SIZED:
         policy, solver = build_neat(config, task, head)
         return task, policy, solver
