@@ -15,6 +15,7 @@ grows with ``|weight|``; an edge that goes back a column or to its own node (rec
 
 from __future__ import annotations
 
+import textwrap
 from typing import NamedTuple
 
 import numpy as np
@@ -102,7 +103,8 @@ def draw(genome, path: str, *, num_outputs: int, title: str | None = None, input
 
     shape = layout(genome, num_outputs)
     rows = max(sum(1 for c in shape.column.values() if c == col) for col in range(shape.depth + 1))
-    figure, axis = plt.subplots(figsize=(2.2 + 1.8 * shape.depth, 1.2 + 0.55 * rows), constrained_layout=True)
+    figure_width = max(5.0, 2.2 + 1.8 * shape.depth)
+    figure, axis = plt.subplots(figsize=(figure_width, 1.4 + 0.55 * rows), constrained_layout=True)
     limit = max([abs(w) for _, _, w in shape.edges] + [1e-6])
     norm = TwoSlopeNorm(vmin=-limit, vcenter=0.0, vmax=limit)
     cmap = plt.get_cmap("coolwarm")
@@ -134,7 +136,8 @@ def draw(genome, path: str, *, num_outputs: int, title: str | None = None, input
     half = max(rows / 2, 1.0)
     axis.set_ylim(-half - 0.2, half + 0.3)
     axis.set_axis_off()
-    axis.set_title(title or f"NEAT network: {describe(genome, num_outputs)}", fontsize=9)
+    axis.set_title(textwrap.fill(title or f"NEAT network: {describe(genome, num_outputs)}", int(figure_width * 10)),
+                   fontsize=9)
     figure.savefig(path, dpi=110)
     plt.close(figure)
     return shape
