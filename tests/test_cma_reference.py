@@ -73,6 +73,7 @@ def test_median_evaluations_within_1_2x_of_pycma(case):
     assert ratio <= 1.2, f"{case}: ours {sorted(ours)} vs pycma {sorted(reference)}"
 
 
+@pytest.mark.slow   # a convergence run: 800 generations of 2,000 candidates in 100-D
 def test_large_population_solves_shifted_rastrigin_100d():
     """The seeds' 100-D Rastrigin, shifted so that the optimum is the vector of 10s, started at 0.
 

@@ -2,9 +2,9 @@
 (with the champion's network as PNG) and evojax_rl.load; the NEAT keys and their errors; the network's layout
 against a hand-made genome.
 
-The run tests share one small run (pop 16, 10 node rows, 20 connection rows, 50-step episodes) and a persistent
-compilation cache, so that only its first compile (~50 s of NEAT's ask on a 2-core CPU) is paid; the resumed
-runs compile the same programs and read them from the cache."""
+The run tests share one small run (pop 16, 10 node rows, 20 connection rows, 50-step episodes); the resumed runs
+compile the same programs and read them from the test run's persistent compilation cache (tests/conftest.py),
+so only the first compile (~50 s of NEAT's ask on a 2-core CPU) is paid."""
 
 from __future__ import annotations
 
@@ -12,7 +12,6 @@ import json
 import os
 import signal
 
-import jax
 import numpy as np
 import pytest
 
@@ -39,25 +38,7 @@ def metrics(run_dir):
 
 
 @pytest.fixture(scope="module")
-def compilation_cache(tmp_path_factory):
-    """Every run of this module compiles the same programs: only the first pays for XLA."""
-    from jax.experimental.compilation_cache import compilation_cache as cache
-
-    names = ("jax_compilation_cache_dir", "jax_persistent_cache_min_compile_time_secs",
-             "jax_persistent_cache_min_entry_size_bytes")
-    before = {name: getattr(jax.config, name) for name in names}
-    cache.reset_cache()
-    jax.config.update("jax_compilation_cache_dir", str(tmp_path_factory.mktemp("jax_cache")))
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
-    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
-    yield
-    for name, value in before.items():
-        jax.config.update(name, value)
-    cache.reset_cache()
-
-
-@pytest.fixture(scope="module")
-def run_dir(compilation_cache, tmp_path_factory):
+def run_dir(tmp_path_factory):
     path = str(tmp_path_factory.mktemp("neat") / "run")
     assert main(["train", *ARGS, "--out", path]) == 0
     return path

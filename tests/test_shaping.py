@@ -39,8 +39,9 @@ def test_centered_rank_matches_scipy_rankdata_with_many_ties_and_failures():
 
     rng = np.random.default_rng(0)
     rank = jax.jit(shaping.centered_rank())
-    for trial in range(40):
-        size = int(rng.integers(2, 300))
+    # Five sizes (each one compile), eight draws of each: the ties, failures and sizes the ranks must survive.
+    for trial, size in enumerate(np.repeat([2, 3, 17, 128, 299], 8)):
+        size = int(size)
         fitness = rng.integers(0, 4 if trial % 2 else 1000, size=size).astype(np.float32)
         fitness[rng.integers(0, size, 3)] = np.nan
         fitness[0] = -np.inf

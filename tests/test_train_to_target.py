@@ -19,19 +19,6 @@ TINY = ["--config", str(CONFIGS / "inverted_pendulum_openai_es.toml"), "--backen
         "--episode-length", "20", "--eval-every", "2", "--eval-episodes", "4", "--seeds", "0"]
 
 
-@pytest.fixture(scope="module", autouse=True)
-def compilation_cache(tmp_path_factory):
-    """Every run here compiles the same programs: a persistent cache shared by the module's processes lets
-    only the first one pay for XLA's compilation."""
-    os.environ["JAX_COMPILATION_CACHE_DIR"] = str(tmp_path_factory.mktemp("jax_cache"))
-    os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0"
-    os.environ["JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES"] = "0"
-    yield
-    for name in ("JAX_COMPILATION_CACHE_DIR", "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS",
-                 "JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES"):
-        os.environ.pop(name, None)
-
-
 def run(*flags):
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     return subprocess.run([sys.executable, SCRIPT, *flags], capture_output=True, text=True, env=env, timeout=600,
