@@ -39,7 +39,7 @@ from evojax_rl import checks, memory, normalize
 from evojax_rl.policies.base import Policy
 from evojax_rl.rollout import EpisodeResult, RolloutConfig, is_host, make_rollout, rollout_config
 from evojax_rl.solvers.base import Solver, resolve_normalize_obs
-from evojax_rl.tasks.base import Task, evaluation_task
+from evojax_rl.tasks.base import Task, evaluation_task, score_tasks
 
 # fold_in roles within a generation's key
 ROLE_ASK, ROLE_RESET, ROLE_POLICY = 0, 1, 2
@@ -366,7 +366,8 @@ class Result:
     """What :func:`evolve` returns. With several seeds every array has a leading seed axis."""
 
     history: dict[str, np.ndarray]      # GenerationMetrics fields -> [G] (or [S, G])
-    evaluations: list[dict]             # {"generation", "mean", "std"} of the centre on fresh episodes
+    evaluations: list[dict]             # {"generation", "mean", "std"} of the centre on fresh episodes, and
+                                        # "scores": {name: value} where the task names scores (Task.scores)
     carry: GenerationCarry              # final state: solver state, statistics, generation counter
     center: Any                         # solver.center: the parameters to deploy
     best_params: Any
@@ -403,8 +404,9 @@ def evolve(
       seed: the run's seed (leave it at 0 when ``seeds`` is given).
       seeds: several seeds, run as independent runs vmapped in one compiled program.
       eval_every: every this many generations (and after the last), score ``solver.center`` on
-        ``eval_episodes`` fresh episodes (plain return, frozen observation statistics). Also the number of
-        generations per compiled chunk. Default: one chunk, evaluated once at the end.
+        ``eval_episodes`` fresh episodes (plain return, frozen observation statistics), and on one episode of
+        each of the task's ``scores`` (e.g. a classification task's train and test accuracy). Also the number
+        of generations per compiled chunk. Default: one chunk, evaluated once at the end.
       eval_episodes: fresh episodes per evaluation. Default 16.
       callback: called after each chunk with ``{"generation", "metrics", "evaluation", "carry"}`` (host
         values, and the carry to checkpoint).
@@ -448,11 +450,16 @@ def evolve(
         # the first chunk compiles for the same input sharding as every later one.
         carry = jax.device_put(carry, NamedSharding(mesh, PartitionSpec()))
     evaluate = make_evaluation(evaluation_task(task), policy, episodes=eval_episodes, rollout=rollout)
+    # The task's named scores (a classification task's train and test accuracy): one pass each, at the score
+    # task's own length (an episode_length meant for the training task would cut a pass short).
+    scorers = [(name, make_evaluation(scorer, policy, episodes=1, rollout=rollout.replace(episode_length=None)))
+               for name, scorer in score_tasks(task)]
 
     def score(carry, run_keys):
         center = solver.center(carry.solver_state)
         key = jax.random.fold_in(jax.random.fold_in(run_keys, ROLE_EVAL), carry.generation)
-        return evaluate(center, carry.obs_stats, key)
+        scores = {name: scorer(center, carry.obs_stats, key)[0] for name, scorer in scorers}
+        return evaluate(center, carry.obs_stats, key), scores
 
     score = compiled(score, task, batched=batched)
 
@@ -481,8 +488,10 @@ def evolve(
         history.append(metrics)
         env_steps += int(np.sum(metrics.env_steps, dtype=np.int64))
         done += length
-        returns = np.asarray(returns)
-        evaluation = {"generation": done, "mean": returns.mean(axis=-1), "std": returns.std(axis=-1)}
+        # in the task's order (a pytree's dict comes back with its keys sorted)
+        returns, scores = np.asarray(returns[0]), {name: np.asarray(returns[1][name]) for name, _ in scorers}
+        evaluation = {"generation": done, "mean": returns.mean(axis=-1), "std": returns.std(axis=-1),
+                      **({"scores": scores} if scores else {})}
         evaluations.append(evaluation)
         if callback is not None:
             callback({"generation": done, "metrics": metrics, "evaluation": evaluation, "carry": carry})

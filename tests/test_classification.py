@@ -9,7 +9,7 @@ import pytest
 from evojax_rl import datasets, normalize, policies, solvers, tasks
 from evojax_rl.evolve import evolve, make_evaluation, make_generation
 from evojax_rl.rollout import make_rollout
-from evojax_rl.tasks.base import evaluation_task
+from evojax_rl.tasks.base import evaluation_task, score_tasks
 from evojax_rl.tasks.classification import evaluation
 
 BATCH = 64
@@ -120,6 +120,13 @@ def test_evaluation_task_defaults_and_mismatch():
     assert evaluation_task(cartpole) is cartpole
     with pytest.raises(ValueError, match="evaluation task 'cartpole' has obs_size 4, the task 8"):
         evaluation_task(cartpole._replace(obs_size=8, evaluation=cartpole))
+    assert score_tasks(cartpole) == ()
+    with pytest.raises(ValueError, match="its score 'pass', task 'cartpole' has obs_size 4, the task 8"):
+        score_tasks(cartpole._replace(obs_size=8, scores=(("pass", cartpole),)))
+    with pytest.raises(ValueError, match="score names must be distinct identifiers, got 'a'"):
+        score_tasks(cartpole._replace(scores=(("a", cartpole), ("a", cartpole))))
+    with pytest.raises(TypeError, match=r"each score must be a \(name, Task\) pair"):
+        score_tasks(cartpole._replace(scores=(cartpole,)))
 
 
 def test_errors():
@@ -158,3 +165,9 @@ def test_digits_convergence_with_a_black_box_solver(task, policy):
     assert float(test[0]) > 0.70
     # evolve's own evaluation scores the task's evaluation task: the test-set accuracy, exactly
     assert float(result.evaluations[-1]["mean"]) == pytest.approx(float(test[0]), abs=1e-6)
+    # ... and its scores are the train and test passes (Task.scores), reported with every evaluation
+    scores = result.evaluations[-1]["scores"]
+    assert float(scores["test_accuracy"]) == pytest.approx(float(test[0]), abs=1e-6)
+    train = jax.jit(make_evaluation(evaluation(DIGITS, batch_size=BATCH, split="train"), linear, episodes=1,
+                                    normalize_obs=False))(result.center, result.obs_stats, jax.random.PRNGKey(0))
+    assert float(scores["train_accuracy"]) == pytest.approx(float(train[0]), abs=1e-6)

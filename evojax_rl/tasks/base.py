@@ -22,6 +22,12 @@ return of the centre on fresh episodes); ``None``, the default, is the task itse
 on minibatches of its training set and names, as its evaluation, a task whose episode walks through the test
 set (:func:`evojax_rl.tasks.classification`). :func:`evaluation_task` resolves it.
 
+Scores: ``task.scores`` names further measures of the deployed parameters, ``(name, task)`` pairs whose
+tasks are deterministic passes (a classification task's ``train_accuracy`` and ``test_accuracy``: full
+passes over each split). :func:`evojax_rl.evolve` scores the centre on one episode of each at every
+evaluation and reports the returns under their names (the run's metrics, its report, its progress line);
+:func:`score_tasks` checks them.
+
 Host tasks: an environment that is not written in JAX (a Gymnasium environment, stepped by worker processes)
 cannot offer pure ``reset``/``step``. It declares ``task.host_rollout`` instead: a factory
 ``host_rollout(policy, rollout_config) -> rollout`` whose result has the signature and the
@@ -59,6 +65,10 @@ class Task(NamedTuple):
       evaluation: the task the deployed parameters are evaluated on, with this task's ``obs_size``,
         ``action_size`` and ``discrete`` (the same policy and observation statistics serve both); ``None``
         (default): this task.
+      scores: ``(name, task)`` pairs (default none): further scores of the deployed parameters, each the plain
+        return of one episode of its task (a deterministic pass, at its own ``episode_length``), with this
+        task's ``obs_size``, ``action_size`` and ``discrete``; names are identifiers such as
+        ``"train_accuracy"``.
       host_rollout: ``None`` (default) for a JAX task; for a task whose episodes run on the host,
         ``host_rollout(policy, rollout_config)`` building its rollout (see the module docstring). Its
         ``reset`` and ``step`` then raise, naming the task.
@@ -73,6 +83,7 @@ class Task(NamedTuple):
     episode_length: int
     evaluation: "Task | None" = None
     host_rollout: Callable | None = None
+    scores: "tuple[tuple[str, Task], ...]" = ()
 
 
 def evaluation_task(task: Task) -> Task:
@@ -85,8 +96,31 @@ def evaluation_task(task: Task) -> Task:
         return task
     if not isinstance(held_out, Task):
         raise TypeError(f"task {task.name!r}: evaluation must be a Task or None, got {held_out!r}")
-    for field in ("obs_size", "action_size", "discrete"):
-        if getattr(held_out, field) != getattr(task, field):
-            raise ValueError(f"task {task.name!r}: its evaluation task {held_out.name!r} has {field} "
-                             f"{getattr(held_out, field)!r}, the task {getattr(task, field)!r}; they must agree")
+    _same_layout(task, held_out, "evaluation task")
     return held_out
+
+
+def score_tasks(task: Task) -> tuple[tuple[str, Task], ...]:
+    """``task.scores`` checked: ``(name, task)`` pairs with distinct identifier names and tasks of ``task``'s
+    layout (a TypeError or ValueError naming the task and the score otherwise)."""
+    scores = task.scores or ()
+    if not isinstance(scores, (tuple, list)):
+        raise TypeError(f"task {task.name!r}: scores must be a tuple of (name, Task) pairs, got {scores!r}")
+    names = set()
+    for entry in scores:
+        if not (isinstance(entry, tuple) and len(entry) == 2 and isinstance(entry[0], str)
+                and isinstance(entry[1], Task)):
+            raise TypeError(f"task {task.name!r}: each score must be a (name, Task) pair, got {entry!r}")
+        name, scorer = entry
+        if not name.isidentifier() or name in names:
+            raise ValueError(f"task {task.name!r}: score names must be distinct identifiers, got {name!r}")
+        names.add(name)
+        _same_layout(task, scorer, f"score {name!r}, task")
+    return tuple(scores)
+
+
+def _same_layout(task: Task, other: Task, what: str) -> None:
+    for field in ("obs_size", "action_size", "discrete"):
+        if getattr(other, field) != getattr(task, field):
+            raise ValueError(f"task {task.name!r}: its {what} {other.name!r} has {field} "
+                             f"{getattr(other, field)!r}, the task {getattr(task, field)!r}; they must agree")

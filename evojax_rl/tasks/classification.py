@@ -30,7 +30,9 @@ Evaluation (``task.evaluation``, see :func:`evojax_rl.tasks.base.evaluation_task
 last chunk padded and masked); each step pays its examples' summed ``eval_reward`` divided by ``n``, so the
 return is exactly the test-set accuracy (or mean log-likelihood). It ignores the key: every evaluation
 episode is the same full pass, so one episode (``eval_episodes=1``) suffices. The same construction on the
-training split, :func:`evaluation`, gives the centre's training accuracy.
+training split, :func:`evaluation`, gives the centre's training accuracy: the task's ``scores``
+(``train_accuracy``, ``test_accuracy``) are these two passes, which :func:`evojax_rl.evolve` reports at every
+evaluation.
 """
 
 from __future__ import annotations
@@ -156,7 +158,8 @@ def classification(dataset: datasets_lib.Dataset | str = "digits", *, batch_size
     Returns:
       A continuous :class:`Task` named ``"classification:<dataset>"`` with ``obs_size = batch_size *
       example_size`` (pixels in [0, 1]), ``action_size = batch_size * num_classes`` (logits),
-      ``episode_length = 1`` and ``evaluation`` the test-split pass of :func:`evaluation`.
+      ``episode_length = 1``, ``evaluation`` the test-split pass of :func:`evaluation` and ``scores``
+      ``train_accuracy`` and ``test_accuracy``, full passes over each split (reported at every evaluation).
     """
     dataset = _dataset(dataset)
     batch_size = checks.positive_int(batch_size, "batch_size")
@@ -182,6 +185,11 @@ def classification(dataset: datasets_lib.Dataset | str = "digits", *, batch_size
         paid = jnp.mean(per_example_reward(logits, state.env.labels, reward))
         return TaskState(env=state.env, obs=state.obs, reward=paid.astype(F32), done=jnp.ones((), bool))
 
+    test_accuracy = evaluation(dataset, batch_size=batch_size, split="test", reward="accuracy")
+    held_out = test_accuracy if eval_reward == "accuracy" else evaluation(dataset, batch_size=batch_size,
+                                                                          split="test", reward=eval_reward)
+    scores = (("train_accuracy", evaluation(dataset, batch_size=batch_size, split="train", reward="accuracy")),
+              ("test_accuracy", test_accuracy))
     return Task(f"classification:{dataset.name}", reset, step, obs_size=batch_size * example_size,
-                action_size=batch_size * num_classes, discrete=False, episode_length=1,
-                evaluation=evaluation(dataset, batch_size=batch_size, split="test", reward=eval_reward))
+                action_size=batch_size * num_classes, discrete=False, episode_length=1, evaluation=held_out,
+                scores=scores)
