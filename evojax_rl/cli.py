@@ -222,7 +222,10 @@ def load_run(run_dir: str):
         # One seed of a sweep: its carry is in the sweep's checkpoint, with every other seed's.
         _fail(f"{run_dir} is seed {config.seed} of the sweep {sweep}, whose checkpoint holds every seed: "
               f"run the command on {sweep} (eval scores each seed; render replays its first)")
-    prepared = runner.prepare(config)
+    try:
+        prepared = runner.prepare(config)
+    except (ValueError, FileNotFoundError) as error:   # e.g. a classification run's data_dir gone since
+        _fail(f"{run_dir}: {error}")
     try:
         carry, meta = runner.load_carry(run_dir, prepared)
     except checkpoint.CheckpointError as error:
@@ -431,7 +434,7 @@ def run_train(args) -> int:
     if config is not None:
         try:
             prepared = runner.prepare(config)     # compiles nothing: a bad task or size fails here
-        except (ValueError, TypeError) as error:
+        except (ValueError, TypeError, FileNotFoundError) as error:   # the last: a data set's missing file
             _fail(str(error))
 
     device = jax.devices()[0]
@@ -467,7 +470,8 @@ def run_train(args) -> int:
         centre = "—" if status["eval_mean"] != status["eval_mean"] else f"{status['eval_mean']:.1f}"  # NaN: none yet
         print(f"\r[{'#' * filled}{'.' * (30 - filled)}] {status['generation']}/{status['generations']} "
               f"best {status['max_return']:.1f} mean {status['mean_return']:.1f} centre {centre} "
-              f"| {status['steps_per_s']:,.0f} steps/s | ETA {status['eta_s']:.0f} s ", end="", flush=True)
+              + (f"| {runner.format_scores(status['scores'])} " if status.get("scores") else "")
+              + f"| {status['steps_per_s']:,.0f} steps/s | ETA {status['eta_s']:.0f} s ", end="", flush=True)
         if chunk_done and status["generation"] >= status["generations"]:
             print()
 
@@ -485,8 +489,8 @@ def run_train(args) -> int:
     except WorkerError as error:   # a Gymnasium environment raised or its worker died: the checkpoint stands
         _fail(f"{error}\nthe run stopped; its last checkpoint is intact"
               + (f": continue with evojax-rl train --resume {run_dir}" if run_dir else ""))
-    except ValueError as error:   # a resumed run's config is checked inside train (e.g. --generations 0)
-        if args.resume is None:
+    except (ValueError, FileNotFoundError) as error:   # a resumed run's config is checked inside train (e.g.
+        if args.resume is None:                         # --generations 0), its data set read there
             raise
         _fail(str(error))
     if args.main_job:

@@ -12,6 +12,12 @@ Everything else derives from the fields declared here and there:
   their defaults, so that a key added later, at its default, leaves every existing fingerprint as it was);
 - the call into :func:`evojax_rl.evolve` (``rollout=config.rollout``).
 
+Task families (:data:`TASK_FAMILIES`): a family of task names (``classification:*``, ``function:*``,
+``gymnasium:*``) declares its defaults for keys left unset (a classification task runs with common random
+numbers, without observation normalisation, evaluated on one full pass of its test split), the keys that
+apply to it alone (refused for other tasks, naming the task), the keys it refuses and the policies it takes.
+:func:`resolve` applies them; a key set explicitly wins. A new family is one :class:`TaskFamily` entry.
+
 A new key is one :func:`~evojax_rl.checks.setting` line in :class:`RunConfig` (or in ``RolloutConfig``, for
 how episodes run), plus its use. A key left unset is not passed to the solver's factory where its default
 is the factory's own (``sigma``).
@@ -24,13 +30,17 @@ import typing
 from typing import Any, Mapping
 
 from evojax_rl import checks, solvers, tasks
+from evojax_rl.policies._common import ACTIVATIONS as _activations
 from evojax_rl.rollout import FIELDS as ROLLOUT_KEYS
 from evojax_rl.rollout import RolloutConfig
 from evojax_rl.suggest import closest_hint
 
 # The policies a config can name (constant, whose parameters are the action, only for benchmark functions, where
-# it is the default; from_flax needs Python).
-POLICIES = ("mlp", "linear", "gru", "lstm", "constant")
+# it is the default; conv, the source's conv net, only for classification tasks; from_flax needs Python). Which
+# task takes which: TaskFamily.policies.
+POLICIES = ("mlp", "linear", "gru", "lstm", "constant", "conv")
+ACTIVATIONS = tuple(_activations)
+MINIBATCH_FITNESS = ("log_likelihood", "accuracy")   # tasks.classification's rewards
 
 
 def _task(value, name):
@@ -70,6 +80,15 @@ def _seeds(value, name):
     return tuple(value)
 
 
+def _directory(value, name):
+    if value is None:
+        return None
+    if not isinstance(value, str) or not value:
+        raise ValueError(f"{name} must name a directory (of IDX files, for classification:mnist), got {value!r}")
+    import os
+    return os.path.abspath(os.path.expanduser(value))   # a resume from another working directory finds it
+
+
 def _table(value, name):
     if not isinstance(value, dict):
         raise ValueError(f"{name} must be a table of the solver's keyword arguments, got {value!r}")
@@ -106,7 +125,11 @@ class RunConfig:
         "mlp", "mlp, linear (zero start, as ARS; no hidden layers), gru or lstm (one layer of hidden[0] units), or "
         "constant (the parameters are the action: function:* tasks, where it is the default)", _policy)
     hidden: tuple[int, ...] = checks.setting(
-        (16,), "hidden layer sizes of the MLP (comma-separated on the command line)", checks.int_list)
+        (16,), "hidden layer sizes of the MLP (comma-separated on the command line; classification:* tasks: 32)",
+        checks.int_list)
+    activation: str = checks.setting(
+        "tanh", f"hidden nonlinearity of the MLP and the conv net: {', '.join(ACTIVATIONS)} (classification:* "
+        "tasks: relu)", lambda v, n: checks.choice(v, n, ACTIVATIONS))
     output_init_scale: float = checks.setting(
         1.0, "factor on the MLP output layer's initial weights; 0 starts at the zero policy, as ARS",
         lambda v, n: checks.number(v, n, low=0.0))
@@ -126,6 +149,17 @@ class RunConfig:
         None, "seeds vmapped per compiled call of a sweep; the groups run one after the other (default: all seeds "
         "when they fit the device's memory, else the largest group that does)",
         lambda v, n: checks.integer(v, n, minimum=1, optional=True, absent="automatic"), identity=False)
+    batch_size: int | None = checks.setting(
+        None, "classification:* tasks: training examples per minibatch, one minibatch per generation for the whole "
+        "population with common_random_numbers (default there: 256)",
+        lambda v, n: checks.integer(v, n, minimum=1, optional=True, absent="the task's"))
+    data_dir: str | None = checks.setting(
+        None, "classification:mnist, mnist_10k, fashion_mnist: the directory of the IDX files (gzip or not); "
+        "nothing is downloaded", _directory, identity=False)
+    minibatch_fitness: str | None = checks.setting(
+        None, "classification:* tasks: a candidate's fitness on its minibatch, log_likelihood (the mean "
+        "log-probability of the labels; default there) or accuracy",
+        lambda v, n: None if v is None else checks.choice(v, n, MINIBATCH_FITNESS))
     solver_options: dict = checks.setting(
         {}, "further keyword arguments of the solver's factory, e.g. {learning_rate = 0.05} for openai_es "
         "(--set solver_options.NAME=VALUE)", _table, flag="")
@@ -172,7 +206,66 @@ MAIN_JOB = {"sigma": 0.5}
 
 RUN_KEYS = tuple(field.name for field in dataclasses.fields(RunConfig) if field.name != "rollout")
 KEYS = RUN_KEYS + ROLLOUT_KEYS
-FUNCTION_POLICY_KEYS = ("policy", "hidden", "output_init_scale")
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# Task families: what a family of tasks changes in the config. A new family is one entry in TASK_FAMILIES.
+
+@dataclasses.dataclass(frozen=True)
+class TaskFamily:
+    """How the config treats one family of task names.
+
+    Attributes:
+      label: the family in messages, e.g. ``"classification:*"``.
+      prefix: task names starting with it belong to the family (``""``: the fallback, every other task).
+      keys: keys that apply to this family only: set for another task, they are refused naming that task.
+      defaults: the family's values of keys left unset; a key set (in a file, with --set or a flag) wins.
+      unless: the defaults hold only where none of these keys is set either (a function task gets the
+        constant policy unless the config names or sizes another one).
+      refuses: ``{key: reason}``: keys that must stay at their defaults for this family, and why.
+      policies: the policies the family's tasks take.
+    """
+
+    label: str
+    prefix: str
+    keys: tuple[str, ...] = ()
+    defaults: Mapping[str, Any] = dataclasses.field(default_factory=dict)
+    unless: tuple[str, ...] = ()
+    refuses: Mapping[str, str] = dataclasses.field(default_factory=dict)
+    policies: tuple[str, ...] = ("mlp", "linear", "gru", "lstm")
+
+    def unset_defaults(self, given: Mapping[str, Any]) -> dict:
+        """The family's defaults of the keys not in ``given`` (none if a key of ``unless`` is given)."""
+        if set(self.unless) & set(given):
+            return {}
+        return {key: value for key, value in self.defaults.items() if key not in given}
+
+
+TASK_FAMILIES = (
+    # A benchmark function's action is the point itself, unbounded: the constant policy, whose parameters are
+    # the action, searches it directly (an MLP's tanh head would confine it to [-1, 1]). A config that names
+    # a policy or sizes an MLP keeps it.
+    TaskFamily("function:*", "function:", defaults={"policy": "constant"}, unless=("hidden", "output_init_scale"),
+               policies=("mlp", "linear", "gru", "lstm", "constant")),
+    TaskFamily("gymnasium:*", "gymnasium:", keys=("num_envs", "workers"),
+               refuses={"block_size": "is for JAX rollouts; a gymnasium task runs its episodes num_envs at a time"}),
+    # One minibatch a generation for the whole population (common random numbers: the ranking compares
+    # networks, not minibatches); pixels already in [0, 1] (running statistics over batch_size x pixels would
+    # cost memory for nothing); an evaluation is a full pass over the test split, the same every time.
+    TaskFamily("classification:*", "classification:", keys=("batch_size", "data_dir", "minibatch_fitness"),
+               defaults={"common_random_numbers": True, "normalize_obs": False, "eval_episodes": 1,
+                         "batch_size": 256, "minibatch_fitness": "log_likelihood", "hidden": [32],
+                         "activation": "relu"},
+               refuses={"episode_length": "does not apply: a minibatch is one step and an evaluation a full pass "
+                                          "over the test split"},
+               policies=("mlp", "linear", "conv")),
+)
+OTHER_TASKS = TaskFamily("other", "")
+
+
+def task_family(name: str) -> TaskFamily:
+    """The :class:`TaskFamily` of a task name (:data:`OTHER_TASKS` for the classic, brax and gymnax tasks)."""
+    return next((family for family in TASK_FAMILIES if name.startswith(family.prefix)), OTHER_TASKS)
 
 
 def _fields() -> dict[str, dataclasses.Field]:
@@ -218,7 +311,9 @@ def resolve(values: Mapping[str, Any] | RunConfig | None = None, *, names: Names
 
     Absent keys take their defaults; every key and value is checked, and a ValueError names the key (or, per
     ``names``, the flag) and what is allowed. An unknown key gets a "did you mean" hint. Task-dependent
-    defaults: a ``function:*`` task without a policy, hidden sizes or output scale gets the constant policy.
+    defaults come from the task's :class:`TaskFamily` for the keys absent from ``values`` (a ``function:*``
+    task without a policy, hidden sizes or output scale gets the constant policy; a ``classification:*`` task
+    common random numbers, no observation normalisation, one evaluation episode, ...).
     """
     if isinstance(values, RunConfig):
         return values
@@ -229,30 +324,20 @@ def resolve(values: Mapping[str, Any] | RunConfig | None = None, *, names: Names
         key = unknown[0]
         raise ValueError(f"unknown config key {key!r}: allowed keys are {', '.join(KEYS)}"
                          + closest_hint(key, KEYS, cutoff=0.5))
-    merged = {**DEFAULTS, **values}
+    task = _task(values.get("task", DEFAULTS["task"]), names("task"))
+    family = task_family(task)
+    family_defaults = family.unset_defaults(values)
+    merged = {**DEFAULTS, **family_defaults, **values}
     checked = {}
     for key in KEYS:
         check = FIELDS[key].metadata.get("check")
         checked[key] = merged[key] if check is None else check(merged[key], names(key))
-    function_task = checked["task"].startswith("function:")
-    if function_task and not set(FUNCTION_POLICY_KEYS) & set(values):
-        # A benchmark function's action is the point itself, unbounded: the constant policy, whose parameters
-        # are the action, searches it directly (an MLP's tanh head would confine it to [-1, 1]). A config that
-        # sizes an MLP keeps it.
-        checked["policy"] = "constant"
-    _check_policy(checked, values, names, function_task)
+    _check_family(checked, family, names)
+    _check_policy(checked, values, names, family, {**DEFAULTS, **family.defaults})
     if checked["discount"] != DEFAULTS["discount"] and checked["fitness"] != "discounted":
         raise ValueError(f"{names('discount')} applies to fitness 'discounted' only, got fitness "
                          f"{checked['fitness']!r} with discount {checked['discount']!r}; drop {names('discount')} or "
                          "choose fitness 'discounted'")
-    if not is_gymnasium_task(checked["task"]):
-        for key in ("num_envs", "workers"):
-            if checked[key] is not None:
-                raise ValueError(f"{names(key)} applies to gymnasium:* tasks only, got task {checked['task']!r}; drop "
-                                 f"{names(key)}")
-    elif checked["block_size"] is not None:
-        raise ValueError(f"{names('block_size')} is for JAX rollouts; a gymnasium task runs its episodes num_envs at a "
-                         f"time: drop {names('block_size')}")
     block, batch = checked["block_size"], checked["pop_size"] * checked["episodes_per_candidate"]
     if block is not None and batch % block:
         raise ValueError(f"{names('block_size')} {block} must divide the batch of {batch} episodes (pop_size "
@@ -264,12 +349,41 @@ def resolve(values: Mapping[str, Any] | RunConfig | None = None, *, names: Names
     return RunConfig(**{key: checked[key] for key in RUN_KEYS}, rollout=rollout)
 
 
-def _check_policy(checked: dict, given: Mapping, names: Names, function_task: bool) -> None:
-    kind = checked["policy"]
-    if kind == "constant" and not function_task:
+def _check_family(checked: dict, family: TaskFamily, names: Names) -> None:
+    """The keys of other task families left at their defaults, and the keys this family refuses."""
+    task = checked["task"]
+    for other in TASK_FAMILIES:
+        if other is family:
+            continue
+        for key in other.keys:
+            if checked[key] != DEFAULTS[key]:
+                raise ValueError(f"{names(key)} applies to {other.label} tasks only, got task {task!r}; drop "
+                                 f"{names(key)}")
+    for key, reason in family.refuses.items():
+        if checked[key] != DEFAULTS[key]:
+            raise ValueError(f"{names(key)} {reason} (task {task!r}): drop {names(key)}")
+
+
+def _check_policy(checked: dict, given: Mapping, names: Names, family: TaskFamily, family_defaults: dict) -> None:
+    kind, task = checked["policy"], checked["task"]
+    if kind == "constant" and "constant" not in family.policies:
         raise ValueError(f"policy 'constant' ignores the observation (its parameters are the action): it is for "
-                         f"function:* tasks, got task {checked['task']!r}; choose from "
-                         f"{', '.join(p for p in POLICIES if p != 'constant')}")
+                         f"function:* tasks, got task {task!r}; choose from {', '.join(family.policies)}")
+    if kind not in family.policies:
+        # name the families where the policy is theirs alone (gru on a classification task: no owner to name)
+        owners = [] if kind in OTHER_TASKS.policies else [f.label for f in TASK_FAMILIES if kind in f.policies]
+        raise ValueError(f"policy {kind!r} does not apply to task {task!r}"
+                         + (f" (it is for {' and '.join(owners)} tasks)" if owners else "")
+                         + f"; choose from {', '.join(family.policies)}")
+    if kind != "mlp" and kind != "conv" and checked["activation"] != family_defaults["activation"]:
+        raise ValueError(f"{names('activation')} applies to policies 'mlp' and 'conv' only, got policy {kind!r} with "
+                         f"activation {checked['activation']!r}; drop {names('activation')}")
+    if kind == "conv":
+        if tuple(given.get("hidden", ())) != ():
+            raise ValueError(f"policy 'conv' is the source's conv net (two 5x5 conv blocks of 8 and 16 channels, each "
+                             f"max-pooled 2x2, then one affine layer): it takes no hidden sizes, got hidden "
+                             f"{list(checked['hidden'])!r}; drop {names('hidden')}")
+        checked["hidden"] = ()
     if kind in ("linear", "constant"):
         if tuple(given.get("hidden", ())) != ():
             if "hidden" in names.flags:
@@ -508,6 +622,8 @@ def describe_policy(config: RunConfig | Mapping) -> str:
     kind = get("policy", "mlp")
     if kind in ("linear", "constant"):
         return kind
+    if kind == "conv":
+        return "conv net (8, 16)"
     hidden = tuple(get("hidden", ()))
     if kind in ("gru", "lstm"):
         return f"{kind.upper()} {hidden[0]}"
@@ -518,6 +634,11 @@ def describe_policy(config: RunConfig | Mapping) -> str:
 def is_gymnasium_task(name: str) -> bool:
     """Whether a config's ``task`` names a Gymnasium environment (``gymnasium:<id>``, run on the host)."""
     return name.startswith("gymnasium:")
+
+
+def is_classification_task(name: str) -> bool:
+    """Whether a config's ``task`` names a classification data set (``classification:<dataset>``)."""
+    return name.startswith("classification:")
 
 
 def is_brax_task(name: str) -> bool:

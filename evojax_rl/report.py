@@ -3,7 +3,9 @@
 Runs are grouped by (task, backend, solver): each run directory written by ``evojax-rl train --out`` is one
 seed, and the runs of a group must be distinct seeds of one configuration (generation counts aside). The
 table gives, per group, the final evaluation of the deployed centre (mean ± std across seeds of the per-seed
-means), the median env steps and wall time at which the evaluation first reached ``--threshold``
+means), the task's scores at the last evaluation where it names any (a classification task's train and test
+accuracy; column present only then), the median env steps and wall time at which the evaluation first reached
+``--threshold``
 (columns present only when a threshold is given), the total env steps and the device. The curves show the
 evaluation's mean across seeds with a 95 % interval (mean ± 1.96 standard errors; the band is omitted for a
 single seed) against env steps and against wall time.
@@ -18,7 +20,11 @@ from collections import defaultdict
 import numpy as np
 
 from evojax_rl.config import is_brax_task
+from evojax_rl.evolve import GenerationMetrics
 from evojax_rl.rundir import CONFIG, METRICS, read_metrics, read_record
+
+# The fields of every metric line; an evaluation's line adds the task's scores (Task.scores) beside them.
+PLAIN_FIELDS = set(GenerationMetrics._fields) | {"wall_seconds", "eval_mean", "eval_std"}
 
 
 def read_run(run_dir: str) -> dict:
@@ -37,8 +43,24 @@ def read_run(run_dir: str) -> dict:
     steps = np.cumsum([line["env_steps"] for line in lines])
     evaluations = [(int(s), float(line["wall_seconds"]), float(line["eval_mean"]))
                    for s, line in zip(steps, lines) if "eval_mean" in line]
+    last = next((line for line in reversed(lines) if "eval_mean" in line), {})
+    scores = {key: float(value) for key, value in last.items() if key not in PLAIN_FIELDS}
     return {"dir": run_dir, "config": written["config"], "device": written.get("device", "?"),
-            "evaluations": evaluations, "env_steps": int(steps[-1])}
+            "evaluations": evaluations, "env_steps": int(steps[-1]), "scores": scores}
+
+
+def _scores_cell(members: list[dict]) -> str:
+    """``"train accuracy 95.1 ± 0.3 %, test accuracy 87.0 ± 0.6 %"``: the task's scores at the last evaluation
+    (Task.scores), mean ± std over the seeds; accuracies in per cent."""
+    names = [name for name in members[0]["scores"] if all(name in run["scores"] for run in members)]
+    cells = []
+    for name in names:
+        values = np.array([run["scores"][name] for run in members])
+        if name.endswith("accuracy"):
+            cells.append(f"{name.replace('_', ' ')} {100 * values.mean():.1f} ± {100 * values.std():.1f} %")
+        else:
+            cells.append(f"{name.replace('_', ' ')} {values.mean():.4g} ± {values.std():.2g}")
+    return ", ".join(cells) or "—"
 
 
 def _group_key(run: dict) -> tuple[str, str, str]:
@@ -98,9 +120,13 @@ def write_report(run_dirs: list[str], out_dir: str, *, threshold: float | None =
     # The threshold columns only where a threshold was given ("median env steps to None" reads as a bug).
     reach = threshold is not None
     reach_header = f"median env steps to {threshold} | median wall s to {threshold} | " if reach else ""
+    # The scores column only where a run's task reports scores (a classification task's accuracies).
+    scored = any(run["scores"] for run in runs)
     rows = ["| task | backend | solver | seeds | final evaluation (mean ± std over seeds) | "
-            f"{reach_header}total env steps | device |",
-            "| --- | --- | --- | ---: | ---: | " + ("---: | ---: | " if reach else "") + "---: | --- |"]
+            + ("final scores (mean ± std over seeds) | " if scored else "")
+            + f"{reach_header}total env steps | device |",
+            "| --- | --- | --- | ---: | ---: | " + ("--- | " if scored else "") + ("---: | ---: | " if reach else "")
+            + "---: | --- |"]
     for key, members in groups.items():
         _check_group(key, members)
     for (task, backend, solver), members in sorted(groups.items()):
@@ -115,8 +141,9 @@ def write_report(run_dirs: list[str], out_dir: str, *, threshold: float | None =
         reached = f"{int(np.median(reach_steps)):,} ({len(reach_steps)}/{len(members)})" if reach_steps else "—"
         seconds = f"{np.median(reach_seconds):.0f}" if reach_seconds else "—"
         reach_cells = f"{reached} | {seconds} | " if reach else ""
+        score_cell = f"{_scores_cell(members)} | " if scored else ""
         rows.append(f"| {task} | {backend} | {solver} | {len(members)} | {finals.mean():.1f} ± {finals.std():.1f} | "
-                    f"{reach_cells}{sum(r['env_steps'] for r in members):,} | {members[0]['device']} |")
+                    f"{score_cell}{reach_cells}{sum(r['env_steps'] for r in members):,} | {members[0]['device']} |")
         if not plots:
             continue
         figure, axes = plt.subplots(1, 2, figsize=(11, 4), constrained_layout=True)

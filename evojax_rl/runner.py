@@ -24,7 +24,7 @@ from typing import Any, Callable, Mapping, NamedTuple
 import jax
 import numpy as np
 
-from evojax_rl import checks, policies, rundir, solvers, tasks
+from evojax_rl import checks, datasets, policies, rundir, solvers, tasks
 from evojax_rl import config as config_lib
 from evojax_rl.config import RunConfig, describe_policy, is_brax_task  # noqa: F401 (the runner's vocabulary)
 from evojax_rl.evolve import GenerationMetrics, Result, evolve, make_generation, with_solver
@@ -55,21 +55,16 @@ def build(config: Mapping[str, Any] | RunConfig):
     """``(task, policy, solver)`` for a config; errors are ValueError/TypeError naming the value."""
     config = config_lib.resolve(config)
     name = config.task
-    if is_brax_task(name):
-        task = tasks.make(name, backend=config.backend)
-    elif config_lib.is_gymnasium_task(name):
-        task = tasks.make(name, num_envs=config.num_envs, workers=config.workers)
+    if config_lib.is_classification_task(name):
+        task, policy = _classification(config)
     else:
-        task = tasks.make(name)
-    head = policies.argmax() if task.discrete else policies.continuous()
-    if config.policy == "linear":
-        policy = policies.linear(head=head)
-    elif config.policy == "constant":
-        policy = policies.constant()
-    elif config.policy in ("gru", "lstm"):
-        policy = policies.make(config.policy, hidden_size=config.hidden[0], head=head)
-    else:
-        policy = policies.mlp(hidden_sizes=config.hidden, head=head, output_init_scale=config.output_init_scale)
+        if is_brax_task(name):
+            task = tasks.make(name, backend=config.backend)
+        elif config_lib.is_gymnasium_task(name):
+            task = tasks.make(name, num_envs=config.num_envs, workers=config.workers)
+        else:
+            task = tasks.make(name)
+        policy = _policy(config, policies.argmax() if task.discrete else policies.continuous())
     factory = solvers.get(config.solver)
     # A key left unset is not passed: the factory's own default holds (openai_es's sigma is 0.1, cma_es's 1.0).
     options = {"pop_size": config.pop_size, **({} if config.sigma is None else {"sigma": config.sigma}),
@@ -82,6 +77,29 @@ def build(config: Mapping[str, Any] | RunConfig):
         allowed = [p for p in inspect.signature(factory).parameters if p not in ("pop_size", "sigma")]
         raise ValueError(f"solver_options for {config.solver}: {error}; allowed: {', '.join(allowed)}") from None
     return task, policy, solver
+
+
+def _policy(config: RunConfig, head):
+    if config.policy == "linear":
+        return policies.linear(head=head)
+    if config.policy == "constant":
+        return policies.constant()
+    if config.policy in ("gru", "lstm"):
+        return policies.make(config.policy, hidden_size=config.hidden[0], head=head)
+    return policies.mlp(hidden_sizes=config.hidden, activation=config.activation, head=head,
+                        output_init_scale=config.output_init_scale)
+
+
+def _classification(config: RunConfig):
+    """A classification task and its network: the per-example MLP, linear map or the source's conv net
+    (``policies.conv`` on the data set's image shape) with logits out, mapped over the minibatch."""
+    data = datasets.load(config.task.split(":", 1)[1], data_dir=config.data_dir)
+    task = tasks.classification(data, batch_size=config.batch_size, reward=config.minibatch_fitness)
+    if config.policy == "conv":
+        inner = policies.conv(input_shape=data.image_shape, activation=config.activation, head=policies.identity())
+    else:
+        inner = _policy(config, policies.identity())
+    return task, policies.batched(inner, batch_size=config.batch_size)
 
 
 def prepare(config: Mapping[str, Any] | RunConfig) -> Prepared:
@@ -108,13 +126,21 @@ def load_carry(run_dir: str, prepared: Prepared):
     return rundir.load_checkpoint(run_dir, carry_template(prepared), config_lib.identities(prepared.config, record))
 
 
+def format_scores(scores: Mapping[str, float]) -> str:
+    """``"train accuracy 95.1 %, test accuracy 87.0 %"``: a task's scores (Task.scores) for a progress line;
+    a score named ``*accuracy`` is shown in per cent."""
+    return ", ".join(f"{name.replace('_', ' ')} {100 * value:.1f} %" if name.endswith("accuracy")
+                     else f"{name.replace('_', ' ')} {value:.4g}" for name, value in scores.items())
+
+
 def progress_line(status: dict, eval_episodes: int) -> str:
     """One plain progress line (for logs and non-terminal output)."""
     seeds = f" (mean of {status['seeds']} seeds)" if status["seeds"] > 1 else ""
+    scores = format_scores(status.get("scores") or {})
     return (f"generation {status['generation']:>5}/{status['generations']}: max return {status['max_return']:9.1f}, "
             f"mean {status['mean_return']:9.1f}, centre on {eval_episodes} fresh episodes "
-            f"{status['eval_mean']:9.1f} ± {status['eval_std']:.1f}{seeds}, {status['steps_per_s']:,.0f} steps/s, "
-            f"ETA {status['eta_s']:.0f} s   [{status['seconds']:.0f} s]")
+            f"{status['eval_mean']:9.1f} ± {status['eval_std']:.1f}{seeds}, " + (f"{scores}, " if scores else "")
+            + f"{status['steps_per_s']:,.0f} steps/s, ETA {status['eta_s']:.0f} s   [{status['seconds']:.0f} s]")
 
 
 def train(config: Mapping[str, Any] | RunConfig | None, run_dir: str | None = None, *, resume: bool = False,
@@ -236,8 +262,10 @@ def _write_chunk(run_dir, directories, board, report, seconds, identity, sweep) 
     metrics, evaluation = report["metrics"], report["evaluation"]
     for index, directory in enumerate(directories):
         pick = (lambda leaf: leaf[index]) if sweep else (lambda leaf: leaf)
-        lines = _metric_lines(jax.tree_util.tree_map(pick, metrics),
-                              {k: pick(np.asarray(v)) for k, v in evaluation.items() if k != "generation"}, seconds)
+        # (a dict comprehension, not tree_map, which would sort the scores' names out of the task's order)
+        chosen = {k: pick(np.asarray(v)) for k, v in evaluation.items() if k not in ("generation", "scores")}
+        chosen["scores"] = {k: pick(np.asarray(v)) for k, v in evaluation.get("scores", {}).items()}
+        lines = _metric_lines(jax.tree_util.tree_map(pick, metrics), chosen, seconds)
         rundir.append_metrics(directory, lines)
         board.write(index, lines)
     rundir.save_checkpoint(run_dir, report["carry"], generation=report["generation"], identity=identity,
@@ -253,6 +281,8 @@ def _metric_lines(metrics: GenerationMetrics, evaluation: dict, wall_seconds: fl
         if index == count - 1:
             line["eval_mean"] = float(evaluation["mean"])
             line["eval_std"] = float(evaluation["std"])
+            for name, value in evaluation.get("scores", {}).items():   # the task's scores (Task.scores)
+                line[name] = float(value)
         lines.append(line)
     return lines
 
@@ -282,6 +312,7 @@ class _Clock:
         self.began = time.perf_counter() - elapsed_before
         self.previous, self.generation = elapsed_before, start_generation
         self.eval_mean = self.eval_std = float("nan")
+        self.scores: dict[str, float] = {}
         self.steps, self.first = 0, None
 
     def now(self) -> float:
@@ -291,7 +322,7 @@ class _Clock:
         return {"generation": generation, "generations": self.config.generations, "max_return": max_return,
                 "mean_return": mean_return, "eval_mean": self.eval_mean, "eval_std": self.eval_std,
                 "steps_per_s": steps_per_s, "eta_s": eta_s, "seconds": seconds,
-                "seeds": len(self.config.seed_list) if self.config.sweep else 1}
+                "seeds": len(self.config.seed_list) if self.config.sweep else 1, "scores": dict(self.scores)}
 
     def chunk_status(self, report: dict, seconds: float) -> dict:
         """After a chunk: its last generation's returns (mean over seeds), the evaluation, the chunk's rate."""
@@ -301,6 +332,7 @@ class _Clock:
         chunk_generations = report["generation"] - self.generation
         self.previous, self.generation = seconds, report["generation"]
         self.eval_mean, self.eval_std = float(np.mean(evaluation["mean"])), float(np.mean(evaluation["std"]))
+        self.scores = {name: float(np.mean(value)) for name, value in evaluation.get("scores", {}).items()}
         eta = (self.config.generations - report["generation"]) * chunk_seconds / max(chunk_generations, 1)
         return self._status(report["generation"], last(metrics.max_return), last(metrics.mean_return),
                             float(np.sum(metrics.env_steps)) / chunk_seconds, eta, seconds)

@@ -97,7 +97,7 @@ def test_action_shape_dtype_range(policy_name, head_name):
 
 def test_policy_names_and_registry():
     assert {name: f().name for name, f in P.POLICIES.items()} == {
-        n: n for n in ("linear", "mlp", "gru", "lstm", "constant")}
+        n: n for n in ("linear", "mlp", "gru", "lstm", "constant", "conv")}
     policy = P.make("mlp", hidden_sizes=(4,), head="argmax")
     params = _shapes(policy, OBS, ACT)
     assert [layer["w"].shape for layer in params["layers"]] == [(OBS, 4), (4, ACT)]

@@ -33,7 +33,7 @@ from evojax_rl.policies.neat_network import neat_network
 from evojax_rl.policies.recurrent import gru, lstm
 
 POLICIES: dict[str, Callable[..., Policy]] = {
-    "linear": linear, "mlp": mlp, "gru": gru, "lstm": lstm, "constant": constant}
+    "linear": linear, "mlp": mlp, "gru": gru, "lstm": lstm, "constant": constant, "conv": conv}
 NAMES = tuple(POLICIES)
 
 
