@@ -264,7 +264,8 @@ def run_render(args) -> int:
 
 def run_eval(args) -> int:
     from evojax_rl.evolve import compiled, make_evaluation
-    from evojax_rl.tasks.base import evaluation_task
+    from evojax_rl.runner import format_scores
+    from evojax_rl.tasks.base import evaluation_task, score_tasks
 
     if args.episodes < 1:
         _fail(f"--episodes must be >= 1, got {args.episodes}")
@@ -273,24 +274,33 @@ def run_eval(args) -> int:
     evaluate = make_evaluation(evaluation_task(prepared.task), prepared.policy, episodes=args.episodes,
                                rollout=prepared.rollout)
     key = jax.random.PRNGKey(args.seed)
+    # The task's scores (a classification task's train and test accuracy): one pass each, as in training.
+    scorers = {name: make_evaluation(scorer, prepared.policy, episodes=1,
+                                     rollout=prepared.rollout.replace(episode_length=None))
+               for name, scorer in score_tasks(prepared.task)}
     if not config.sweep:
         params = pick(carry.solver_state)
         params = params[0] if args.best else params
-        returns = np.asarray(compiled(evaluate, prepared.task)(params, carry.obs_stats, key))[None]
+        run = lambda function: np.asarray(compiled(function, prepared.task)(params, carry.obs_stats, key))[None]  # noqa: E731
     else:                             # every seed of a sweep, on the same fresh episodes
         chosen = jax.vmap(pick)(carry.solver_state)
         chosen = chosen[0] if args.best else chosen
-        returns = np.asarray(compiled(evaluate, prepared.task, batched=True, in_axes=(0, 0, None))(
-            chosen, carry.obs_stats, key))
+        run = lambda function: np.asarray(compiled(function, prepared.task, batched=True,  # noqa: E731
+                                                   in_axes=(0, 0, None))(chosen, carry.obs_stats, key))
+    returns = run(evaluate)
+    scores = {name: run(scorer)[:, 0] for name, scorer in scorers.items()}   # [seeds]
     report = {"generation": meta["generation"], "parameters": "best" if args.best else "center",
               "episodes": args.episodes, "mean": float(returns.mean(axis=1).mean()),
-              "std": float(returns.std(axis=1).mean()), "seed": args.seed}
+              "std": float(returns.std(axis=1).mean()), "seed": args.seed,
+              **{name: float(values.mean()) for name, values in scores.items()}}
     if config.sweep:
         report["per_seed_mean"] = dict(zip(map(str, config.seeds), returns.mean(axis=1).tolist()))
     with open(os.path.join(args.run_dir, "eval.json"), "w") as file:
         json.dump(report, file, indent=1)
+    shown = format_scores({name: report[name] for name in scores})
     print(f"{args.run_dir}: {report['parameters']} after generation {meta['generation']}: mean return "
-          f"{report['mean']:.1f} ± {report['std']:.1f} over {args.episodes} fresh episodes (eval.json)")
+          f"{report['mean']:.1f} ± {report['std']:.1f} over {args.episodes} fresh episodes"
+          + (f"; {shown}" if shown else "") + " (eval.json)")
     return 0
 
 

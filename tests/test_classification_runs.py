@@ -145,6 +145,12 @@ def test_the_run_reports_the_centres_train_and_test_accuracy(digits_run, tmp_pat
     assert (f"train accuracy {100 * final['train_accuracy']:.1f} ± 0.0 %, test accuracy "
             f"{100 * final['test_accuracy']:.1f} ± 0.0 %") in row
     assert header.count("|") == row.count("|")
+    # evojax-rl eval scores the checkpoint's centre on the same passes
+    out = run_cli("eval", run_dir, "--episodes", "2")
+    with open(os.path.join(run_dir, "eval.json")) as file:
+        scored = json.load(file)
+    assert (scored["train_accuracy"], scored["test_accuracy"]) == (final["train_accuracy"], final["test_accuracy"])
+    assert scored["mean"] == pytest.approx(final["test_accuracy"], abs=1e-6) and "test accuracy" in out
 
 
 def test_resume_continues_bitwise(digits_run, tmp_path):
