@@ -223,7 +223,10 @@ def load_run(run_dir: str):
         # One seed of a sweep: its carry is in the sweep's checkpoint, with every other seed's.
         _fail(f"{run_dir} is seed {config.seed} of the sweep {sweep}, whose checkpoint holds every seed: "
               f"run the command on {sweep} (eval scores each seed; render replays its first)")
-    prepared = runner.prepare(config)
+    try:
+        prepared = runner.prepare(config)
+    except (ValueError, FileNotFoundError) as error:   # e.g. a classification run's data_dir gone since
+        _fail(f"{run_dir}: {error}")
     try:
         carry, meta = runner.load_carry(run_dir, prepared)
     except checkpoint.CheckpointError as error:
@@ -262,7 +265,8 @@ def run_render(args) -> int:
 
 def run_eval(args) -> int:
     from evojax_rl.evolve import compiled, make_evaluation
-    from evojax_rl.tasks.base import evaluation_task
+    from evojax_rl.runner import format_scores
+    from evojax_rl.tasks.base import evaluation_task, score_tasks
 
     if args.episodes < 1:
         _fail(f"--episodes must be >= 1, got {args.episodes}")
@@ -271,24 +275,33 @@ def run_eval(args) -> int:
     evaluate = make_evaluation(evaluation_task(prepared.task), prepared.policy, episodes=args.episodes,
                                rollout=prepared.rollout)
     key = jax.random.PRNGKey(args.seed)
+    # The task's scores (a classification task's train and test accuracy): one pass each, as in training.
+    scorers = {name: make_evaluation(scorer, prepared.policy, episodes=1,
+                                     rollout=prepared.rollout.replace(episode_length=None))
+               for name, scorer in score_tasks(prepared.task)}
     if not config.sweep:
         params = pick(carry.solver_state)
         params = params[0] if args.best else params
-        returns = np.asarray(compiled(evaluate, prepared.task)(params, carry.obs_stats, key))[None]
+        run = lambda function: np.asarray(compiled(function, prepared.task)(params, carry.obs_stats, key))[None]  # noqa: E731
     else:                             # every seed of a sweep, on the same fresh episodes
         chosen = jax.vmap(pick)(carry.solver_state)
         chosen = chosen[0] if args.best else chosen
-        returns = np.asarray(compiled(evaluate, prepared.task, batched=True, in_axes=(0, 0, None))(
-            chosen, carry.obs_stats, key))
+        run = lambda function: np.asarray(compiled(function, prepared.task, batched=True,  # noqa: E731
+                                                   in_axes=(0, 0, None))(chosen, carry.obs_stats, key))
+    returns = run(evaluate)
+    scores = {name: run(scorer)[:, 0] for name, scorer in scorers.items()}   # [seeds]
     report = {"generation": meta["generation"], "parameters": "best" if args.best else "center",
               "episodes": args.episodes, "mean": float(returns.mean(axis=1).mean()),
-              "std": float(returns.std(axis=1).mean()), "seed": args.seed}
+              "std": float(returns.std(axis=1).mean()), "seed": args.seed,
+              **{name: float(values.mean()) for name, values in scores.items()}}
     if config.sweep:
         report["per_seed_mean"] = dict(zip(map(str, config.seeds), returns.mean(axis=1).tolist()))
     with open(os.path.join(args.run_dir, "eval.json"), "w") as file:
         json.dump(report, file, indent=1)
+    shown = format_scores({name: report[name] for name in scores})
     print(f"{args.run_dir}: {report['parameters']} after generation {meta['generation']}: mean return "
-          f"{report['mean']:.1f} ± {report['std']:.1f} over {args.episodes} fresh episodes (eval.json)")
+          f"{report['mean']:.1f} ± {report['std']:.1f} over {args.episodes} fresh episodes"
+          + (f"; {shown}" if shown else "") + " (eval.json)")
     return 0
 
 
@@ -432,7 +445,7 @@ def run_train(args) -> int:
     if config is not None:
         try:
             prepared = runner.prepare(config)     # compiles nothing: a bad task or size fails here
-        except (ValueError, TypeError) as error:
+        except (ValueError, TypeError, FileNotFoundError) as error:   # the last: a data set's missing file
             _fail(str(error))
 
     device = jax.devices()[0]
@@ -468,7 +481,8 @@ def run_train(args) -> int:
         centre = "—" if status["eval_mean"] != status["eval_mean"] else f"{status['eval_mean']:.1f}"  # NaN: none yet
         print(f"\r[{'#' * filled}{'.' * (30 - filled)}] {status['generation']}/{status['generations']} "
               f"best {status['max_return']:.1f} mean {status['mean_return']:.1f} centre {centre} "
-              f"| {status['steps_per_s']:,.0f} steps/s | ETA {status['eta_s']:.0f} s ", end="", flush=True)
+              + (f"| {runner.format_scores(status['scores'])} " if status.get("scores") else "")
+              + f"| {status['steps_per_s']:,.0f} steps/s | ETA {status['eta_s']:.0f} s ", end="", flush=True)
         if chunk_done and status["generation"] >= status["generations"]:
             print()
 
@@ -486,8 +500,8 @@ def run_train(args) -> int:
     except WorkerError as error:   # a Gymnasium environment raised or its worker died: the checkpoint stands
         _fail(f"{error}\nthe run stopped; its last checkpoint is intact"
               + (f": continue with evojax-rl train --resume {run_dir}" if run_dir else ""))
-    except ValueError as error:   # a resumed run's config is checked inside train (e.g. --generations 0)
-        if args.resume is None:
+    except (ValueError, FileNotFoundError) as error:   # a resumed run's config is checked inside train (e.g.
+        if args.resume is None:                         # --generations 0), its data set read there
             raise
         _fail(str(error))
     if args.main_job:

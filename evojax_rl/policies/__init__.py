@@ -33,7 +33,7 @@ from evojax_rl.policies.neat_network import neat_network
 from evojax_rl.policies.recurrent import gru, lstm
 
 POLICIES: dict[str, Callable[..., Policy]] = {
-    "linear": linear, "mlp": mlp, "gru": gru, "lstm": lstm, "constant": constant}
+    "linear": linear, "mlp": mlp, "gru": gru, "lstm": lstm, "constant": constant, "conv": conv}
 NAMES = tuple(POLICIES)
 # Policies whose factory takes the sizes of the solver's genomes (max_nodes, max_conns, the activation sets) as
 # well as the task's: a run builds them together with their solver (evojax_rl.runner), never by name alone.
