@@ -579,11 +579,11 @@ def test_head_errors():
 
 
 def test_make_errors():
-    with pytest.raises(ValueError, match=r"unknown policy 'mpl': choose one of linear, mlp, gru, lstm, constant; "
+    with pytest.raises(ValueError, match=r"unknown policy 'mpl': choose one of linear, mlp, gru, lstm, constant, conv; "
                                          r"did you mean 'mlp'\?"):
         P.make("mpl")
     with pytest.raises(ValueError,
-                       match=r"unknown policy 'transformer': choose one of linear, mlp, gru, lstm, constant$"):
+                       match=r"unknown policy 'transformer': choose one of linear, mlp, gru, lstm, constant, conv$"):
         P.make("transformer")
 
 

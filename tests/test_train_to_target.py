@@ -3,11 +3,13 @@ out; the table and the JSON say which; configs it cannot compare are refused nam
 
 from __future__ import annotations
 
+import contextlib
+import functools
+import io
 import json
 import os
 import pathlib
-import subprocess
-import sys
+from typing import NamedTuple
 
 import pytest
 
@@ -19,10 +21,22 @@ TINY = ["--config", str(CONFIGS / "inverted_pendulum_openai_es.toml"), "--backen
         "--episode-length", "20", "--eval-every", "2", "--eval-episodes", "4", "--seeds", "0"]
 
 
+class Done(NamedTuple):
+    returncode: int
+    stdout: str
+    stderr: str
+
+
 def run(*flags):
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    return subprocess.run([sys.executable, SCRIPT, *flags], capture_output=True, text=True, env=env, timeout=600,
-                          cwd=ROOT)
+    """The script's main in this process (its runs still get a worker process each, as a user's do): one
+    process start and import of jax fewer per call than running the script itself."""
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err), contextlib.chdir(ROOT):
+        try:
+            code = script_module().main(list(flags))
+        except SystemExit as exit:        # argparse's errors
+            code = exit.code if isinstance(exit.code, int) else 1
+    return Done(code, out.getvalue(), err.getvalue())
 
 
 def table_row(out: str, impl: str) -> list[str]:
@@ -149,6 +163,12 @@ def test_solver_options_without_an_evosax_counterpart_are_refused(tmp_path):
     assert done.returncode == 2, done.stderr[-2000:]
     assert "solver_options antithetic have no evosax counterpart here; allowed: learning_rate, " \
            "learning_rate_decay, learning_rate_limit, sigma_decay, sigma_limit, weight_decay" in done.stderr
+
+
+@functools.cache
+def script_module():
+    """The script as one module for :func:`run`."""
+    return load_script()
 
 
 def load_script():
