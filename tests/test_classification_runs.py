@@ -17,6 +17,7 @@ import pytest
 from evojax_rl import config, datasets, runner
 from evojax_rl.cli import main
 from evojax_rl.report import write_report
+from run_metrics import metrics as metric_lines
 
 DIGITS = datasets.digits()
 # SNES moves the centre off chance within the 6 generations (train / test accuracy ~18 / 21 %), so that the
@@ -33,12 +34,6 @@ def run_cli(*args) -> str:
     return out.getvalue()
 
 
-def metric_lines(run_dir):
-    with open(os.path.join(run_dir, "metrics.jsonl")) as file:
-        lines = [json.loads(line) for line in file if line.strip()]
-    for line in lines:
-        line.pop("wall_seconds")
-    return lines
 
 
 @pytest.fixture(scope="module")

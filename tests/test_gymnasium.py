@@ -32,6 +32,7 @@ from evojax_rl.rollout import FITNESS_VARIANTS, RolloutConfig, make_rollout  # n
 from evojax_rl.tasks import classic  # noqa: E402
 from evojax_rl.tasks.base import Task, TaskState  # noqa: E402
 from evojax_rl.tasks.gymnasium import WorkerError  # noqa: E402
+from run_metrics import metrics as metric_lines  # noqa: E402
 
 POLICY = policies.mlp((8,), head=policies.argmax())
 
@@ -242,12 +243,6 @@ def test_an_exception_in_an_environment_ends_the_rollout_with_its_traceback():
     task.host_rollout.close()
 
 
-def metric_lines(run_dir):
-    with open(os.path.join(run_dir, "metrics.jsonl")) as file:
-        lines = [json.loads(line) for line in file if line.strip()]
-    for line in lines:
-        line.pop("wall_seconds")
-    return lines
 
 
 DYING = {"task": "gymnasium:gym_envs:DyingCartPole-v0", "solver": "openai_es", "pop_size": 8, "hidden": [8],

@@ -21,6 +21,7 @@ from evojax_rl import neat_draw, policies, rundir, runner, solvers
 from evojax_rl.cli import main
 from evojax_rl.report import write_report
 from evojax_rl.solvers import neat_genome as genes
+from run_metrics import metrics
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 INI = os.path.join(ROOT, "experiments", "configs", "cartpole_neat.ini")
@@ -30,11 +31,6 @@ ARGS = ["--task", "cartpole", "--solver", "neat", "--pop-size", "16", "--set", "
         "--eval-episodes", "4", "--seed", "1"]
 
 
-def metrics(run_dir):
-    lines = rundir.read_metrics(os.path.join(run_dir, "metrics.jsonl"))
-    for line in lines:
-        line.pop("wall_seconds")          # the only field that depends on the machine's speed
-    return lines
 
 
 @pytest.fixture(scope="module")

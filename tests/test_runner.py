@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from evojax_rl import cpu, rundir, runner
+from run_metrics import metrics
 
 # --cpu-devices auto: on a machine with several cores the run (and the resume below) is sharded over them.
 ARGS = ["--task", "cartpole", "--solver", "cma_es", "--pop-size", "16", "--hidden", "8", "--generations", "12",
@@ -25,12 +26,6 @@ def cli(*args, **kwargs):
                             stderr=subprocess.STDOUT, text=True, **kwargs)
 
 
-def metrics(run_dir):
-    with open(os.path.join(run_dir, "metrics.jsonl")) as file:
-        lines = [json.loads(line) for line in file if line.strip()]
-    for line in lines:
-        line.pop("wall_seconds")          # the only field that depends on the machine's speed
-    return lines
 
 
 @pytest.fixture(scope="module")

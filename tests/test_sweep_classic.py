@@ -3,12 +3,12 @@ continues its runs, and gives the metrics of a sweep run for that many generatio
 
 from __future__ import annotations
 
-import json
 import os
 import subprocess
 import sys
 
 import pytest
+from run_metrics import metrics
 
 SWEEP = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "experiments", "sweep_classic.py")
 ARGS = ["--tasks", "cartpole", "--solvers", "cma_es", "--seeds", "0-1", "--eval-every", "2"]
@@ -20,12 +20,6 @@ def sweep(*args):
     return done.returncode, done.stdout + done.stderr
 
 
-def metrics(seed_dir):
-    with open(os.path.join(seed_dir, "metrics.jsonl")) as file:
-        lines = [json.loads(line) for line in file if line.strip()]
-    for line in lines:
-        line.pop("wall_seconds")
-    return lines
 
 
 @pytest.fixture(scope="module")
