@@ -10,9 +10,9 @@ time and the generations:
   ``n x n`` eigendecomposition dominates, with the reason printed), ``sep_cma_es``, ``openai_es``, ``pepg``,
   ``snes``.
 
-    python experiments/mnist_table.py --dataset digits --generations 1000 --seeds 0 1 2 --out runs/digits
-    python experiments/mnist_table.py --dataset mnist_10k --data-dir ../shared/data/mnist --out runs/mnist10k
-    python experiments/mnist_table.py --dataset mnist --data-dir DIR     # the full 60k / 10k protocol
+    python experiments/mnist_hard_way.py --dataset digits --generations 1000 --seeds 0 1 2 --out runs/digits
+    python experiments/mnist_hard_way.py --dataset mnist_10k --data-dir ../shared/data/mnist --out runs/mnist10k
+    python experiments/mnist_hard_way.py --dataset mnist --data-dir DIR     # the full 60k / 10k protocol
 
 Writes ``table.json`` (every row, every seed, the learning curves) and, when matplotlib is installed,
 ``curves.png`` (test accuracy against generations) into ``--out``.
@@ -131,7 +131,7 @@ def main(argv=None):
     parser.add_argument("--adam-learning-rate", type=float, default=1e-3)
     parser.add_argument("--cma-max-dimension", type=int, default=5000)
     parser.add_argument("--seeds", type=int, nargs="*", default=[0, 1, 2])
-    parser.add_argument("--out", default="runs/mnist_table")
+    parser.add_argument("--out", default="runs/mnist_hard_way")
     args = parser.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
