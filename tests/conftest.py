@@ -7,6 +7,12 @@ compiled once in the run is read back by every later process and test that build
 is made once by the process that starts pytest and reaches the xdist workers and the subprocesses through
 the environment; it is removed at the end. A cache dir set from outside (JAX_COMPILATION_CACHE_DIR) is used
 as it is and kept.
+
+The test programs are small (a few candidates, short episodes), so XLA's compile time is most of the suite's
+time and their run time almost none: the LLVM backend is asked for its cheap optimisation level, which compiles
+about a quarter faster. The flags reach the xdist workers and subprocesses through XLA_FLAGS, after any flags
+set from outside. Results are the same programs' (a lower level changes no operation's semantics); the
+benchmarks in experiments/ run at XLA's default level.
 """
 
 from __future__ import annotations
@@ -15,6 +21,8 @@ import os
 import shutil
 import sys
 import tempfile
+
+FAST_COMPILE_FLAGS = "--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true"
 
 _VARIABLES = {
     # Programs that compile in under a second are cheaper to compile again than to write and read back.
@@ -30,6 +38,7 @@ def pytest_configure(config):
     os.environ["JAX_COMPILATION_CACHE_DIR"] = config._evojax_rl_cache
     for name, value in _VARIABLES.items():
         os.environ.setdefault(name, value)
+    os.environ["XLA_FLAGS"] = " ".join(filter(None, [os.environ.get("XLA_FLAGS"), FAST_COMPILE_FLAGS]))
     if "jax" in sys.modules:      # imported before this hook (a plugin): its config read the environment already
         import jax
 
