@@ -236,7 +236,7 @@ def test_bad_input_fails_before_compilation(cartpole):
 
 SHARDED = textwrap.dedent("""
     import os, json, sys
-    os.environ["XLA_FLAGS"] = "--xla_force_host_platform_device_count=4"
+    os.environ["XLA_FLAGS"] = os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=4"
     import jax, numpy as np
     from evojax_rl import policies, solvers, tasks
     from evojax_rl.evolve import device_mesh, evolve
