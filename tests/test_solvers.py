@@ -42,14 +42,15 @@ def build(name):
     return solvers.get(name)(**kwargs)
 
 
-def make_run(solver, generations, nan_rate):
-    """Compiled: keys [S] -> (final states, metrics [S, G], sphere(center) [S, G]); NaN injected at nan_rate."""
+def make_run(solver, generations):
+    """Compiled: (keys [S], nan_rate) -> (final states, (best [S, G], sphere(center) [S, G])); a fraction nan_rate
+    of the fitness values is replaced by NaN. The rate is an argument, so one program serves both runs."""
     params = jnp.full(DIMENSION, START)
 
     def fitness_fn(x):
         return -sphere(x)
 
-    def one_seed(key):
+    def one_seed(key, nan_rate):
         state = solver.init(key, params)
 
         def step(state, generation):
@@ -63,20 +64,34 @@ def make_run(solver, generations, nan_rate):
 
         return jax.lax.scan(step, state, jnp.arange(generations))
 
-    return jax.jit(jax.vmap(one_seed))
+    return jax.jit(jax.vmap(one_seed, in_axes=(0, None)))
+
+
+def seed_keys():
+    return jax.random.split(jax.random.PRNGKey(2024), SEEDS)
 
 
 @pytest.fixture(scope="module")
-def runs():
+def programs():
+    """name -> that solver's compiled run (make_run), built on first use."""
+    cache = {}
+
+    def get(name):
+        if name not in cache:
+            cache[name] = make_run(build(name), SPHERE[name][1])
+        return cache[name]
+
+    return get
+
+
+@pytest.fixture(scope="module")
+def runs(programs):
     """name -> {nan_rate: (states, best_history [S, G], center_sphere [S, G])}, computed on first use."""
     cache = {}
 
     def get(name, nan_rate=0.0):
         if (name, nan_rate) not in cache:
-            solver = build(name)
-            _, generations, _ = SPHERE[name]
-            keys = jax.random.split(jax.random.PRNGKey(2024), SEEDS)
-            states, (best, center) = make_run(solver, generations, nan_rate)(keys)
+            states, (best, center) = programs(name)(seed_keys(), nan_rate)
             cache[name, nan_rate] = (states, np.asarray(best), np.asarray(center))
         return cache[name, nan_rate]
 
@@ -114,16 +129,15 @@ def test_ten_percent_nan_fitness(runs, name):
 
 
 @pytest.mark.parametrize("name", solvers.NAMES)
-def test_seeds_differ_and_runs_repeat(runs, name):
+def test_seeds_differ_and_runs_repeat(runs, programs, name):
     states, best, center = runs(name)
     # vmap over 4 seeds: independent runs, so their trajectories differ.
     assert len({float(c) for c in center[:, 10]}) == SEEDS
-    # Re-running the same compiled program on the same keys is bitwise identical.
-    solver = build(name)
-    keys = jax.random.split(jax.random.PRNGKey(2024), SEEDS)
-    _, (best_again, center_again) = make_run(solver, 20, 0.0)(keys)
-    np.testing.assert_array_equal(np.asarray(center_again), center[:, :20])
-    np.testing.assert_array_equal(np.asarray(best_again), best[:, :20])
+    # Running the compiled program again on the same keys is bitwise identical, and the NaN run differs.
+    _, (best_again, center_again) = programs(name)(seed_keys(), 0.0)
+    np.testing.assert_array_equal(np.asarray(center_again), center)
+    np.testing.assert_array_equal(np.asarray(best_again), best)
+    assert not np.array_equal(runs(name, NAN_RATE)[2], center)
 
 
 @pytest.mark.parametrize("name", solvers.NAMES)
