@@ -22,7 +22,8 @@ import shutil
 import sys
 import tempfile
 
-FAST_COMPILE_FLAGS = "--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true"
+FAST_COMPILE_FLAGS = ("--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true "
+                      "--xla_cpu_use_fusion_emitters=false")
 
 _VARIABLES = {
     # Programs that compile in under a second are cheaper to compile again than to write and read back.
