@@ -37,23 +37,24 @@ def test_solves_cartpole(cartpole, solver):
     assert result.env_steps == int(result.history["env_steps"].sum())
 
 
-def test_same_seed_is_bitwise_identical_and_seeds_vmap(cartpole):
-    solver = solvers.openai_es(16, sigma=0.1)
-    runs = [evolve(cartpole, small_policy(), solver, generations=4, seed=s) for s in (3, 3, 4)]
-    for field in ("max_return", "mean_return", "best_fitness", "env_steps"):
-        np.testing.assert_array_equal(runs[0].history[field], runs[1].history[field])
-    assert not np.array_equal(runs[0].history["mean_return"], runs[2].history["mean_return"])
-    swept = evolve(cartpole, small_policy(), solver, generations=4, seeds=[3, 4])
-    assert swept.history["mean_return"].shape == (2, 4)
-    # vmapped seeds equal the separate runs (up to float reassociation in the batched program)
-    np.testing.assert_allclose(swept.history["mean_return"][0], runs[0].history["mean_return"], rtol=1e-4)
-    np.testing.assert_allclose(swept.history["mean_return"][1], runs[2].history["mean_return"], rtol=1e-4)
-
-
 @pytest.fixture(scope="module")
 def sweep_all_at_once(cartpole):
     solver = solvers.openai_es(16, sigma=0.1)
     return evolve(cartpole, small_policy(), solver, generations=4, seeds=[3, 4, 5], eval_every=2, eval_episodes=4)
+
+
+def test_same_seed_is_bitwise_identical_and_seeds_vmap(cartpole, sweep_all_at_once):
+    solver = solvers.openai_es(16, sigma=0.1)
+    runs = [evolve(cartpole, small_policy(), solver, generations=4, seed=s, eval_every=2, eval_episodes=4)
+            for s in (3, 3, 4)]
+    for field in ("max_return", "mean_return", "best_fitness", "env_steps"):
+        np.testing.assert_array_equal(runs[0].history[field], runs[1].history[field])
+    assert not np.array_equal(runs[0].history["mean_return"], runs[2].history["mean_return"])
+    swept = sweep_all_at_once
+    assert swept.history["mean_return"].shape == (3, 4)
+    # vmapped seeds equal the separate runs (up to float reassociation in the batched program)
+    np.testing.assert_allclose(swept.history["mean_return"][0], runs[0].history["mean_return"], rtol=1e-4)
+    np.testing.assert_allclose(swept.history["mean_return"][1], runs[2].history["mean_return"], rtol=1e-4)
 
 
 def test_seed_groups_equal_the_all_seeds_program(cartpole, sweep_all_at_once):
