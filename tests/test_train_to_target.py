@@ -9,7 +9,11 @@ import io
 import json
 import os
 import pathlib
+import subprocess
+import sys
+import traceback
 from typing import NamedTuple
+from unittest import mock
 
 import pytest
 
@@ -27,16 +31,69 @@ class Done(NamedTuple):
     stderr: str
 
 
-def run(*flags):
-    """The script's main in this process (its runs still get a worker process each, as a user's do): one
-    process start and import of jax fewer per call than running the script itself."""
+def run(*flags, workers="in-process"):
+    """The script's main in this process. Its runs, a worker process each for a user, run here too unless
+    ``workers="processes"`` (see :class:`InProcess`): one test keeps the real launch, the others pay no
+    interpreter start, jax and brax import and compilation per run."""
+    script = script_module()
     out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err), contextlib.chdir(ROOT):
+    with contextlib.ExitStack() as stack:
+        for context in (contextlib.redirect_stdout(out), contextlib.redirect_stderr(err), contextlib.chdir(ROOT)):
+            stack.enter_context(context)
+        if workers == "in-process":
+            stack.enter_context(mock.patch.object(script, "subprocess", InProcess))
+            for name in ("build_ours", "build_evosax"):
+                stack.enter_context(mock.patch.object(script, name, built_once(getattr(script, name))))
+        else:
+            assert workers == "processes", workers
         try:
-            code = script_module().main(list(flags))
+            code = script.main(list(flags))
         except SystemExit as exit:        # argparse's errors
             code = exit.code if isinstance(exit.code, int) else 1
     return Done(code, out.getvalue(), err.getvalue())
+
+
+class InProcess:
+    """The script's ``subprocess`` while :func:`run` keeps the workers in this process: ``run`` calls the
+    worker command's main here and returns what its process would (stdout and stderr captured; an exception
+    is exit 1, its traceback on stderr; argparse's exit its code). The worker still stops itself at its
+    ``--worker-deadline``; the kill at ``timeout`` is the real launch's, which no test here reaches."""
+
+    TimeoutExpired = subprocess.TimeoutExpired
+
+    @staticmethod
+    def run(command, *, capture_output, text, timeout, env):
+        assert command[:2] == [sys.executable, SCRIPT] and "--worker" in command and capture_output and text
+        out, err = io.StringIO(), io.StringIO()
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            try:
+                code = script_module().main(command[2:])
+            except SystemExit as exit:
+                code = exit.code if isinstance(exit.code, int) else 1
+            except Exception:
+                traceback.print_exc()
+                code = 1
+        return subprocess.CompletedProcess(command, code, out.getvalue(), err.getvalue())
+
+
+_BUILT: dict = {}
+
+
+def built_once(build):
+    """The script's ``build_ours`` or ``build_evosax``, each run built once for the workers in this process: a
+    built run is a pure function of its config, seed and (ours) common random numbers — evosax's ``probe`` is
+    our task built from the same config — whose carry starts at generation 0 (advancing or scoring it makes new
+    carries), so a worker given one built before draws the numbers a fresh build would, without tracing and
+    compiling its programs again. The key leaves out the config's ``generations`` (how many chunks ``_loop``
+    runs), which neither build reads."""
+    def remembered(config, seed, crn_or_probe):
+        key = (build.__name__, json.dumps({k: v for k, v in config.items() if k != "generations"}, sort_keys=True),
+               seed, crn_or_probe if build.__name__ == "build_ours" else None)
+        if key not in _BUILT:
+            _BUILT[key] = build(config, seed, crn_or_probe)
+        return _BUILT[key]
+
+    return remembered
 
 
 def table_row(out: str, impl: str) -> list[str]:
@@ -58,8 +115,10 @@ def test_a_reachable_target_stops_the_run_at_its_first_evaluation(tmp_path):
     assert "[ours seed 0] reached" in done.stdout
     row = table_row(done.stdout, "ours")
     assert row[1] == "1/1" and row[3] == "2" and row[-1] == "2"
-    # Started again on its state, a finished run reports its record and trains no further.
-    again = run(*TINY, "--target", "0", "--peers", "ours", "--state-dir", state, "--json", str(tmp_path / "again.json"))
+    # Started again on its state, a finished run reports its record and trains no further. The one run through
+    # the real launch: a worker process (the script's environment, its flags), its record read from its stdout.
+    again = run(*TINY, "--target", "0", "--peers", "ours", "--state-dir", state, "--json", str(tmp_path / "again.json"),
+                workers="processes")
     assert again.returncode == 0, again.stderr[-3000:]
     assert json.loads((tmp_path / "again.json").read_text())["runs"][0] == record
 
@@ -127,17 +186,50 @@ def test_a_run_continued_from_its_state_gives_the_uninterrupted_numbers(four_gen
     assert open(os.path.join(state, "ours_seed0.msgpack"), "rb").read() == before
 
 
+EVOSAX_FLAGS = [*TINY, "--target", "0", "--peers", "evosax", "--set", "solver_options.learning_rate_decay=0.9",
+                "--set", "solver_options.learning_rate_limit=0.001"]
+
+
+@pytest.mark.slow
 def test_evosax_runs_the_same_protocol(tmp_path):
+    """Behind -m slow: evosax's generation and evaluation are two more programs to compile (~40 s on a 2-core
+    CPU). The default suite builds evosax's side from the same flags and reports its state
+    (test_evosax_side_builds_from_the_flags_and_reports_its_state)."""
     pytest.importorskip("evosax")
     # A decaying step size maps onto evosax's optax optimiser too (the same schedule function).
-    done = run(*TINY, "--target", "0", "--peers", "evosax", "--json", str(tmp_path / "runs.json"),
-               "--set", "solver_options.learning_rate_decay=0.9", "--set", "solver_options.learning_rate_limit=0.001")
+    done = run(*EVOSAX_FLAGS, "--json", str(tmp_path / "runs.json"))
     assert done.returncode == 0, done.stderr[-3000:]
     record = json.loads((tmp_path / "runs.json").read_text())["runs"][0]
     assert record["impl"] == "evosax" and [p["generation"] for p in record["curve"]] == [2]
     # evosax runs every episode to its full length: pop x generations x episode length steps.
     assert record["reached"]["env_steps"] == 16 * 2 * 20
     assert table_row(done.stdout, "evosax")[1] == "1/1"
+
+
+def test_evosax_side_builds_from_the_flags_and_reports_its_state(tmp_path):
+    """The worker builds evosax's side from the protocol's flags (the decaying step size mapped onto its optax
+    optimiser), takes a state of that side's structure from --state-dir, and the table reports it; running
+    its generations is the slow test_evosax_runs_the_same_protocol's."""
+    pytest.importorskip("evosax")
+    from evojax_rl import checkpoint, runner
+
+    script = script_module()
+    config = script.load_config(str(CONFIGS / "inverted_pendulum_openai_es.toml"), {
+        "backend": "spring", "pop_size": 16, "episode_length": 20, "eval_every": 2, "eval_episodes": 4},
+        script.parse_settings(["solver_options.learning_rate_decay=0.9", "solver_options.learning_rate_limit=0.001"]))
+    carry = built_once(script.build_evosax)(config, 0, runner.build(config)[0]).carry
+    point = {"generation": 2, "wall_s": 12.5, "env_steps": 16 * 2 * 20, "mean": 7.0, "std": 1.0}
+    checkpoint.save(tmp_path / "evosax_seed0.msgpack", carry, generation=2,
+                    config=script.run_identity("evosax", 0, 0.0, False, config),
+                    extra={"curve": [point], "env_steps": point["env_steps"], "wall_s": 12.5, "processes": 1,
+                           "reached": point, "device": "cpu", "branched_from": None})
+    done = run(*EVOSAX_FLAGS, "--state-dir", str(tmp_path), "--json", str(tmp_path / "runs.json"))
+    assert done.returncode == 0, done.stderr[-3000:]
+    record = json.loads((tmp_path / "runs.json").read_text())["runs"][0]
+    assert record["impl"] == "evosax" and record["curve"] == [point] and record["stopped"] == "target"
+    assert "[evosax seed 0] reached 7.0 at generation 2, 12 s" in done.stdout
+    row = table_row(done.stdout, "evosax")
+    assert row[1] == "1/1" and row[3] == "2" and row[4] == "640"
 
 
 @pytest.mark.parametrize("flags, message", [
