@@ -44,7 +44,7 @@ THRESHOLDS = {"cartpole": 475.0, "pendulum": -200.0, "inverted_pendulum": 950.0,
               "halfcheetah": 3430.0, "hopper": 3120.0, "walker2d": 4390.0}
 
 
-def main() -> int:
+def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--tasks", default="cartpole,pendulum,inverted_pendulum")
     parser.add_argument("--solvers", default="all")
@@ -62,7 +62,7 @@ def main() -> int:
     parser.add_argument("--cpu-devices", type=int, default=1, metavar="N",
                         help="split a CPU into N devices, N dividing every population (evojax_rl.cpu; mind its "
                              "opt-in note); default 1; no effect on a GPU")
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     seeds = runner.parse_seeds(args.seeds)
     runs = []
     for task in args.tasks.split(","):
@@ -81,7 +81,8 @@ def main() -> int:
         raise SystemExit(f"sweep_classic: --cpu-devices {args.cpu_devices} does not divide every population {pops}")
     devices = cpu.split(args.cpu_devices)
     seed_dirs: dict[str, list[str]] = {}
-    print(f"# sweep_classic {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}\ncommand: python {' '.join(sys.argv)}"
+    command = " ".join(sys.argv if argv is None else [__file__, *argv])
+    print(f"# sweep_classic {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}\ncommand: python {command}"
           f"\nCPU devices (if on a CPU): {devices}")
     for task, name, config in runs:
         config["seeds"] = seeds

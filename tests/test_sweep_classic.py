@@ -3,6 +3,10 @@ continues its runs, and gives the metrics of a sweep run for that many generatio
 
 from __future__ import annotations
 
+import contextlib
+import functools
+import importlib.util
+import io
 import os
 import subprocess
 import sys
@@ -15,11 +19,31 @@ ARGS = ["--tasks", "cartpole", "--solvers", "cma_es", "--seeds", "0-1", "--eval-
 
 
 def sweep(*args):
+    """The script's main in this process: no interpreter start and jax import per call (the script's own
+    launch is :func:`sweep_process`'s). Returns the exit code and stdout + stderr, as a process would."""
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(out):
+        try:
+            code = script().main([*ARGS, *args])
+        except SystemExit as exit:
+            if isinstance(exit.code, str):    # a message: Python prints it to stderr and exits 1
+                print(exit.code, file=sys.stderr)
+            code = 1 if isinstance(exit.code, str) else exit.code or 0
+    return code, out.getvalue()
+
+
+def sweep_process(*args):
     done = subprocess.run([sys.executable, SWEEP, *ARGS, *args], capture_output=True, text=True, timeout=600,
                           check=False)
     return done.returncode, done.stdout + done.stderr
 
 
+@functools.cache
+def script():
+    spec = importlib.util.spec_from_file_location("sweep_classic", SWEEP)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
 @pytest.fixture(scope="module")
@@ -46,5 +70,6 @@ def test_resume_extends_a_sweep_to_the_uninterrupted_metrics(four_generations, t
     assert os.path.exists(os.path.join(out, "report_cartpole", "report.md"))
     code, text = sweep("--generations", "4", "--out", out, "--resume")   # finished: reported, not trained
     assert code == 0 and "cartpole_cma_es: finished (4 generations), reported as it is" in text, text
-    code, text = sweep("--generations", "4", "--out", out, "--resume", "--seeds", "0-2")
+    # The script as a command (a process of its own), refusing to resume with other seeds.
+    code, text = sweep_process("--generations", "4", "--out", out, "--resume", "--seeds", "0-2")
     assert code != 0 and "ran seeds [0, 1], not --seeds 0-2; resume it with the same seeds" in text, text
