@@ -2,20 +2,51 @@
 
 from __future__ import annotations
 
+import contextlib
+import functools
+import importlib.util
+import io
 import os
 import pathlib
 import re
 import subprocess
 import sys
+from typing import NamedTuple
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 SCRIPT = str(ROOT / "experiments" / "profile_solvers.py")
 
 
+class Done(NamedTuple):
+    returncode: int
+    stdout: str
+    stderr: str
+
+
 def run(*flags):
+    """The script's main in this process: no interpreter start and jax import per call (the script's own
+    launch is :func:`run_process`'s)."""
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err), contextlib.chdir(ROOT):
+        try:
+            code = script().main(list(flags)) or 0
+        except SystemExit as exit:        # argparse's errors
+            code = exit.code if isinstance(exit.code, int) else 1
+    return Done(code, out.getvalue(), err.getvalue())
+
+
+def run_process(*flags):
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     return subprocess.run([sys.executable, SCRIPT, *flags], capture_output=True, text=True, env=env, timeout=300,
                           cwd=ROOT)
+
+
+@functools.cache
+def script():
+    spec = importlib.util.spec_from_file_location("profile_solvers", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
 def test_profile_lists_each_timeline_with_its_kernels_and_writes_the_hlo(tmp_path):
@@ -39,7 +70,7 @@ def test_profile_lists_each_timeline_with_its_kernels_and_writes_the_hlo(tmp_pat
 
 
 def test_profile_refuses_bad_flags_naming_the_allowed_values():
-    done = run("--solver", "cma", "--peers", "ours")
+    done = run_process("--solver", "cma", "--peers", "ours")     # the script as a command, once
     assert done.returncode == 2 and "did you mean 'cma_es'" in done.stderr
     done = run("--peers", "ours,pycma")
     assert done.returncode == 2 and "unknown peer 'pycma' in --peers; choose from ours, evosax" in done.stderr
