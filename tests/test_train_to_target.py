@@ -115,10 +115,8 @@ def test_a_reachable_target_stops_the_run_at_its_first_evaluation(tmp_path):
     assert "[ours seed 0] reached" in done.stdout
     row = table_row(done.stdout, "ours")
     assert row[1] == "1/1" and row[3] == "2" and row[-1] == "2"
-    # Started again on its state, a finished run reports its record and trains no further. The one run through
-    # the real launch: a worker process (the script's environment, its flags), its record read from its stdout.
-    again = run(*TINY, "--target", "0", "--peers", "ours", "--state-dir", state, "--json", str(tmp_path / "again.json"),
-                workers="processes")
+    # Started again on its state, a finished run reports its record and trains no further.
+    again = run(*TINY, "--target", "0", "--peers", "ours", "--state-dir", state, "--json", str(tmp_path / "again.json"))
     assert again.returncode == 0, again.stderr[-3000:]
     assert json.loads((tmp_path / "again.json").read_text())["runs"][0] == record
 
@@ -162,11 +160,13 @@ def test_a_run_continued_from_its_state_gives_the_uninterrupted_numbers(four_gen
     assert record["branched_from"] == {"state": os.path.join(state, "ours_seed0.msgpack"), "generation": 2}
     assert f"(from generation 2 of {os.path.join(state, 'ours_seed0.msgpack')})" in branched.stdout
     # A variant (another sigma: its fingerprint differs) forks from the same point: the shared generation is
-    # copied, the next one is its own.
+    # copied, the next one is its own. The one run through the real launch: a worker process (the script's
+    # command line and environment), its record read from its stdout; its settings are a program of their own
+    # to compile in any process, so the launch costs little more here than anywhere.
     variant = run(*TINY, "--target", "1e9", "--max-generations", "4", "--peers", "ours", "--set", "sigma=0.3",
                   "--set", "solver_options.learning_rate_decay=0.99", "--survival-bonus", "0.5",
                   "--state-dir", str(tmp_path / "sigma03"), "--branch-from", state,
-                  "--json", str(tmp_path / "variant.json"))
+                  "--json", str(tmp_path / "variant.json"), workers="processes")
     assert variant.returncode == 0, variant.stderr[-3000:]
     curve = json.loads((tmp_path / "variant.json").read_text())["runs"][0]["curve"]
     assert numbers(curve)[0] == numbers(whole["curve"])[0] and [p["generation"] for p in curve] == [2, 4]
