@@ -96,6 +96,11 @@ def built_once(build):
     return remembered
 
 
+def numbers(curve: list[dict]) -> list[tuple]:
+    """What a continued or branched run must reproduce bit for bit: all but the wall times."""
+    return [(p["generation"], p["env_steps"], p["mean"], p["std"]) for p in curve]
+
+
 def table_row(out: str, impl: str) -> list[str]:
     rows = [line for line in out.splitlines() if line.startswith(f"| {impl} |")]
     assert len(rows) == 1, out
@@ -149,7 +154,6 @@ def test_a_run_continued_from_its_state_gives_the_uninterrupted_numbers(four_gen
     first = run(*TINY, "--target", "1e9", "--max-generations", "2", "--peers", "ours", "--state-dir", state)
     assert first.returncode == 0, first.stderr[-3000:]
     assert os.path.exists(os.path.join(state, "ours_seed0.msgpack"))
-    numbers = lambda curve: [(p["generation"], p["env_steps"], p["mean"], p["std"]) for p in curve]  # noqa: E731
     # A run branched from the 2-generation state takes its carry as it stands: under the same settings it
     # draws the uninterrupted numbers too, and its record says where it forked.
     branched = run(*TINY, "--target", "1e9", "--max-generations", "4", "--peers", "ours", "--state-dir",
@@ -161,10 +165,10 @@ def test_a_run_continued_from_its_state_gives_the_uninterrupted_numbers(four_gen
     assert f"(from generation 2 of {os.path.join(state, 'ours_seed0.msgpack')})" in branched.stdout
     # A variant (another sigma: its fingerprint differs) forks from the same point: the shared generation is
     # copied, the next one is its own. The one run through the real launch: a worker process (the script's
-    # command line and environment), its record read from its stdout; its settings are a program of their own
-    # to compile in any process, so the launch costs little more here than anywhere.
+    # command line and environment), its record read from its stdout. (Sigma is the solver state's, so the
+    # variant runs the programs compiled above; a variant compiling its own is the slow
+    # test_a_variant_with_programs_of_its_own_forks_from_the_same_point.)
     variant = run(*TINY, "--target", "1e9", "--max-generations", "4", "--peers", "ours", "--set", "sigma=0.3",
-                  "--set", "solver_options.learning_rate_decay=0.99", "--survival-bonus", "0.5",
                   "--state-dir", str(tmp_path / "sigma03"), "--branch-from", state,
                   "--json", str(tmp_path / "variant.json"), workers="processes")
     assert variant.returncode == 0, variant.stderr[-3000:]
@@ -184,6 +188,25 @@ def test_a_run_continued_from_its_state_gives_the_uninterrupted_numbers(four_gen
     other = run(*TINY, "--target", "5", "--max-generations", "4", "--peers", "ours", "--state-dir", state)
     assert "[ours seed 0] exit 1" in other.stdout and "another configuration" in other.stdout
     assert open(os.path.join(state, "ours_seed0.msgpack"), "rb").read() == before
+
+
+@pytest.mark.slow
+def test_a_variant_with_programs_of_its_own_forks_from_the_same_point(four_generations, tmp_path):
+    """Behind -m slow: a decaying step size and a survival bonus make the variant's generation another
+    program to compile (~15 s on a 2-core CPU); the default suite's variant changes sigma only
+    (test_a_run_continued_from_its_state_gives_the_uninterrupted_numbers)."""
+    whole, _ = four_generations
+    state = str(tmp_path / "state")
+    first = run(*TINY, "--target", "1e9", "--max-generations", "2", "--peers", "ours", "--state-dir", state)
+    assert first.returncode == 0, first.stderr[-3000:]
+    variant = run(*TINY, "--target", "1e9", "--max-generations", "4", "--peers", "ours", "--set", "sigma=0.3",
+                  "--set", "solver_options.learning_rate_decay=0.99", "--survival-bonus", "0.5",
+                  "--state-dir", str(tmp_path / "sigma03"), "--branch-from", state,
+                  "--json", str(tmp_path / "variant.json"))
+    assert variant.returncode == 0, variant.stderr[-3000:]
+    record = json.loads((tmp_path / "variant.json").read_text())["runs"][0]
+    assert numbers(record["curve"])[0] == numbers(whole["curve"])[0]
+    assert [p["generation"] for p in record["curve"]] == [2, 4] and record["branched_from"]["generation"] == 2
 
 
 EVOSAX_FLAGS = [*TINY, "--target", "0", "--peers", "evosax", "--set", "solver_options.learning_rate_decay=0.9",
@@ -259,12 +282,8 @@ def test_solver_options_without_an_evosax_counterpart_are_refused(tmp_path):
 
 @functools.cache
 def script_module():
-    """The script as one module for :func:`run`."""
-    return load_script()
-
-
-def load_script():
-    """The script as a module, for its pieces that need no process of their own."""
+    """The script as a module (one for the whole test module), for :func:`run` and its pieces that need no
+    process of their own."""
     import importlib.util
 
     spec = importlib.util.spec_from_file_location("train_to_target", SCRIPT)
@@ -274,7 +293,7 @@ def load_script():
 
 
 def test_evosax_alive_steps_count_up_to_the_first_done_only():
-    script = load_script()
+    script = script_module()
     # Two candidates x two rollouts x six steps; after a done the environment resets itself (later flags vary).
     done = [[[0, 0, 1, 0, 1, 1], [0, 0, 0, 0, 0, 0]],
             [[1, 0, 0, 0, 0, 0], [0, 1, 0, 1, 0, 0]]]
@@ -297,7 +316,7 @@ def fake_run(script, seconds_per_chunk):
 def test_a_run_stops_before_its_deadline_and_says_why():
     import time
 
-    script = load_script()
+    script = script_module()
     config = {"generations": 20, "eval_every": 1}
     whole = script._loop(fake_run(script, 0.0), config, 1e9, 1e9, time.perf_counter(), None, {})
     assert whole["stopped"] == "generations" and len(whole["curve"]) == 20
@@ -314,7 +333,7 @@ def test_a_run_stops_before_its_deadline_and_says_why():
 def test_a_killed_run_reports_the_curve_it_saved(tmp_path):
     from evojax_rl import checkpoint
 
-    script = load_script()
+    script = script_module()
     curve = [{"generation": 10, "wall_s": 60.0, "env_steps": 1000, "mean": 53.2, "std": 4.0},
              {"generation": 20, "wall_s": 83.3, "env_steps": 2000, "mean": 567.6, "std": 9.0}]
     checkpoint.save(tmp_path / "ours_seed0.msgpack", {"x": 1.0}, generation=20, config={}, extra={
@@ -329,7 +348,7 @@ def test_a_killed_run_reports_the_curve_it_saved(tmp_path):
 
 
 def test_set_overrides_one_key_or_one_solver_option():
-    script = load_script()
+    script = script_module()
     settings = script.parse_settings(["sigma=0.07", "solver_options.learning_rate=0.03", "hidden=[8, 8]",
                                       'backend="spring"', "task=ant"])
     assert settings == {"sigma": 0.07, "solver_options": {"learning_rate": 0.03}, "hidden": [8, 8],
@@ -364,7 +383,7 @@ def test_states_saved_before_later_config_keys_still_continue():
     defaults) leave it alone; states saved by the code before evojax_rl.config match its legacy form."""
     from evojax_rl import checkpoint
 
-    script = load_script()
+    script = script_module()
     config = script.load_config(str(CONFIGS / "halfcheetah_openai_es.toml"), {})   # an MLP: later keys at defaults
     now, before = script.run_identities("ours", 0, 6000.0, False, config)
     assert "discount" not in now["config"]["keys"] and "common_random_numbers" not in now["config"]["keys"]
@@ -386,13 +405,12 @@ def test_a_linear_policy_starts_at_zero_on_both_sides():
 
     from evojax_rl import runner
 
-    script = load_script()
+    script = script_module()
     config = script.load_config(str(CONFIGS / "inverted_pendulum_openai_es.toml"), {"backend": "spring"},
                                 script.parse_settings(['policy="linear"', "hidden=[]"]))
-    ours = script.build_ours(config, 0, False)
-    centre = jax_leaves(runner.build(config)[2].center(ours.carry.solver_state))
+    probe, _, solver = runner.build(config)
+    centre = jax_leaves(solver.center(script.build_ours(config, 0, False).carry.solver_state))
     assert [leaf.shape for leaf in centre] == [(1,), (4, 1)] and all(not np.any(leaf) for leaf in centre)
-    probe = runner.build(config)[0]
     es_state = script.build_evosax(config, 0, probe).carry[0]
     assert np.asarray(es_state.mean).shape == (5,) and not np.any(np.asarray(es_state.mean))
 
@@ -404,12 +422,12 @@ def test_an_output_layer_started_at_zero_is_so_on_both_sides():
 
     from evojax_rl import runner
 
-    script = load_script()
+    script = script_module()
     config = script.load_config(str(CONFIGS / "inverted_pendulum_openai_es.toml"), {"backend": "spring"},
                                 script.parse_settings(["hidden=[8]", "output_init_scale=0"]))
-    ours = runner.build(config)[2].center(script.build_ours(config, 0, False).carry.solver_state)["layers"]
+    probe, _, solver = runner.build(config)
+    ours = solver.center(script.build_ours(config, 0, False).carry.solver_state)["layers"]
     assert not np.any(np.asarray(ours[1]["w"])) and np.any(np.asarray(ours[0]["w"]))
-    probe = runner.build(config)[0]
     es = script.build_evosax(config, 0, probe)
     mean = np.asarray(es.carry[0].mean)
     # evosax ravels {Dense_0: {bias [8], kernel [4, 8]}, Dense_1: {bias [1], kernel [8, 1]}} in key order.
@@ -425,7 +443,7 @@ def jax_leaves(tree):
 def test_a_branch_takes_sigma_from_its_own_schedule():
     """The carried mean and moments stay; sigma becomes the variant's max(sigma * decay^g, limit), as evosax's
     side computes its std from the schedule."""
-    script = load_script()
+    script = script_module()
     config = script.load_config(str(CONFIGS / "inverted_pendulum_openai_es.toml"), {"backend": "spring"},
                                 script.parse_settings(["sigma=0.3", "solver_options.sigma_limit=0.25"]))
     run = script.build_ours(config, 0, False)
