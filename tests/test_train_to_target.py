@@ -31,10 +31,11 @@ class Done(NamedTuple):
     stderr: str
 
 
-def run(*flags, workers="in-process"):
+def run(*flags, workers="in-process", fresh=False):
     """The script's main in this process. Its runs, a worker process each for a user, run here too unless
     ``workers="processes"`` (see :class:`InProcess`): one test keeps the real launch, the others pay no
-    interpreter start, jax and brax import and compilation per run."""
+    interpreter start, jax and brax import and compilation per run. ``fresh``: the runs are built again
+    (and remembered), so that their wall times include the build, as a user's do."""
     script = script_module()
     out, err = io.StringIO(), io.StringIO()
     with contextlib.ExitStack() as stack:
@@ -43,7 +44,7 @@ def run(*flags, workers="in-process"):
         if workers == "in-process":
             stack.enter_context(mock.patch.object(script, "subprocess", InProcess))
             for name in ("build_ours", "build_evosax"):
-                stack.enter_context(mock.patch.object(script, name, built_once(getattr(script, name))))
+                stack.enter_context(mock.patch.object(script, name, built_once(getattr(script, name), fresh)))
         else:
             assert workers == "processes", workers
         try:
@@ -79,17 +80,17 @@ class InProcess:
 _BUILT: dict = {}
 
 
-def built_once(build):
+def built_once(build, fresh=False):
     """The script's ``build_ours`` or ``build_evosax``, each run built once for the workers in this process: a
     built run is a pure function of its config, seed and (ours) common random numbers — evosax's ``probe`` is
     our task built from the same config — whose carry starts at generation 0 (advancing or scoring it makes new
     carries), so a worker given one built before draws the numbers a fresh build would, without tracing and
     compiling its programs again. The key leaves out the config's ``generations`` (how many chunks ``_loop``
-    runs), which neither build reads."""
+    runs), which neither build reads. ``fresh``: built again all the same, and remembered."""
     def remembered(config, seed, crn_or_probe):
         key = (build.__name__, json.dumps({k: v for k, v in config.items() if k != "generations"}, sort_keys=True),
                seed, crn_or_probe if build.__name__ == "build_ours" else None)
-        if key not in _BUILT:
+        if fresh or key not in _BUILT:
             _BUILT[key] = build(config, seed, crn_or_probe)
         return _BUILT[key]
 
@@ -109,8 +110,10 @@ def table_row(out: str, impl: str) -> list[str]:
 
 def test_a_reachable_target_stops_the_run_at_its_first_evaluation(tmp_path):
     # Every inverted_pendulum return is >= 0, so the first evaluation (after eval_every = 2 generations) reaches 0.
+    # Built afresh: the wall time to the target includes the build (the first test compiles it anyway).
     state = str(tmp_path / "state")
-    done = run(*TINY, "--target", "0", "--peers", "ours", "--state-dir", state, "--json", str(tmp_path / "runs.json"))
+    done = run(*TINY, "--target", "0", "--peers", "ours", "--state-dir", state, "--json", str(tmp_path / "runs.json"),
+               fresh=True)
     assert done.returncode == 0, done.stderr[-3000:]
     record = json.loads((tmp_path / "runs.json").read_text())["runs"][0]
     assert record["impl"] == "ours" and record["seed"] == 0 and record["processes"] == 1
