@@ -9,7 +9,11 @@ import io
 import json
 import os
 import pathlib
+import subprocess
+import sys
+import traceback
 from typing import NamedTuple
+from unittest import mock
 
 import pytest
 
@@ -27,16 +31,75 @@ class Done(NamedTuple):
     stderr: str
 
 
-def run(*flags):
-    """The script's main in this process (its runs still get a worker process each, as a user's do): one
-    process start and import of jax fewer per call than running the script itself."""
+def run(*flags, workers="in-process", fresh=False):
+    """The script's main in this process. Its runs, a worker process each for a user, run here too unless
+    ``workers="processes"`` (see :class:`InProcess`): one test keeps the real launch, the others pay no
+    interpreter start, jax and brax import and compilation per run. ``fresh``: the runs are built again
+    (and remembered), so that their wall times include the build, as a user's do."""
+    script = script_module()
     out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err), contextlib.chdir(ROOT):
+    with contextlib.ExitStack() as stack:
+        for context in (contextlib.redirect_stdout(out), contextlib.redirect_stderr(err), contextlib.chdir(ROOT)):
+            stack.enter_context(context)
+        if workers == "in-process":
+            stack.enter_context(mock.patch.object(script, "subprocess", InProcess))
+            for name in ("build_ours", "build_evosax"):
+                stack.enter_context(mock.patch.object(script, name, built_once(getattr(script, name), fresh)))
+        else:
+            assert workers == "processes", workers
         try:
-            code = script_module().main(list(flags))
+            code = script.main(list(flags))
         except SystemExit as exit:        # argparse's errors
             code = exit.code if isinstance(exit.code, int) else 1
     return Done(code, out.getvalue(), err.getvalue())
+
+
+class InProcess:
+    """The script's ``subprocess`` while :func:`run` keeps the workers in this process: ``run`` calls the
+    worker command's main here and returns what its process would (stdout and stderr captured; an exception
+    is exit 1, its traceback on stderr; argparse's exit its code). The worker still stops itself at its
+    ``--worker-deadline``; the kill at ``timeout`` is the real launch's, which no test here reaches."""
+
+    TimeoutExpired = subprocess.TimeoutExpired
+
+    @staticmethod
+    def run(command, *, capture_output, text, timeout, env):
+        assert command[:2] == [sys.executable, SCRIPT] and "--worker" in command and capture_output and text
+        out, err = io.StringIO(), io.StringIO()
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            try:
+                code = script_module().main(command[2:])
+            except SystemExit as exit:
+                code = exit.code if isinstance(exit.code, int) else 1
+            except Exception:
+                traceback.print_exc()
+                code = 1
+        return subprocess.CompletedProcess(command, code, out.getvalue(), err.getvalue())
+
+
+_BUILT: dict = {}
+
+
+def built_once(build, fresh=False):
+    """The script's ``build_ours`` or ``build_evosax``, each run built once for the workers in this process: a
+    built run is a pure function of its config, seed and (ours) common random numbers — evosax's ``probe`` is
+    our task built from the same config — whose carry starts at generation 0 (advancing or scoring it makes new
+    carries), so a worker given one built before draws the numbers a fresh build would, without tracing and
+    compiling its programs again. The key leaves out the config's ``generations`` (how many chunks ``_loop``
+    runs), which neither build reads. ``fresh``: built again all the same, and remembered."""
+    def remembered(config, seed, crn_or_probe):
+        key = (build.__name__, json.dumps({k: v for k, v in config.items() if k != "generations"}, sort_keys=True),
+               seed, crn_or_probe if build.__name__ == "build_ours" else None)
+        if fresh or key not in _BUILT:
+            _BUILT[key] = build(config, seed, crn_or_probe)
+        return _BUILT[key]
+
+    return remembered
+
+
+def numbers(curve: list[dict]) -> list[tuple]:
+    """What a continued or branched run must reproduce bit for bit: all but the wall times."""
+    return [(p["generation"], p["env_steps"], p["mean"], p["std"]) for p in curve]
 
 
 def table_row(out: str, impl: str) -> list[str]:
@@ -47,8 +110,10 @@ def table_row(out: str, impl: str) -> list[str]:
 
 def test_a_reachable_target_stops_the_run_at_its_first_evaluation(tmp_path):
     # Every inverted_pendulum return is >= 0, so the first evaluation (after eval_every = 2 generations) reaches 0.
+    # Built afresh: the wall time to the target includes the build (the first test compiles it anyway).
     state = str(tmp_path / "state")
-    done = run(*TINY, "--target", "0", "--peers", "ours", "--state-dir", state, "--json", str(tmp_path / "runs.json"))
+    done = run(*TINY, "--target", "0", "--peers", "ours", "--state-dir", state, "--json", str(tmp_path / "runs.json"),
+               fresh=True)
     assert done.returncode == 0, done.stderr[-3000:]
     record = json.loads((tmp_path / "runs.json").read_text())["runs"][0]
     assert record["impl"] == "ours" and record["seed"] == 0 and record["processes"] == 1
@@ -92,7 +157,6 @@ def test_a_run_continued_from_its_state_gives_the_uninterrupted_numbers(four_gen
     first = run(*TINY, "--target", "1e9", "--max-generations", "2", "--peers", "ours", "--state-dir", state)
     assert first.returncode == 0, first.stderr[-3000:]
     assert os.path.exists(os.path.join(state, "ours_seed0.msgpack"))
-    numbers = lambda curve: [(p["generation"], p["env_steps"], p["mean"], p["std"]) for p in curve]  # noqa: E731
     # A run branched from the 2-generation state takes its carry as it stands: under the same settings it
     # draws the uninterrupted numbers too, and its record says where it forked.
     branched = run(*TINY, "--target", "1e9", "--max-generations", "4", "--peers", "ours", "--state-dir",
@@ -103,11 +167,13 @@ def test_a_run_continued_from_its_state_gives_the_uninterrupted_numbers(four_gen
     assert record["branched_from"] == {"state": os.path.join(state, "ours_seed0.msgpack"), "generation": 2}
     assert f"(from generation 2 of {os.path.join(state, 'ours_seed0.msgpack')})" in branched.stdout
     # A variant (another sigma: its fingerprint differs) forks from the same point: the shared generation is
-    # copied, the next one is its own.
+    # copied, the next one is its own. The one run through the real launch: a worker process (the script's
+    # command line and environment), its record read from its stdout. (Sigma is the solver state's, so the
+    # variant runs the programs compiled above; a variant compiling its own is the slow
+    # test_a_variant_with_programs_of_its_own_forks_from_the_same_point.)
     variant = run(*TINY, "--target", "1e9", "--max-generations", "4", "--peers", "ours", "--set", "sigma=0.3",
-                  "--set", "solver_options.learning_rate_decay=0.99", "--survival-bonus", "0.5",
                   "--state-dir", str(tmp_path / "sigma03"), "--branch-from", state,
-                  "--json", str(tmp_path / "variant.json"))
+                  "--json", str(tmp_path / "variant.json"), workers="processes")
     assert variant.returncode == 0, variant.stderr[-3000:]
     curve = json.loads((tmp_path / "variant.json").read_text())["runs"][0]["curve"]
     assert numbers(curve)[0] == numbers(whole["curve"])[0] and [p["generation"] for p in curve] == [2, 4]
@@ -127,17 +193,69 @@ def test_a_run_continued_from_its_state_gives_the_uninterrupted_numbers(four_gen
     assert open(os.path.join(state, "ours_seed0.msgpack"), "rb").read() == before
 
 
+@pytest.mark.slow
+def test_a_variant_with_programs_of_its_own_forks_from_the_same_point(four_generations, tmp_path):
+    """Behind -m slow: a decaying step size and a survival bonus make the variant's generation another
+    program to compile (~15 s on a 2-core CPU); the default suite's variant changes sigma only
+    (test_a_run_continued_from_its_state_gives_the_uninterrupted_numbers)."""
+    whole, _ = four_generations
+    state = str(tmp_path / "state")
+    first = run(*TINY, "--target", "1e9", "--max-generations", "2", "--peers", "ours", "--state-dir", state)
+    assert first.returncode == 0, first.stderr[-3000:]
+    variant = run(*TINY, "--target", "1e9", "--max-generations", "4", "--peers", "ours", "--set", "sigma=0.3",
+                  "--set", "solver_options.learning_rate_decay=0.99", "--survival-bonus", "0.5",
+                  "--state-dir", str(tmp_path / "sigma03"), "--branch-from", state,
+                  "--json", str(tmp_path / "variant.json"))
+    assert variant.returncode == 0, variant.stderr[-3000:]
+    record = json.loads((tmp_path / "variant.json").read_text())["runs"][0]
+    assert numbers(record["curve"])[0] == numbers(whole["curve"])[0]
+    assert [p["generation"] for p in record["curve"]] == [2, 4] and record["branched_from"]["generation"] == 2
+
+
+EVOSAX_FLAGS = [*TINY, "--target", "0", "--peers", "evosax", "--set", "solver_options.learning_rate_decay=0.9",
+                "--set", "solver_options.learning_rate_limit=0.001"]
+
+
+@pytest.mark.slow
 def test_evosax_runs_the_same_protocol(tmp_path):
+    """Behind -m slow: evosax's generation and evaluation are two more programs to compile (~40 s on a 2-core
+    CPU). The default suite builds evosax's side from the same flags and reports its state
+    (test_evosax_side_builds_from_the_flags_and_reports_its_state)."""
     pytest.importorskip("evosax")
     # A decaying step size maps onto evosax's optax optimiser too (the same schedule function).
-    done = run(*TINY, "--target", "0", "--peers", "evosax", "--json", str(tmp_path / "runs.json"),
-               "--set", "solver_options.learning_rate_decay=0.9", "--set", "solver_options.learning_rate_limit=0.001")
+    done = run(*EVOSAX_FLAGS, "--json", str(tmp_path / "runs.json"))
     assert done.returncode == 0, done.stderr[-3000:]
     record = json.loads((tmp_path / "runs.json").read_text())["runs"][0]
     assert record["impl"] == "evosax" and [p["generation"] for p in record["curve"]] == [2]
     # evosax runs every episode to its full length: pop x generations x episode length steps.
     assert record["reached"]["env_steps"] == 16 * 2 * 20
     assert table_row(done.stdout, "evosax")[1] == "1/1"
+
+
+def test_evosax_side_builds_from_the_flags_and_reports_its_state(tmp_path):
+    """The worker builds evosax's side from the protocol's flags (the decaying step size mapped onto its optax
+    optimiser), takes a state of that side's structure from --state-dir, and the table reports it; running
+    its generations is the slow test_evosax_runs_the_same_protocol's."""
+    pytest.importorskip("evosax")
+    from evojax_rl import checkpoint, runner
+
+    script = script_module()
+    config = script.load_config(str(CONFIGS / "inverted_pendulum_openai_es.toml"), {
+        "backend": "spring", "pop_size": 16, "episode_length": 20, "eval_every": 2, "eval_episodes": 4},
+        script.parse_settings(["solver_options.learning_rate_decay=0.9", "solver_options.learning_rate_limit=0.001"]))
+    carry = built_once(script.build_evosax)(config, 0, runner.build(config)[0]).carry
+    point = {"generation": 2, "wall_s": 12.5, "env_steps": 16 * 2 * 20, "mean": 7.0, "std": 1.0}
+    checkpoint.save(tmp_path / "evosax_seed0.msgpack", carry, generation=2,
+                    config=script.run_identity("evosax", 0, 0.0, False, config),
+                    extra={"curve": [point], "env_steps": point["env_steps"], "wall_s": 12.5, "processes": 1,
+                           "reached": point, "device": "cpu", "branched_from": None})
+    done = run(*EVOSAX_FLAGS, "--state-dir", str(tmp_path), "--json", str(tmp_path / "runs.json"))
+    assert done.returncode == 0, done.stderr[-3000:]
+    record = json.loads((tmp_path / "runs.json").read_text())["runs"][0]
+    assert record["impl"] == "evosax" and record["curve"] == [point] and record["stopped"] == "target"
+    assert "[evosax seed 0] reached 7.0 at generation 2, 12 s" in done.stdout
+    row = table_row(done.stdout, "evosax")
+    assert row[1] == "1/1" and row[3] == "2" and row[4] == "640"
 
 
 @pytest.mark.parametrize("flags, message", [
@@ -167,12 +285,8 @@ def test_solver_options_without_an_evosax_counterpart_are_refused(tmp_path):
 
 @functools.cache
 def script_module():
-    """The script as one module for :func:`run`."""
-    return load_script()
-
-
-def load_script():
-    """The script as a module, for its pieces that need no process of their own."""
+    """The script as a module (one for the whole test module), for :func:`run` and its pieces that need no
+    process of their own."""
     import importlib.util
 
     spec = importlib.util.spec_from_file_location("train_to_target", SCRIPT)
@@ -182,7 +296,7 @@ def load_script():
 
 
 def test_evosax_alive_steps_count_up_to_the_first_done_only():
-    script = load_script()
+    script = script_module()
     # Two candidates x two rollouts x six steps; after a done the environment resets itself (later flags vary).
     done = [[[0, 0, 1, 0, 1, 1], [0, 0, 0, 0, 0, 0]],
             [[1, 0, 0, 0, 0, 0], [0, 1, 0, 1, 0, 0]]]
@@ -205,7 +319,7 @@ def fake_run(script, seconds_per_chunk):
 def test_a_run_stops_before_its_deadline_and_says_why():
     import time
 
-    script = load_script()
+    script = script_module()
     config = {"generations": 20, "eval_every": 1}
     whole = script._loop(fake_run(script, 0.0), config, 1e9, 1e9, time.perf_counter(), None, {})
     assert whole["stopped"] == "generations" and len(whole["curve"]) == 20
@@ -222,7 +336,7 @@ def test_a_run_stops_before_its_deadline_and_says_why():
 def test_a_killed_run_reports_the_curve_it_saved(tmp_path):
     from evojax_rl import checkpoint
 
-    script = load_script()
+    script = script_module()
     curve = [{"generation": 10, "wall_s": 60.0, "env_steps": 1000, "mean": 53.2, "std": 4.0},
              {"generation": 20, "wall_s": 83.3, "env_steps": 2000, "mean": 567.6, "std": 9.0}]
     checkpoint.save(tmp_path / "ours_seed0.msgpack", {"x": 1.0}, generation=20, config={}, extra={
@@ -237,7 +351,7 @@ def test_a_killed_run_reports_the_curve_it_saved(tmp_path):
 
 
 def test_set_overrides_one_key_or_one_solver_option():
-    script = load_script()
+    script = script_module()
     settings = script.parse_settings(["sigma=0.07", "solver_options.learning_rate=0.03", "hidden=[8, 8]",
                                       'backend="spring"', "task=ant"])
     assert settings == {"sigma": 0.07, "solver_options": {"learning_rate": 0.03}, "hidden": [8, 8],
@@ -272,7 +386,7 @@ def test_states_saved_before_later_config_keys_still_continue():
     defaults) leave it alone; states saved by the code before evojax_rl.config match its legacy form."""
     from evojax_rl import checkpoint
 
-    script = load_script()
+    script = script_module()
     config = script.load_config(str(CONFIGS / "halfcheetah_openai_es.toml"), {})   # an MLP: later keys at defaults
     now, before = script.run_identities("ours", 0, 6000.0, False, config)
     assert "discount" not in now["config"]["keys"] and "common_random_numbers" not in now["config"]["keys"]
@@ -294,13 +408,12 @@ def test_a_linear_policy_starts_at_zero_on_both_sides():
 
     from evojax_rl import runner
 
-    script = load_script()
+    script = script_module()
     config = script.load_config(str(CONFIGS / "inverted_pendulum_openai_es.toml"), {"backend": "spring"},
                                 script.parse_settings(['policy="linear"', "hidden=[]"]))
-    ours = script.build_ours(config, 0, False)
-    centre = jax_leaves(runner.build(config)[2].center(ours.carry.solver_state))
+    probe, _, solver = runner.build(config)
+    centre = jax_leaves(solver.center(script.build_ours(config, 0, False).carry.solver_state))
     assert [leaf.shape for leaf in centre] == [(1,), (4, 1)] and all(not np.any(leaf) for leaf in centre)
-    probe = runner.build(config)[0]
     es_state = script.build_evosax(config, 0, probe).carry[0]
     assert np.asarray(es_state.mean).shape == (5,) and not np.any(np.asarray(es_state.mean))
 
@@ -312,12 +425,12 @@ def test_an_output_layer_started_at_zero_is_so_on_both_sides():
 
     from evojax_rl import runner
 
-    script = load_script()
+    script = script_module()
     config = script.load_config(str(CONFIGS / "inverted_pendulum_openai_es.toml"), {"backend": "spring"},
                                 script.parse_settings(["hidden=[8]", "output_init_scale=0"]))
-    ours = runner.build(config)[2].center(script.build_ours(config, 0, False).carry.solver_state)["layers"]
+    probe, _, solver = runner.build(config)
+    ours = solver.center(script.build_ours(config, 0, False).carry.solver_state)["layers"]
     assert not np.any(np.asarray(ours[1]["w"])) and np.any(np.asarray(ours[0]["w"]))
-    probe = runner.build(config)[0]
     es = script.build_evosax(config, 0, probe)
     mean = np.asarray(es.carry[0].mean)
     # evosax ravels {Dense_0: {bias [8], kernel [4, 8]}, Dense_1: {bias [1], kernel [8, 1]}} in key order.
@@ -333,7 +446,7 @@ def jax_leaves(tree):
 def test_a_branch_takes_sigma_from_its_own_schedule():
     """The carried mean and moments stay; sigma becomes the variant's max(sigma * decay^g, limit), as evosax's
     side computes its std from the schedule."""
-    script = load_script()
+    script = script_module()
     config = script.load_config(str(CONFIGS / "inverted_pendulum_openai_es.toml"), {"backend": "spring"},
                                 script.parse_settings(["sigma=0.3", "solver_options.sigma_limit=0.25"]))
     run = script.build_ours(config, 0, False)
