@@ -37,35 +37,72 @@ def test_unknown_solver_suggests_the_closest(capsys):
     assert "| solver |" not in capsys.readouterr().out   # refused before any run started
 
 
-def test_module_entry_point_help():
+def test_module_entry_point_help(capsys):
+    # `python -m evojax_rl` is the process under test: one fresh process; the train subcommand's flags come from
+    # the same parser, read in this process.
     result = subprocess.run([sys.executable, "-m", "evojax_rl", "functions", "--help"], capture_output=True,
                             text=True, check=True)
     assert "usage: evojax-rl functions" in result.stdout
     for flag in ("--solvers", "--functions", "--dimension", "--generations", "--shift", "--rotate", "--seed"):
         assert flag in result.stdout
-    result = subprocess.run([sys.executable, "-m", "evojax_rl", "train", "--help"], capture_output=True,
-                            text=True, check=True)
+    with pytest.raises(SystemExit, match="^0$"):
+        main(["train", "--help"])
+    out = capsys.readouterr().out
+    assert "usage: evojax-rl train" in out
     for flag in ("--task", "--backend", "--solver", "--pop-size", "--generations", "--eval-episodes"):
-        assert flag in result.stdout
+        assert flag in out
+
+
+# The bare main job's stand-in config below (SNES, the main job's sigma 0.5): both tests run the same programs,
+# compiled once.
+SMALL = {"task": "cartpole", "pop_size": 8, "hidden": [4], "generations": 2, "eval_every": 1, "eval_episodes": 2}
 
 
 def test_train_prints_progress_and_the_evaluation(capsys):
-    assert main(["train", "--task", "cartpole", "--solver", "cma_es", "--pop-size", "16", "--generations", "4",
-                 "--eval-every", "2", "--eval-episodes", "5", "--hidden", "8"]) == 0
+    assert main(["train", "--task", "cartpole", "--solver", "snes", "--sigma", "0.5", "--pop-size", "8",
+                 "--generations", "2", "--eval-every", "1", "--eval-episodes", "2", "--hidden", "4"]) == 0
     out = capsys.readouterr().out
     assert out.count("generation ") == 2
-    assert "evaluation: mean return" in out and "over 5 fresh episodes after 4 generations" in out
+    assert "evaluation: mean return" in out and "over 2 fresh episodes after 2 generations" in out
+
+
+BRAX_SPLIT = ["train", "--task", "inverted_pendulum", "--backend", "spring", "--episode-length", "10",
+              "--pop-size", "4", "--generations", "1", "--eval-every", "1", "--eval-episodes", "2", "--hidden", "4",
+              "--cpu-devices", "2"]
+
+# The command line up to the run: runner.train is replaced by a stand-in that reports the task it was given and the
+# devices, so the process builds the brax task on the split CPU and compiles nothing.
+UP_TO_THE_RUN = """
+import sys
+import jax
+from evojax_rl import runner
+
+def stand_in(config, run_dir, *, prepared, **kwargs):
+    print(f"stand-in train: {prepared.task.name} on {len(jax.devices())} devices", flush=True)
+
+runner.train = stand_in
+from evojax_rl.cli import main
+sys.exit(main(sys.argv[1:]))
+"""
 
 
 def test_cpu_devices_split_before_a_brax_task_is_built(tmp_path):
     """Building a brax task runs JAX (MJX and spring put their model on the device), so the CPU split must
-    come first: this run failed with 'must run before the first JAX computation' when the flags' check built
-    the task before splitting."""
-    result = subprocess.run(
-        [sys.executable, "-m", "evojax_rl", "train", "--task", "inverted_pendulum", "--backend", "spring",
-         "--episode-length", "10", "--pop-size", "4", "--generations", "1", "--eval-every", "1",
-         "--eval-episodes", "2", "--hidden", "4", "--cpu-devices", "2", "--out", str(tmp_path / "run")],
-        capture_output=True, text=True, timeout=600)
+    come first: this command failed with 'must run before the first JAX computation' when the flags' check built
+    the task before splitting. The run itself is the slow test below."""
+    result = subprocess.run([sys.executable, "-c", UP_TO_THE_RUN, *BRAX_SPLIT, "--out", str(tmp_path / "run")],
+                            capture_output=True, text=True, timeout=600)
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert "on cpu (cpu) x2, population sharded" in result.stdout
+    assert "stand-in train: inverted_pendulum on 2 devices" in result.stdout
+
+
+@pytest.mark.slow
+def test_cpu_devices_split_then_the_brax_run_trains_to_its_evaluation(tmp_path):
+    """The whole command of the test above, in a fresh process: a sharded brax run to its evaluation (two brax
+    programs compiled for two devices, ~40 s on a 2-core CPU)."""
+    result = subprocess.run([sys.executable, "-m", "evojax_rl", *BRAX_SPLIT, "--out", str(tmp_path / "run")],
+                            capture_output=True, text=True, timeout=600)
     assert result.returncode == 0, result.stderr[-2000:]
     assert "on cpu (cpu) x2, population sharded" in result.stdout
     assert "evaluation: mean return" in result.stdout
@@ -81,7 +118,7 @@ def test_train_errors_before_compiling():
     with pytest.raises(SystemExit, match="backend must be one of"):
         main(["train", "--backend", "mjxx"])
     with pytest.raises(SystemExit, match="pop_size must be even with antithetic"):
-        main(["train", "--solver", "openai_es", "--pop-size", "7"])
+        main(["train", "--task", "cartpole", "--solver", "openai_es", "--pop-size", "7"])
     with pytest.raises(SystemExit, match="--output-init-scale applies to policy 'mlp' only, got policy 'linear'"):
         main(["train", "--policy", "linear", "--output-init-scale", "0"])
 
@@ -112,8 +149,7 @@ def test_bare_main_job_keeps_its_run_and_prints_where_the_report_is(tmp_path, mo
 
     from evojax_rl import cli, config, report
 
-    for key, value in {"task": "cartpole", "pop_size": 8, "hidden": [4], "generations": 2, "eval_every": 1,
-                       "eval_episodes": 2}.items():
+    for key, value in SMALL.items():
         monkeypatch.setitem(config.DEFAULTS, key, value)
     monkeypatch.chdir(tmp_path)
     assert cli.main([]) == 0
