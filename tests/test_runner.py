@@ -16,9 +16,18 @@ import pytest
 from evojax_rl import cpu, rundir, runner
 from run_metrics import metrics
 
-# --cpu-devices auto: on a machine with several cores the run (and the resume below) is sharded over them.
-ARGS = ["--task", "cartpole", "--solver", "cma_es", "--pop-size", "16", "--hidden", "8", "--generations", "12",
-        "--eval-every", "2", "--eval-episodes", "4", "--seed", "3", "--cpu-devices", "auto"]
+# One small config for every run of this module, so that its programs compile once and every later run of it
+# reads them from the persistent compilation cache (tests/conftest.py); only the generation count, the seeds and
+# what a test is about (fitness keys, live reports) change.
+RUN = {"task": "cartpole", "solver": "openai_es", "pop_size": 8, "hidden": [4], "eval_every": 2, "eval_episodes": 2}
+
+# The same config on the command line, with fitness reward_to_go (test_the_fitness_keys_reach_the_solver reads
+# the run). --cpu-devices auto: on a machine with several cores the run (and the resume below) is sharded over
+# them. Many short chunks, so that the SIGINT below arrives while the run goes on.
+GENERATIONS = 40
+ARGS = ["--task", "cartpole", "--solver", "openai_es", "--pop-size", "8", "--hidden", "4", "--generations",
+        str(GENERATIONS), "--eval-every", "2", "--eval-episodes", "2", "--seed", "3", "--fitness", "reward_to_go",
+        "--cpu-devices", "auto"]
 
 
 def cli(*args, **kwargs):
@@ -46,13 +55,13 @@ def test_run_directory_files(uninterrupted):
     assert len(events) == 1 and os.path.getsize(os.path.join(run_dir, events[0])) > 100   # TensorBoard scalars
     with open(os.path.join(run_dir, "config.json")) as file:
         written = json.load(file)
-    assert written["config"]["pop_size"] == 16 and written["config"]["task"] == "cartpole"
+    assert written["config"]["pop_size"] == 8 and written["config"]["task"] == "cartpole"
     assert {"jax", "brax", "evojax_rl"} <= set(written["versions"]) and written["device"]
     # The CLI split the CPU over the cores that divide the population (the resume test below runs on it).
-    assert written["cpu_devices"] == written["devices"] == cpu.devices_for(16)
-    assert ("population sharded" in out) == (cpu.devices_for(16) > 1)
+    assert written["cpu_devices"] == written["devices"] == cpu.devices_for(8)
+    assert ("population sharded" in out) == (cpu.devices_for(8) > 1)
     lines = metrics(run_dir)
-    assert [line["generation"] for line in lines] == list(range(12))
+    assert [line["generation"] for line in lines] == list(range(GENERATIONS))
     assert all("eval_mean" in line for line in lines if line["generation"] % 2 == 1)
     assert "evaluation: mean return" in out
 
@@ -73,15 +82,15 @@ def test_sigint_then_resume_gives_the_uninterrupted_metrics(uninterrupted, tmp_p
     assert process.returncode == 130, out
     assert "checkpoint written, continue with: evojax-rl train --resume" in out
     stopped_at = len(metrics(run_dir))
-    assert 0 < stopped_at < 12
+    assert 0 < stopped_at < GENERATIONS
     resumed = cli("--resume", run_dir)
     out, _ = resumed.communicate(timeout=600)
     assert resumed.returncode == 0, out
     assert f"resuming {run_dir} at generation {stopped_at}" in out
-    assert "evojax_rl train: cartpole, cma_es pop 16, MLP (8,), 12 generations, seed 3, on cpu" in out
+    assert f"evojax_rl train: cartpole, openai_es pop 8, MLP (4,), {GENERATIONS} generations, seed 3, on cpu" in out
     # The resumed process's progress lines describe the run's own evaluation (config.json), not a default.
     progress = [line for line in out.splitlines() if line.startswith("generation ")]
-    assert progress and all("centre on 4 fresh episodes" in line for line in progress), out
+    assert progress and all("centre on 2 fresh episodes" in line for line in progress), out
     assert f"in this process, from generation {stopped_at}; " in out and "s on the run's clock" in out
     assert metrics(run_dir) == metrics(reference)
 
@@ -134,17 +143,17 @@ def test_policy_fitness_and_discount_keys_are_checked_and_built():
     assert runner.describe_policy(gru) == "GRU 8" and runner.build(gru)[1].name == policies.gru(8).name
 
 
-def test_the_fitness_keys_reach_the_solver(tmp_path):
+def test_the_fitness_keys_reach_the_solver(uninterrupted, live_runs):
     """CartPole pays 1 per alive step: reward_to_go is then (T + 1) / 2 per episode, so the mean fitness is
-    (mean length + 1) / 2; with survival_bonus = 1 the plain return fitness is 0 (returns stay T)."""
-    base = {"task": "cartpole", "solver": "openai_es", "pop_size": 8, "hidden": [4], "generations": 2,
-            "eval_every": 2, "eval_episodes": 2}
-    runner.train(runner.resolve({**base, "fitness": "reward_to_go"}), str(tmp_path / "to_go"), log=lambda line: None)
-    runner.train(runner.resolve({**base, "survival_bonus": 1}), str(tmp_path / "bonus"), log=lambda line: None)
-    for line in metrics(str(tmp_path / "to_go")):
+    (mean length + 1) / 2 (the command line's run, fitness reward_to_go); with survival_bonus = 1 the plain return
+    fitness is 0 (returns stay T: the live sweep below)."""
+    run_dir, _ = uninterrupted
+    assert rundir.read_record(run_dir)["config"]["fitness"] == "reward_to_go"
+    for line in metrics(run_dir):
         assert line["mean_fitness"] == pytest.approx((line["mean_length"] + 1) / 2, rel=1e-5)
-    for line in metrics(str(tmp_path / "bonus")):
-        assert line["max_fitness"] == 0.0 and line["max_return"] > 1
+    bonus, _ = live_runs[2]
+    assert bonus.history["max_fitness"].shape == (2, 4)        # seeds x generations
+    assert np.all(bonus.history["max_fitness"] == 0.0) and np.all(bonus.history["max_return"] > 1)
 
 
 def test_survival_bonus_is_in_the_checkpoint_identity_unless_zero():
@@ -164,14 +173,16 @@ def test_config_file_flags_override_and_eval(tmp_path, capsys):
     from evojax_rl.cli import main
 
     config = tmp_path / "cartpole.toml"
-    config.write_text('task = "cartpole"\nsolver = "openai_es"\npop_size = 64\nsigma = 0.2\nhidden = [8]\n'
-                      'generations = 50\neval_every = 2\neval_episodes = 4\n')
+    # The file's keys that the flags leave are the module's RUN (its programs are compiled already).
+    config.write_text('task = "cartpole"\nsolver = "cma_es"\npop_size = 64\nhidden = [4]\n'
+                      'generations = 50\neval_every = 2\neval_episodes = 2\n')
     run_dir = str(tmp_path / "run")
-    assert main(["train", "--config", str(config), "--generations", "4", "--solver", "cma_es", "--pop-size", "16",
+    assert main(["train", "--config", str(config), "--generations", "4", "--solver", "openai_es", "--pop-size", "8",
                  "--out", run_dir]) == 0
     with open(os.path.join(run_dir, "config.json")) as file:
         written = json.load(file)["config"]
-    assert (written["generations"], written["solver"], written["pop_size"], written["hidden"]) == (4, "cma_es", 16, [8])
+    assert (written["generations"], written["solver"], written["pop_size"], written["hidden"]) == (
+        4, "openai_es", 8, [4])
     assert main(["eval", run_dir, "--episodes", "10"]) == 0
     with open(os.path.join(run_dir, "eval.json")) as file:
         report = json.load(file)
@@ -227,8 +238,7 @@ def test_every_example_config_resolves_and_builds(monkeypatch):
 def test_seed_sweep_writes_one_run_per_seed_and_resumes_exactly(tmp_path):
     from evojax_rl.cli import main
 
-    config = {"task": "cartpole", "solver": "cma_es", "pop_size": 16, "hidden": [8], "generations": 4,
-              "eval_every": 2, "eval_episodes": 4, "seeds": [0, 5]}
+    config = {**RUN, "generations": 6, "seeds": [0, 5]}
     whole = str(tmp_path / "whole")
     runner.train(config, whole, log=lambda line: None)
     assert sorted(os.listdir(whole)) == ["checkpoint.msgpack", "config.json", "seed_0", "seed_5", "summary.json"]
@@ -247,7 +257,8 @@ def test_seed_sweep_writes_one_run_per_seed_and_resumes_exactly(tmp_path):
     runner.train(None, stopped, resume=True, log=lambda line: None)
     for seed in ("seed_0", "seed_5"):
         assert metrics(os.path.join(stopped, seed)) == metrics(os.path.join(whole, seed))
-    # A finished run of 2 generations, extended to 4, gives the 4-generation run's metrics bit for bit.
+    # A finished run of 2 generations, extended to 4 and then to 6, gives the metrics of the run configured for 6
+    # from the start bit for bit (its first 4 generations' after the first extension).
     extended = str(tmp_path / "extended")
     runner.train({**config, "generations": 2}, extended, log=lambda line: None)
     with pytest.raises(ValueError, match=r"already has 2 generations, all of its config's 2; extend it with a "
@@ -255,11 +266,9 @@ def test_seed_sweep_writes_one_run_per_seed_and_resumes_exactly(tmp_path):
         runner.train(None, extended, resume=True, log=lambda line: None)
     runner.train(None, extended, resume=True, generations=4, log=lambda line: None)
     for seed in ("seed_0", "seed_5"):
-        assert metrics(os.path.join(extended, seed)) == metrics(os.path.join(whole, seed))
+        assert metrics(os.path.join(extended, seed)) == metrics(os.path.join(whole, seed))[:4]
         with open(os.path.join(extended, seed, "config.json")) as file:
             assert json.load(file)["config"]["generations"] == 4
-    with open(os.path.join(extended, "summary.json")) as a, open(os.path.join(whole, "summary.json")) as b:
-        assert json.load(a) == json.load(b)
     with pytest.raises(ValueError, match=r"already has 4 generations \(asked for 3 in total\)"):
         runner.train(None, extended, resume=True, generations=3, log=lambda line: None)
     with pytest.raises(ValueError, match="generations= extends a resumed run"):
@@ -268,21 +277,14 @@ def test_seed_sweep_writes_one_run_per_seed_and_resumes_exactly(tmp_path):
                                          r"--seed cannot change it \(only --generations N"):
         main(["train", "--resume", extended, "--pop-size", "8", "--seed", "1"])
     assert main(["train", "--resume", extended, "--generations", "6"]) == 0     # the CLI extends it too
-    assert [line["generation"] for line in metrics(os.path.join(extended, "seed_0"))] == list(range(6))
+    for seed in ("seed_0", "seed_5"):
+        assert metrics(os.path.join(extended, seed)) == metrics(os.path.join(whole, seed))
+    with open(os.path.join(extended, "summary.json")) as a, open(os.path.join(whole, "summary.json")) as b:
+        assert json.load(a) == json.load(b)
     with pytest.raises(SystemExit, match=r"evojax-rl: error: .* already has 6 generations \(asked for 5 in"):
         main(["train", "--resume", extended, "--generations", "5"])
     with pytest.raises(SystemExit, match=r"evojax-rl: error: --generations must be an int >= 1, got 0"):
         main(["train", "--resume", extended, "--generations", "0"])
-    grouped = str(tmp_path / "grouped")     # one seed per compiled call: the same runs, one after the other
-    runner.train({**config, "seeds_per_call": 1}, grouped, log=lambda line: None)
-    for seed in ("seed_0", "seed_5"):
-        lines, reference = metrics(os.path.join(grouped, seed)), metrics(os.path.join(whole, seed))
-        assert [line["generation"] for line in lines] == [line["generation"] for line in reference]
-        # The first chunk agrees; later, CMA-ES's eigendecomposition, batched over 2 seeds or not, differs in
-        # the last float bits and CartPole's integer returns amplify that (tests/test_evolve.py compares
-        # whole grouped runs of OpenAI-ES).
-        for a, b in zip(lines[:2], reference[:2]):
-            assert a == pytest.approx(b, rel=1e-5)
     with pytest.raises(ValueError, match=r"seeds_per_call must be an int >= 1 \(or absent for automatic\), got 0"):
         runner.resolve({**config, "seeds_per_call": 0})
     with pytest.raises(ValueError, match=r"block_size must be an int >= 1 \(or absent for the whole population "
@@ -296,45 +298,89 @@ def test_seed_sweep_writes_one_run_per_seed_and_resumes_exactly(tmp_path):
         runner.parse_seeds("3-1")
 
 
-def test_live_status_every_generation_between_chunk_reports():
-    events = []
-    runner.train({"task": "cartpole", "solver": "openai_es", "pop_size": 8, "hidden": [4], "generations": 4,
-                  "eval_every": 2, "eval_episodes": 2}, log=lambda line: None,
-                 progress=lambda status: events.append(("chunk", status)),
-                 live=lambda status: events.append(("live", status)))
-    assert [(kind, status["generation"]) for kind, status in events] == [
-        ("live", 1), ("live", 2), ("chunk", 2), ("live", 3), ("live", 4), ("chunk", 4)]
-    first, third = events[0][1], events[3][1]
-    assert first["eval_mean"] != first["eval_mean"]          # NaN: no evaluation before the first chunk
-    assert third["eval_mean"] == events[2][1]["eval_mean"]   # the last chunk's evaluation
-    assert all(status["steps_per_s"] > 0 and status["eta_s"] >= 0 for _, status in events)
+def test_seeds_per_call_reaches_evolve(monkeypatch):
+    """The key is passed on to evolve (whose groups tests/test_evolve.py compares with the all-seeds program;
+    the slow test below compares a grouped sweep's run directory with the one of all seeds at once)."""
+    class Called(Exception):
+        pass
+
+    def spy(*args, **kwargs):
+        raise Called(kwargs)
+
+    monkeypatch.setattr(runner, "evolve", spy)
+    with pytest.raises(Called) as called:
+        runner.train({**RUN, "generations": 2, "seeds": [0, 5], "seeds_per_call": 1}, log=lambda line: None)
+    assert called.value.args[0]["seeds_per_call"] == 1 and list(called.value.args[0]["seeds"]) == [0, 5]
 
 
-def test_live_steps_per_second_leave_the_compilation_out(monkeypatch):
+@pytest.mark.slow
+def test_a_sweep_one_seed_per_call_writes_the_runs_of_all_seeds_at_once(tmp_path):
+    config = {**RUN, "generations": 6, "seeds": [0, 5]}
+    whole, grouped = str(tmp_path / "whole"), str(tmp_path / "grouped")
+    runner.train(config, whole, log=lambda line: None)
+    runner.train({**config, "seeds_per_call": 1}, grouped, log=lambda line: None)   # the same runs, one by one
+    for seed in ("seed_0", "seed_5"):
+        lines, reference = metrics(os.path.join(grouped, seed)), metrics(os.path.join(whole, seed))
+        assert [line["generation"] for line in lines] == [line["generation"] for line in reference]
+        # Batched over 2 seeds or not, the programs may differ in the last float bits (tests/test_evolve.py
+        # compares whole grouped runs of OpenAI-ES likewise).
+        for a, b in zip(lines, reference):
+            assert a == pytest.approx(b, rel=1e-5)
+
+
+class Clock:
+    """A clock that advances 1 s per reading (for runner.time)."""
+
+    now = -1.0
+
+    @classmethod
+    def perf_counter(cls):
+        cls.now += 1.0
+        return cls.now
+
+
+@pytest.fixture(scope="module")
+def live_runs():
+    """{seeds: (result, [(kind, status)])}: the chunk ("chunk") and live ("live") reports of 4 generations in
+    chunks of 2, one seed and a sweep of 2, on :class:`Clock`. The live reports put a host callback in the chunk's
+    program, which the persistent compilation cache does not keep, so a test that needs a run of another program
+    reads these: the two below, and test_the_fitness_keys_reach_the_solver the sweep's survival bonus of 1 (the
+    single run's evaluation is the module's RUN program)."""
+    runs = {}
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(runner, "time", Clock)
+        for seeds in (None, [0, 1]):
+            Clock.now, events = -1.0, []
+            bonus = {} if seeds is None else {"survival_bonus": 1}
+            result = runner.train({**RUN, "generations": 4, "seeds": seeds, **bonus}, log=lambda line: None,
+                                  progress=lambda status: events.append(("chunk", status)),
+                                  live=lambda status: events.append(("live", status)))
+            runs[1 if seeds is None else len(seeds)] = (result, events)
+    return runs
+
+
+def test_live_status_every_generation_between_chunk_reports(live_runs):
+    for _, events in live_runs.values():
+        assert [(kind, status["generation"]) for kind, status in events] == [
+            ("live", 1), ("live", 2), ("chunk", 2), ("live", 3), ("live", 4), ("chunk", 4)]
+        first, third = events[0][1], events[3][1]
+        assert first["eval_mean"] != first["eval_mean"]          # NaN: no evaluation before the first chunk
+        assert third["eval_mean"] == events[2][1]["eval_mean"]   # the last chunk's evaluation
+        assert all(status["steps_per_s"] > 0 and status["eta_s"] >= 0 for _, status in events)
+
+
+def test_live_steps_per_second_leave_the_compilation_out(live_runs):
     """On a clock that advances 1 s per reading, the live rate of generation g is the env steps of generations
     2..g over the seconds since generation 1's report (whose steps came with the compilation); a sweep reports
     once per generation with every seed's steps."""
-    class Clock:
-        now = -1.0
-
-        @classmethod
-        def perf_counter(cls):
-            cls.now += 1.0
-            return cls.now
-
-    monkeypatch.setattr(runner, "time", Clock)
-    base = {"task": "cartpole", "solver": "openai_es", "pop_size": 8, "hidden": [4], "generations": 4,
-            "eval_every": 2, "eval_episodes": 2}
-    for seeds in (None, [0, 1]):
-        Clock.now, live = -1.0, []
-        result = runner.train({**base, "seeds": seeds}, log=lambda line: None, progress=lambda status: None,
-                              live=live.append)
+    for seeds, (result, events) in live_runs.items():
+        live = [status for kind, status in events if kind == "live"]
         steps = np.asarray(result.history["env_steps"], float).reshape(-1, 4).sum(axis=0)   # summed over seeds
         assert [status["generation"] for status in live] == [1, 2, 3, 4]
         # readings: began 0, generation 1 at 1, generation 2 at 2, the chunk's report 3, generation 3 at 4, ...
         assert live[1]["steps_per_s"] == pytest.approx(steps[1])
         assert live[2]["steps_per_s"] == pytest.approx((steps[1] + steps[2]) / 3)
-        assert [status["seeds"] for status in live] == [1 if seeds is None else 2] * 4
+        assert [status["seeds"] for status in live] == [seeds] * 4
 
 
 def test_solver_options_reach_the_factory_and_bad_ones_are_named():
@@ -350,8 +396,7 @@ def test_solver_options_reach_the_factory_and_bad_ones_are_named():
 def test_a_crash_right_after_a_checkpoint_loses_no_metric_lines(tmp_path, monkeypatch):
     """The process dies just after a chunk's checkpoint is on disk (a power cut, SIGKILL): the resumed run still
     has every generation's metrics, because they are written before the checkpoint."""
-    config = {"task": "cartpole", "solver": "cma_es", "pop_size": 16, "hidden": [8], "generations": 6,
-              "eval_every": 2, "eval_episodes": 4, "seed": 1}
+    config = {**RUN, "generations": 6, "seed": 1}
     whole = str(tmp_path / "whole")
     runner.train(config, whole, log=lambda line: None)
     real_save, saves = rundir.checkpoint.save, []
