@@ -12,8 +12,10 @@ import pytest
 from evojax_rl import config, rundir, runner
 from evojax_rl.cli import main
 
+# Every run of the module: the same programs, compiled once (tests/conftest.py's persistent cache). Episodes of at
+# most 20 steps keep the sweep's replay GIF short (matplotlib draws every frame).
 TINY = ["--task", "cartpole", "--solver", "openai_es", "--pop-size", "8", "--hidden", "4", "--generations", "2",
-        "--eval-every", "2", "--eval-episodes", "2"]
+        "--eval-every", "2", "--eval-episodes", "2", "--episode-length", "20"]
 
 
 @pytest.fixture(scope="module")
@@ -157,9 +159,11 @@ def test_one_seed_of_a_sweep_points_to_the_sweep(sweep, capsys):
     assert "(seed 3, the first of the sweep's 2): replayed one episode" in capsys.readouterr().out
 
 
-def test_sweep_header_names_its_seeds(tmp_path, capsys):
-    assert main(["train", *TINY, "--seeds", "0,2", "--generations", "1", "--eval-every", "1"]) == 0
-    assert "evojax_rl train: cartpole, openai_es pop 8, MLP (4,), 1 generations, seeds 0,2, on cpu" in \
+def test_sweep_header_names_its_seeds(capsys, monkeypatch):
+    # The header comes before the run (the sweep fixture's run is the one the other tests read).
+    monkeypatch.setattr(runner, "train", lambda *args, **kwargs: None)
+    assert main(["train", *TINY, "--seeds", "0,2"]) == 0
+    assert "evojax_rl train: cartpole, openai_es pop 8, MLP (4,), 2 generations, seeds 0,2, on cpu" in \
         capsys.readouterr().out
 
 
