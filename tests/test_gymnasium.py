@@ -11,6 +11,7 @@ Worker processes are started once per module (module-scoped tasks) and the popul
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import pathlib
@@ -78,13 +79,20 @@ def jax_cartpole_from(reset_keys) -> Task:
     return base._replace(reset=reset)
 
 
-def batch(count, seed=0):
+@functools.partial(jax.jit, static_argnums=0)
+def _batch(count, seed):
     params = jax.vmap(lambda key: POLICY.init(key, 4, 2))(jax.random.split(jax.random.PRNGKey(seed), count))
     # Larger weights than the init's: some policies balance for a while, others fall at once.
     params = jax.tree_util.tree_map(lambda leaf: 3.0 * leaf, params)
     reset_keys = jax.random.split(jax.random.PRNGKey(seed + 1), count)
     policy_keys = jax.random.split(jax.random.PRNGKey(seed + 2), count)
     return params, reset_keys, policy_keys
+
+
+def batch(count, seed=0):
+    """``count`` parameter sets and their reset and policy keys (one compiled program per count, instead of an
+    eager op-by-op init whose every operation compiles for every count)."""
+    return _batch(count, seed)
 
 
 # Observation statistics as after a few generations (count >= 2: the normalisation applies), and rewards'.
@@ -117,7 +125,7 @@ def test_same_fitness_as_the_jax_rollout_on_cartpole(host, fitness):
 
 
 def test_results_do_not_depend_on_num_envs_or_workers(host, local):
-    params, reset_keys, policy_keys = batch(10, seed=5)
+    params, reset_keys, policy_keys = batch(16, seed=5)   # (16: the programs of the test above)
     runs = [make_rollout(task, POLICY)(params, reset_keys, policy_keys, OBS_NORM, REWARD_NORM)
             for task in (host, local)]
     for field in ("total_return", "fitness", "length"):
@@ -236,7 +244,7 @@ def test_num_envs_and_workers_are_checked():
 
 def test_an_exception_in_an_environment_ends_the_rollout_with_its_traceback():
     task = tasks.gymnasium("gym_envs:Raising-v0", num_envs=2, workers=2)
-    params, reset_keys, policy_keys = batch(4)
+    params, reset_keys, policy_keys = batch(16)
     traceback = r"(?s)Raising-v0.*gym_envs.py.*FloatingPointError: the physics blew up on purpose"
     with pytest.raises(WorkerError, match=traceback):
         make_rollout(task, POLICY)(params, reset_keys, policy_keys, OBS_NORM, REWARD_NORM)
@@ -298,15 +306,17 @@ def test_a_dying_worker_ends_the_run_and_keeps_the_last_checkpoint(tmp_path):
 def test_cli_train_resume_eval_and_report_on_a_gymnasium_id(tmp_path, capsys):
     from evojax_rl import cli
 
-    args = ["train", "--task", "gymnasium:CartPole-v1", "--solver", "cma_es", "--pop-size", "8", "--hidden", "4",
-            "--eval-every", "1", "--eval-episodes", "3", "--episode-length", "60", "--workers", "1",
+    # The generation of test_a_generation_is_compiled_ask_host_episodes_compiled_tell (OpenAI-ES pop 8, POLICY,
+    # 50-step episodes): its compiled tell is read from the persistent cache.
+    args = ["train", "--task", "gymnasium:CartPole-v1", "--solver", "openai_es", "--pop-size", "8", "--hidden", "8",
+            "--eval-every", "1", "--eval-episodes", "3", "--episode-length", "50", "--workers", "1",
             "--num-envs", "4", "--seed", "2"]
     whole, part = str(tmp_path / "whole"), str(tmp_path / "part")
     assert cli.main([*args, "--generations", "2", "--out", whole]) == 0
     assert cli.main([*args, "--generations", "1", "--out", part]) == 0
     assert cli.main(["train", "--resume", part, "--generations", "2"]) == 0
     out = capsys.readouterr().out
-    assert "evojax_rl train: gymnasium:CartPole-v1, cma_es pop 8, MLP (4,), 2 generations, seed 2" in out
+    assert "evojax_rl train: gymnasium:CartPole-v1, openai_es pop 8, MLP (8,), 2 generations, seed 2" in out
     assert metric_lines(part) == metric_lines(whole)
     with open(os.path.join(whole, "config.json")) as file:
         record = json.load(file)
@@ -314,7 +324,7 @@ def test_cli_train_resume_eval_and_report_on_a_gymnasium_id(tmp_path, capsys):
     assert cli.main(["eval", whole, "--episodes", "5"]) == 0
     with open(os.path.join(whole, "eval.json")) as file:
         scored = json.load(file)
-    assert scored["episodes"] == 5 and 1 <= scored["mean"] <= 60
+    assert scored["episodes"] == 5 and 1 <= scored["mean"] <= 50
     assert cli.main(["report", whole, "--out", str(tmp_path / "report")]) == 0
     assert "gymnasium:CartPole-v1" in (tmp_path / "report" / "report.md").read_text()
     with pytest.raises(SystemExit, match="workers applies to gymnasium:\\* tasks only"):
@@ -326,7 +336,7 @@ def test_lunar_lander_runs_with_the_box2d_extra():
     task = tasks.gymnasium("LunarLander-v3", num_envs=4, workers=1)
     assert (task.obs_size, task.action_size, task.discrete, task.episode_length) == (8, 4, True, 1000)
     policy = policies.mlp((8,), head=policies.argmax())
-    params = jax.vmap(lambda key: policy.init(key, 8, 4))(jax.random.split(jax.random.PRNGKey(0), 6))
+    params = jax.jit(jax.vmap(lambda key: policy.init(key, 8, 4)))(jax.random.split(jax.random.PRNGKey(0), 6))
     keys = jax.random.split(jax.random.PRNGKey(1), 6)
     result = make_rollout(task, policy, episode_length=300)(params, keys, keys, normalize.init((8,)),
                                                             normalize.init(()))
