@@ -35,15 +35,42 @@ def cli(*args, **kwargs):
                             stderr=subprocess.STDOUT, text=True, **kwargs)
 
 
+# The command line's uninterrupted run and then the run that a SIGINT stops, by its main() one after the other in
+# one fresh process (one process start and its imports, ~3 s, fewer); the resume gets a fresh process of its own.
+TWO_RUNS = """
+import sys
+from evojax_rl.cli import main
+whole, part, *args = sys.argv[1:]
+assert main(["train", *args, "--out", whole]) == 0
+print("@@@ the run to interrupt", flush=True)
+sys.exit(main(["train", *args, "--out", part]))
+"""
 
 
 @pytest.fixture(scope="module")
-def uninterrupted(tmp_path_factory):
-    run_dir = str(tmp_path_factory.mktemp("whole") / "run")
-    done = cli(*ARGS, "--out", run_dir)
-    out, _ = done.communicate(timeout=600)
-    assert done.returncode == 0, out
-    return run_dir, out
+def command_line(tmp_path_factory):
+    """{"whole": RUN_DIR, "whole_out": its output; "part": RUN_DIR, "part_out", "returncode": the second run's,
+    sent SIGINT once its first checkpoint is on disk}."""
+    base = tmp_path_factory.mktemp("command_line")
+    whole, part = str(base / "whole"), str(base / "part")
+    process = subprocess.Popen([sys.executable, "-c", TWO_RUNS, whole, part, *ARGS], stdout=subprocess.PIPE,
+                               stderr=subprocess.STDOUT, text=True)
+    checkpoint = os.path.join(part, "checkpoint.msgpack")
+    deadline = time.time() + 600
+    while not os.path.exists(checkpoint) and time.time() < deadline and process.poll() is None:
+        time.sleep(0.05)
+    if process.poll() is None:
+        process.send_signal(signal.SIGINT)
+    out, _ = process.communicate(timeout=300)
+    assert "@@@ the run to interrupt\n" in out, out       # the uninterrupted run finished
+    whole_out, _, part_out = out.partition("@@@ the run to interrupt\n")
+    return {"whole": whole, "whole_out": whole_out, "part": part, "part_out": part_out,
+            "interrupted": os.path.exists(checkpoint), "returncode": process.returncode}
+
+
+@pytest.fixture(scope="module")
+def uninterrupted(command_line):
+    return command_line["whole"], command_line["whole_out"]
 
 
 def test_run_directory_files(uninterrupted):
@@ -66,20 +93,12 @@ def test_run_directory_files(uninterrupted):
     assert "evaluation: mean return" in out
 
 
-def test_sigint_then_resume_gives_the_uninterrupted_metrics(uninterrupted, tmp_path):
-    reference, _ = uninterrupted
-    run_dir = str(tmp_path / "run")
-    process = cli(*ARGS, "--out", run_dir)
-    checkpoint = os.path.join(run_dir, "checkpoint.msgpack")
-    deadline = time.time() + 300
-    while not os.path.exists(checkpoint) and time.time() < deadline and process.poll() is None:
-        time.sleep(0.05)
-    assert os.path.exists(checkpoint), "no checkpoint appeared"
-    process.send_signal(signal.SIGINT)
-    out, _ = process.communicate(timeout=300)
-    if process.returncode == 0:
+def test_sigint_then_resume_gives_the_uninterrupted_metrics(command_line):
+    reference, run_dir, out = command_line["whole"], command_line["part"], command_line["part_out"]
+    assert command_line["interrupted"], "no checkpoint appeared"
+    if command_line["returncode"] == 0:
         pytest.skip("the run finished before the signal arrived")   # a very fast machine; nothing to resume
-    assert process.returncode == 130, out
+    assert command_line["returncode"] == 130, out
     assert "checkpoint written, continue with: evojax-rl train --resume" in out
     stopped_at = len(metrics(run_dir))
     assert 0 < stopped_at < GENERATIONS
@@ -169,24 +188,35 @@ def test_survival_bonus_is_in_the_checkpoint_identity_unless_zero():
     assert config.identity(config.resolve(plain)) == config.identity(config.resolve(older))
 
 
-def test_config_file_flags_override_and_eval(tmp_path, capsys):
+@pytest.fixture(scope="module")
+def config_file_run(tmp_path_factory):
+    """A run of {**RUN, "generations": 6} by the command line from a config file and flags over it (the file's
+    keys that the flags leave are RUN's). The crash test below compares its run with this one."""
     from evojax_rl.cli import main
 
-    config = tmp_path / "cartpole.toml"
-    # The file's keys that the flags leave are the module's RUN (its programs are compiled already).
+    base = tmp_path_factory.mktemp("config_file")
+    config = base / "cartpole.toml"
     config.write_text('task = "cartpole"\nsolver = "cma_es"\npop_size = 64\nhidden = [4]\n'
                       'generations = 50\neval_every = 2\neval_episodes = 2\n')
-    run_dir = str(tmp_path / "run")
-    assert main(["train", "--config", str(config), "--generations", "4", "--solver", "openai_es", "--pop-size", "8",
+    run_dir = str(base / "run")
+    assert main(["train", "--config", str(config), "--generations", "6", "--solver", "openai_es", "--pop-size", "8",
                  "--out", run_dir]) == 0
+    return run_dir
+
+
+def test_config_file_flags_override_and_eval(config_file_run, tmp_path, capsys):
+    from evojax_rl.cli import main
+
+    run_dir = config_file_run
     with open(os.path.join(run_dir, "config.json")) as file:
         written = json.load(file)["config"]
     assert (written["generations"], written["solver"], written["pop_size"], written["hidden"]) == (
-        4, "openai_es", 8, [4])
+        6, "openai_es", 8, [4])
+    capsys.readouterr()
     assert main(["eval", run_dir, "--episodes", "10"]) == 0
     with open(os.path.join(run_dir, "eval.json")) as file:
         report = json.load(file)
-    assert report["episodes"] == 10 and report["generation"] == 4 and report["parameters"] == "center"
+    assert report["episodes"] == 10 and report["generation"] == 6 and report["parameters"] == "center"
     assert "mean return" in capsys.readouterr().out
     bad = tmp_path / "bad.toml"
     bad.write_text('task = "cartpole"\npop = 8\n')
@@ -393,12 +423,12 @@ def test_solver_options_reach_the_factory_and_bad_ones_are_named():
                                      "solver_options": {"learning_rat": 0.05}}))
 
 
-def test_a_crash_right_after_a_checkpoint_loses_no_metric_lines(tmp_path, monkeypatch):
+def test_a_crash_right_after_a_checkpoint_loses_no_metric_lines(config_file_run, tmp_path, monkeypatch):
     """The process dies just after a chunk's checkpoint is on disk (a power cut, SIGKILL): the resumed run still
     has every generation's metrics, because they are written before the checkpoint."""
-    config = {**RUN, "generations": 6, "seed": 1}
-    whole = str(tmp_path / "whole")
-    runner.train(config, whole, log=lambda line: None)
+    config = {**RUN, "generations": 6}
+    whole = config_file_run       # the same config, uninterrupted
+    assert runner.resolve(rundir.read_record(whole)["config"]) == runner.resolve(config)
     real_save, saves = rundir.checkpoint.save, []
 
     def save_then_die(*args, **kwargs):
