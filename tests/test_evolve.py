@@ -324,6 +324,15 @@ def test_benchmark_function_runs_through_the_same_machinery():
     assert result.env_steps == 150 * solver.pop_size
 
 
+def test_brax_observation_sizes_are_kept_per_constructor_arguments():
+    """The observation size is traced once per environment, backend and constructor arguments: an argument that
+    changes the observation gets its own size."""
+    default = tasks.brax("hopper", backend="spring")
+    with_x = tasks.brax("hopper", backend="spring", exclude_current_positions_from_observation=False)
+    again = tasks.brax("hopper", backend="spring")
+    assert (default.obs_size, with_x.obs_size, again.obs_size) == (11, 12, 11)
+
+
 def test_a_broken_physics_install_names_the_installed_versions(monkeypatch):
     """A mismatched mujoco / mujoco-mjx pair (as a fresh install got on 2026-12-15) fails inside mujoco.mjx with
     an AttributeError that names neither package; tasks.brax says which versions are installed and what fits."""

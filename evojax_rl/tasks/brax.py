@@ -22,6 +22,9 @@ BACKENDS = ("mjx", "spring", "positional", "generalized")
 # The MuJoCo tasks of the ES (Salimans et al. 2017) and ARS (Mania et al. 2018) papers, in brax.
 ENVIRONMENTS = ("ant", "halfcheetah", "hopper", "walker2d", "humanoid", "humanoidstandup", "swimmer",
                 "inverted_pendulum", "inverted_double_pendulum", "reacher", "pusher")
+# Observation size per (name, backend, registered class, constructor arguments): tracing a reset for it takes
+# about a second, and scripts and sweeps build the same environment many times in one process.
+_OBSERVATION_SIZES: dict = {}
 
 
 def physics_import_message(error: BaseException) -> str:
@@ -68,11 +71,14 @@ def brax(name_or_env: Any, backend: str = "mjx", episode_length: int = 1000, **e
             raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}{closest_hint(backend, BACKENDS)}")
         env = envs.get_environment(name_or_env, backend=backend, **env_kwargs)
         name = name_or_env
+        size_key = (name, backend, id(envs._envs[name]) if hasattr(envs, "_envs") else None,
+                    repr(sorted(env_kwargs.items())))
     elif isinstance(name_or_env, envs.Env):
         if env_kwargs:
             raise ValueError(f"env_kwargs {sorted(env_kwargs)} apply to a name, not to an Env instance")
         env = name_or_env
         name = type(env.unwrapped).__name__.lower()
+        size_key = None
     else:
         raise TypeError(f"name_or_env must be a brax environment name or a brax.envs.Env, got {name_or_env!r}")
 
@@ -97,9 +103,14 @@ def brax(name_or_env: Any, backend: str = "mjx", episode_length: int = 1000, **e
 
     # brax's env.observation_size runs a reset eagerly, op by op: about a thousand small XLA compiles for an
     # MJX model (over a minute for ant on a CPU). Tracing the reset for its shapes compiles nothing.
-    observation = jax.eval_shape(env.reset, jax.random.PRNGKey(0)).obs
-    if not hasattr(observation, "shape"):
-        raise TypeError(f"brax environment {name!r} observes a {type(observation).__name__}, not one array: "
-                        "a Task needs a flat observation vector")
-    return Task(name=name, reset=reset, step=step, obs_size=int(observation.shape[-1]),
+    obs_size = _OBSERVATION_SIZES.get(size_key) if size_key is not None else None
+    if obs_size is None:
+        observation = jax.eval_shape(env.reset, jax.random.PRNGKey(0)).obs
+        if not hasattr(observation, "shape"):
+            raise TypeError(f"brax environment {name!r} observes a {type(observation).__name__}, not one array: "
+                            "a Task needs a flat observation vector")
+        obs_size = int(observation.shape[-1])
+        if size_key is not None:
+            _OBSERVATION_SIZES[size_key] = obs_size
+    return Task(name=name, reset=reset, step=step, obs_size=obs_size,
                 action_size=int(env.action_size), discrete=False, episode_length=episode_length)
