@@ -13,6 +13,7 @@ import jax
 import numpy as np
 import pytest
 
+from evojax_rl import config as config_lib
 from evojax_rl import cpu, rundir, runner
 from run_metrics import metrics
 
@@ -162,16 +163,16 @@ def test_policy_fitness_and_discount_keys_are_checked_and_built():
     assert runner.describe_policy(gru) == "GRU 8" and runner.build(gru)[1].name == policies.gru(8).name
 
 
-def test_the_fitness_keys_reach_the_solver(uninterrupted, live_runs):
+def test_the_fitness_keys_reach_the_solver(uninterrupted, live):
     """CartPole pays 1 per alive step: reward_to_go is then (T + 1) / 2 per episode, so the mean fitness is
     (mean length + 1) / 2 (the command line's run, fitness reward_to_go); with survival_bonus = 1 the plain return
-    fitness is 0 (returns stay T: the live sweep below)."""
+    fitness is 0 (returns stay T: the live run below)."""
     run_dir, _ = uninterrupted
     assert rundir.read_record(run_dir)["config"]["fitness"] == "reward_to_go"
     for line in metrics(run_dir):
         assert line["mean_fitness"] == pytest.approx((line["mean_length"] + 1) / 2, rel=1e-5)
-    bonus, _ = live_runs[2]
-    assert bonus.history["max_fitness"].shape == (2, 4)        # seeds x generations
+    bonus, _ = live
+    assert bonus.history["max_fitness"].shape == (4,)
     assert np.all(bonus.history["max_fitness"] == 0.0) and np.all(bonus.history["max_return"] > 1)
 
 
@@ -369,48 +370,75 @@ class Clock:
         return cls.now
 
 
-@pytest.fixture(scope="module")
-def live_runs():
-    """{seeds: (result, [(kind, status)])}: the chunk ("chunk") and live ("live") reports of 4 generations in
-    chunks of 2, one seed and a sweep of 2, on :class:`Clock`. The live reports put a host callback in the chunk's
-    program, which the persistent compilation cache does not keep, so a test that needs a run of another program
-    reads these: the two below, and test_the_fitness_keys_reach_the_solver the sweep's survival bonus of 1 (the
-    single run's evaluation is the module's RUN program)."""
-    runs = {}
+def live_run(seeds=None, **values):
+    """``(result, [(kind, status)])``: the chunk ("chunk") and live ("live") reports of 4 generations in chunks of
+    2, on :class:`Clock`."""
     with pytest.MonkeyPatch.context() as patch:
         patch.setattr(runner, "time", Clock)
-        for seeds in (None, [0, 1]):
-            Clock.now, events = -1.0, []
-            bonus = {} if seeds is None else {"survival_bonus": 1}
-            result = runner.train({**RUN, "generations": 4, "seeds": seeds, **bonus}, log=lambda line: None,
-                                  progress=lambda status: events.append(("chunk", status)),
-                                  live=lambda status: events.append(("live", status)))
-            runs[1 if seeds is None else len(seeds)] = (result, events)
-    return runs
+        Clock.now, events = -1.0, []
+        result = runner.train({**RUN, "generations": 4, "seeds": seeds, **values}, log=lambda line: None,
+                              progress=lambda status: events.append(("chunk", status)),
+                              live=lambda status: events.append(("live", status)))
+    return result, events
 
 
-def test_live_status_every_generation_between_chunk_reports(live_runs):
-    for _, events in live_runs.values():
-        assert [(kind, status["generation"]) for kind, status in events] == [
-            ("live", 1), ("live", 2), ("chunk", 2), ("live", 3), ("live", 4), ("chunk", 4)]
-        first, third = events[0][1], events[3][1]
-        assert first["eval_mean"] != first["eval_mean"]          # NaN: no evaluation before the first chunk
-        assert third["eval_mean"] == events[2][1]["eval_mean"]   # the last chunk's evaluation
-        assert all(status["steps_per_s"] > 0 and status["eta_s"] >= 0 for _, status in events)
+@pytest.fixture(scope="module")
+def live():
+    """A run with live reports, with survival_bonus 1 (test_the_fitness_keys_reach_the_solver reads it too): the
+    live reports put a host callback in the chunk's program, which the persistent compilation cache does not keep,
+    so its program compiles in every test run."""
+    return live_run(survival_bonus=1)
 
 
-def test_live_steps_per_second_leave_the_compilation_out(live_runs):
-    """On a clock that advances 1 s per reading, the live rate of generation g is the env steps of generations
-    2..g over the seconds since generation 1's report (whose steps came with the compilation); a sweep reports
-    once per generation with every seed's steps."""
-    for seeds, (result, events) in live_runs.items():
-        live = [status for kind, status in events if kind == "live"]
-        steps = np.asarray(result.history["env_steps"], float).reshape(-1, 4).sum(axis=0)   # summed over seeds
-        assert [status["generation"] for status in live] == [1, 2, 3, 4]
-        # readings: began 0, generation 1 at 1, generation 2 at 2, the chunk's report 3, generation 3 at 4, ...
-        assert live[1]["steps_per_s"] == pytest.approx(steps[1])
-        assert live[2]["steps_per_s"] == pytest.approx((steps[1] + steps[2]) / 3)
-        assert [status["seeds"] for status in live] == [seeds] * 4
+def assert_live_reports(result, events, seeds):
+    assert [(kind, status["generation"]) for kind, status in events] == [
+        ("live", 1), ("live", 2), ("chunk", 2), ("live", 3), ("live", 4), ("chunk", 4)]
+    first, third = events[0][1], events[3][1]
+    assert first["eval_mean"] != first["eval_mean"]          # NaN: no evaluation before the first chunk
+    assert third["eval_mean"] == events[2][1]["eval_mean"]   # the last chunk's evaluation
+    assert all(status["steps_per_s"] > 0 and status["eta_s"] >= 0 for _, status in events)
+    # On a clock that advances 1 s per reading, the live rate of generation g is the env steps of generations 2..g
+    # over the seconds since generation 1's report (whose steps came with the compilation).
+    live = [status for kind, status in events if kind == "live"]
+    steps = np.asarray(result.history["env_steps"], float).reshape(-1, 4).sum(axis=0)   # summed over seeds
+    # readings: began 0, generation 1 at 1, generation 2 at 2, the chunk's report 3, generation 3 at 4, ...
+    assert live[1]["steps_per_s"] == pytest.approx(steps[1])
+    assert live[2]["steps_per_s"] == pytest.approx((steps[1] + steps[2]) / 3)
+    assert [status["seeds"] for status in live] == [seeds] * 4
+
+
+def test_live_status_every_generation_between_chunk_reports(live):
+    assert_live_reports(*live, seeds=1)
+
+
+def test_a_sweeps_live_status_counts_every_seeds_steps(monkeypatch):
+    """The clock's side of a sweep's live reports (the slow test below runs one): once per generation, every
+    seed's env steps in the rate, the returns averaged over the seeds."""
+    from evojax_rl.evolve import GenerationMetrics
+
+    monkeypatch.setattr(runner, "time", Clock)
+    Clock.now = -1.0
+    clock = runner._Clock(config_lib.resolve({**RUN, "generations": 4, "seeds": [0, 1]}), 0.0, 0)
+    steps = np.array([[30, 50], [20, 40], [25, 35], [10, 60]])             # [generation, seed]
+
+    def generation(g):
+        values = {field: np.array([1.0, 3.0]) for field in GenerationMetrics._fields}
+        return GenerationMetrics(**{**values, "generation": np.array([g, g]), "env_steps": steps[g]})
+
+    live = [clock.live_status(generation(0)), clock.live_status(generation(1))]
+    clock.now()                                                              # the chunk's report
+    live += [clock.live_status(generation(2)), clock.live_status(generation(3))]
+    assert [status["generation"] for status in live] == [1, 2, 3, 4]
+    assert live[1]["steps_per_s"] == pytest.approx(steps[1].sum())
+    assert live[2]["steps_per_s"] == pytest.approx((steps[1].sum() + steps[2].sum()) / 3)
+    assert [status["seeds"] for status in live] == [2] * 4
+    assert all(status["max_return"] == 2.0 and status["mean_return"] == 2.0 for status in live)
+
+
+@pytest.mark.slow
+def test_a_sweeps_live_reports_every_generation_between_chunk_reports():
+    """The test above through a sweep's run: its chunk with the host callback, vmapped over the seeds."""
+    assert_live_reports(*live_run([0, 1]), seeds=2)
 
 
 def test_solver_options_reach_the_factory_and_bad_ones_are_named():
