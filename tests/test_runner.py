@@ -50,8 +50,8 @@ sys.exit(main(["train", *args, "--out", part]))
 
 @pytest.fixture(scope="module")
 def command_line(tmp_path_factory):
-    """{"whole": RUN_DIR, "whole_out": its output; "part": RUN_DIR, "part_out", "returncode": the second run's,
-    sent SIGINT once its first checkpoint is on disk}."""
+    """{"whole": RUN_DIR, "whole_out": its output; "part", "part_out", "returncode": the second run's, sent SIGINT
+    once its first checkpoint is on disk; "checkpointed": whether that checkpoint appeared}."""
     base = tmp_path_factory.mktemp("command_line")
     whole, part = str(base / "whole"), str(base / "part")
     process = subprocess.Popen([sys.executable, "-c", TWO_RUNS, whole, part, *ARGS], stdout=subprocess.PIPE,
@@ -66,7 +66,7 @@ def command_line(tmp_path_factory):
     assert "@@@ the run to interrupt\n" in out, out       # the uninterrupted run finished
     whole_out, _, part_out = out.partition("@@@ the run to interrupt\n")
     return {"whole": whole, "whole_out": whole_out, "part": part, "part_out": part_out,
-            "interrupted": os.path.exists(checkpoint), "returncode": process.returncode}
+            "checkpointed": os.path.exists(checkpoint), "returncode": process.returncode}
 
 
 @pytest.fixture(scope="module")
@@ -96,7 +96,7 @@ def test_run_directory_files(uninterrupted):
 
 def test_sigint_then_resume_gives_the_uninterrupted_metrics(command_line):
     reference, run_dir, out = command_line["whole"], command_line["part"], command_line["part_out"]
-    assert command_line["interrupted"], "no checkpoint appeared"
+    assert command_line["checkpointed"], "no checkpoint appeared"
     if command_line["returncode"] == 0:
         pytest.skip("the run finished before the signal arrived")   # a very fast machine; nothing to resume
     assert command_line["returncode"] == 130, out
