@@ -281,35 +281,31 @@ def test_seed_sweep_writes_one_run_per_seed_and_resumes_exactly(tmp_path):
         if line.startswith("generation     2"):
             signal.raise_signal(signal.SIGINT)     # a real SIGINT, delivered to this process
 
+    # A run of 4 generations, stopped after 2 and resumed, then (finished) extended to 6: the metrics of the run
+    # configured for 6 from the start, bit for bit (its first 4 generations' before the extension).
     stopped = str(tmp_path / "stopped")
     with pytest.raises(runner.Interrupted):
-        runner.train(config, stopped, log=interrupt_after_first_chunk)
+        runner.train({**config, "generations": 4}, stopped, log=interrupt_after_first_chunk)
     assert len(metrics(os.path.join(stopped, "seed_0"))) == 2
     runner.train(None, stopped, resume=True, log=lambda line: None)
     for seed in ("seed_0", "seed_5"):
-        assert metrics(os.path.join(stopped, seed)) == metrics(os.path.join(whole, seed))
-    # A finished run of 2 generations, extended to 4 and then to 6, gives the metrics of the run configured for 6
-    # from the start bit for bit (its first 4 generations' after the first extension).
-    extended = str(tmp_path / "extended")
-    runner.train({**config, "generations": 2}, extended, log=lambda line: None)
-    with pytest.raises(ValueError, match=r"already has 2 generations, all of its config's 2; extend it with a "
-                                         r"larger total: evojax-rl train --resume .* --generations N \(N > 2"):
-        runner.train(None, extended, resume=True, log=lambda line: None)
-    runner.train(None, extended, resume=True, generations=4, log=lambda line: None)
-    for seed in ("seed_0", "seed_5"):
-        assert metrics(os.path.join(extended, seed)) == metrics(os.path.join(whole, seed))[:4]
-        with open(os.path.join(extended, seed, "config.json")) as file:
-            assert json.load(file)["config"]["generations"] == 4
+        assert metrics(os.path.join(stopped, seed)) == metrics(os.path.join(whole, seed))[:4]
+    with pytest.raises(ValueError, match=r"already has 4 generations, all of its config's 4; extend it with a "
+                                         r"larger total: evojax-rl train --resume .* --generations N \(N > 4"):
+        runner.train(None, stopped, resume=True, log=lambda line: None)
     with pytest.raises(ValueError, match=r"already has 4 generations \(asked for 3 in total\)"):
-        runner.train(None, extended, resume=True, generations=3, log=lambda line: None)
+        runner.train(None, stopped, resume=True, generations=3, log=lambda line: None)
     with pytest.raises(ValueError, match="generations= extends a resumed run"):
         runner.train(config, str(tmp_path / "new"), generations=4, log=lambda line: None)
     with pytest.raises(SystemExit, match=r"--resume .* continues the run as its config.json says; --pop-size, "
                                          r"--seed cannot change it \(only --generations N"):
-        main(["train", "--resume", extended, "--pop-size", "8", "--seed", "1"])
-    assert main(["train", "--resume", extended, "--generations", "6"]) == 0     # the CLI extends it too
+        main(["train", "--resume", stopped, "--pop-size", "8", "--seed", "1"])
+    extended = stopped
+    assert main(["train", "--resume", extended, "--generations", "6"]) == 0     # the CLI extends it
     for seed in ("seed_0", "seed_5"):
         assert metrics(os.path.join(extended, seed)) == metrics(os.path.join(whole, seed))
+        with open(os.path.join(extended, seed, "config.json")) as file:
+            assert json.load(file)["config"]["generations"] == 6
     with open(os.path.join(extended, "summary.json")) as a, open(os.path.join(whole, "summary.json")) as b:
         assert json.load(a) == json.load(b)
     with pytest.raises(SystemExit, match=r"evojax-rl: error: .* already has 6 generations \(asked for 5 in"):
