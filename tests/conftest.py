@@ -26,8 +26,9 @@ FAST_COMPILE_FLAGS = ("--xla_backend_optimization_level=0 --xla_llvm_disable_exp
                       "--xla_cpu_use_fusion_emitters=false")
 
 _VARIABLES = {
-    # Programs that compile in under a second are cheaper to compile again than to write and read back.
-    "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "1",
+    # Every program: with the cheap flags below many compile in 0.5-0.9 s, still more than reading them back
+    # (the runner and gymnasium modules took ~10 % less with this at 0 than at 1 s).
+    "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0",
     "JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES": "0",
 }
 
@@ -44,7 +45,7 @@ def pytest_configure(config):
         import jax
 
         jax.config.update("jax_compilation_cache_dir", config._evojax_rl_cache)
-        jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
         jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
 
 
