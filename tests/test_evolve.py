@@ -37,23 +37,24 @@ def test_solves_cartpole(cartpole, solver):
     assert result.env_steps == int(result.history["env_steps"].sum())
 
 
-def test_same_seed_is_bitwise_identical_and_seeds_vmap(cartpole):
-    solver = solvers.openai_es(16, sigma=0.1)
-    runs = [evolve(cartpole, small_policy(), solver, generations=4, seed=s) for s in (3, 3, 4)]
-    for field in ("max_return", "mean_return", "best_fitness", "env_steps"):
-        np.testing.assert_array_equal(runs[0].history[field], runs[1].history[field])
-    assert not np.array_equal(runs[0].history["mean_return"], runs[2].history["mean_return"])
-    swept = evolve(cartpole, small_policy(), solver, generations=4, seeds=[3, 4])
-    assert swept.history["mean_return"].shape == (2, 4)
-    # vmapped seeds equal the separate runs (up to float reassociation in the batched program)
-    np.testing.assert_allclose(swept.history["mean_return"][0], runs[0].history["mean_return"], rtol=1e-4)
-    np.testing.assert_allclose(swept.history["mean_return"][1], runs[2].history["mean_return"], rtol=1e-4)
-
-
 @pytest.fixture(scope="module")
 def sweep_all_at_once(cartpole):
     solver = solvers.openai_es(16, sigma=0.1)
     return evolve(cartpole, small_policy(), solver, generations=4, seeds=[3, 4, 5], eval_every=2, eval_episodes=4)
+
+
+def test_same_seed_is_bitwise_identical_and_seeds_vmap(cartpole, sweep_all_at_once):
+    solver = solvers.openai_es(16, sigma=0.1)
+    runs = [evolve(cartpole, small_policy(), solver, generations=4, seed=s, eval_every=2, eval_episodes=4)
+            for s in (3, 3, 4)]
+    for field in ("max_return", "mean_return", "best_fitness", "env_steps"):
+        np.testing.assert_array_equal(runs[0].history[field], runs[1].history[field])
+    assert not np.array_equal(runs[0].history["mean_return"], runs[2].history["mean_return"])
+    swept = sweep_all_at_once
+    assert swept.history["mean_return"].shape == (3, 4)
+    # vmapped seeds equal the separate runs (up to float reassociation in the batched program)
+    np.testing.assert_allclose(swept.history["mean_return"][0], runs[0].history["mean_return"], rtol=1e-4)
+    np.testing.assert_allclose(swept.history["mean_return"][1], runs[2].history["mean_return"], rtol=1e-4)
 
 
 def test_seed_groups_equal_the_all_seeds_program(cartpole, sweep_all_at_once):
@@ -236,7 +237,7 @@ def test_bad_input_fails_before_compilation(cartpole):
 
 SHARDED = textwrap.dedent("""
     import os, json, sys
-    os.environ["XLA_FLAGS"] = "--xla_force_host_platform_device_count=4"
+    os.environ["XLA_FLAGS"] = os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=4"
     import jax, numpy as np
     from evojax_rl import policies, solvers, tasks
     from evojax_rl.evolve import device_mesh, evolve
@@ -287,7 +288,8 @@ def state_leaves(result):
 
 
 def test_four_device_sharded_run_matches_one_device(cartpole, tmp_path):
-    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4")
+    env = dict(os.environ, XLA_FLAGS=" ".join(filter(None, [os.environ.get("XLA_FLAGS"),
+                                                         "--xla_force_host_platform_device_count=4"])))
     done = subprocess.run([sys.executable, "-c", SHARDED], capture_output=True, text=True, env=env, timeout=600)
     assert done.returncode == 0, done.stderr[-3000:]
     sharded = json.loads(done.stdout.strip().splitlines()[-1])
@@ -320,6 +322,15 @@ def test_benchmark_function_runs_through_the_same_machinery():
     assert -float(result.history["best_fitness"][-1]) < 1e-8
     np.testing.assert_allclose(result.center["action"], np.zeros(5), atol=1e-4)
     assert result.env_steps == 150 * solver.pop_size
+
+
+def test_brax_observation_sizes_are_kept_per_constructor_arguments():
+    """The observation size is traced once per environment, backend and constructor arguments: an argument that
+    changes the observation gets its own size."""
+    default = tasks.brax("hopper", backend="spring")
+    with_x = tasks.brax("hopper", backend="spring", exclude_current_positions_from_observation=False)
+    again = tasks.brax("hopper", backend="spring")
+    assert (default.obs_size, with_x.obs_size, again.obs_size) == (11, 12, 11)
 
 
 def test_a_broken_physics_install_names_the_installed_versions(monkeypatch):
