@@ -3,11 +3,11 @@ is the episode's return; bad arguments are refused naming the flag."""
 
 from __future__ import annotations
 
-import importlib.util
 import pathlib
 import sys
 
 import pytest
+import experiment_scripts
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 EXPERIMENTS = ROOT / "experiments"
@@ -17,11 +17,7 @@ if str(EXPERIMENTS) not in sys.path:   # episode_breakdown imports train_to_targ
     sys.path.insert(0, str(EXPERIMENTS))
 
 
-def load(name: str):
-    spec = importlib.util.spec_from_file_location(name, EXPERIMENTS / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+load = experiment_scripts.load
 
 
 @pytest.fixture(scope="module")

@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import contextlib
-import functools
-import importlib.util
 import io
 import os
 import pathlib
@@ -12,6 +10,8 @@ import re
 import subprocess
 import sys
 from typing import NamedTuple
+
+import experiment_scripts
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 SCRIPT = str(ROOT / "experiments" / "profile_solvers.py")
@@ -41,12 +41,8 @@ def run_process(*flags):
                           cwd=ROOT)
 
 
-@functools.cache
 def script():
-    spec = importlib.util.spec_from_file_location("profile_solvers", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return experiment_scripts.load("profile_solvers")
 
 
 def test_profile_lists_each_timeline_with_its_kernels_and_writes_the_hlo(tmp_path):

@@ -4,13 +4,12 @@ continues its runs, and gives the metrics of a sweep run for that many generatio
 from __future__ import annotations
 
 import contextlib
-import functools
-import importlib.util
 import io
 import os
 import subprocess
 import sys
 
+import experiment_scripts
 import pytest
 from run_metrics import metrics
 
@@ -38,12 +37,8 @@ def sweep_process(*args):
     return done.returncode, done.stdout + done.stderr
 
 
-@functools.cache
 def script():
-    spec = importlib.util.spec_from_file_location("sweep_classic", SWEEP)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return experiment_scripts.load("sweep_classic")
 
 
 @pytest.fixture(scope="module")

@@ -4,7 +4,6 @@ out; the table and the JSON say which; configs it cannot compare are refused nam
 from __future__ import annotations
 
 import contextlib
-import functools
 import io
 import json
 import os
@@ -16,6 +15,7 @@ from typing import NamedTuple
 from unittest import mock
 
 import pytest
+import experiment_scripts
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 SCRIPT = str(ROOT / "experiments" / "train_to_target.py")
@@ -283,16 +283,10 @@ def test_solver_options_without_an_evosax_counterpart_are_refused(tmp_path):
            "learning_rate_decay, learning_rate_limit, sigma_decay, sigma_limit, weight_decay" in done.stderr
 
 
-@functools.cache
 def script_module():
-    """The script as a module (one for the whole test module), for :func:`run` and its pieces that need no
+    """The script as a module (one for the whole test process), for :func:`run` and its pieces that need no
     process of their own."""
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("train_to_target", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return experiment_scripts.load("train_to_target")
 
 
 def test_evosax_alive_steps_count_up_to_the_first_done_only():
