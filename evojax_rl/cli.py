@@ -499,7 +499,7 @@ def run_train(args) -> int:
         _fail(str(error))
     except WorkerError as error:   # a Gymnasium environment raised or its worker died: the checkpoint stands
         _fail(f"{error}\nthe run stopped; its last checkpoint is intact"
-              + (f": continue with evojax-rl train --resume {run_dir}" if run_dir else ""))
+              + (f": continue with evojax-rl train --resume {rundir.shown_path(run_dir)}" if run_dir else ""))
     except (ValueError, FileNotFoundError) as error:   # a resumed run's config is checked inside train (e.g.
         if args.resume is None:                         # --generations 0), its data set read there
             raise

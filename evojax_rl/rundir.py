@@ -29,12 +29,21 @@ CHECKPOINT = "checkpoint.msgpack"
 SUMMARY = "summary.json"
 
 
+def shown_path(path: str) -> str:
+    """``path`` as it works from the current directory, for advice such as ``--resume PATH``: relative to the
+    working directory when it lies under it (``runs/sweep``, or ``.``), else absolute."""
+    absolute = os.path.abspath(path)
+    relative = os.path.relpath(absolute, os.getcwd())
+    return absolute if relative == os.pardir or relative.startswith(os.pardir + os.sep) else relative
+
+
 def check_new(run_dir: str) -> None:
     """Raises ValueError when ``run_dir`` cannot take a new run: a file of that name, or a run already there."""
     if os.path.exists(run_dir) and not os.path.isdir(run_dir):
         raise ValueError(f"--out {run_dir}: a file of that name exists; give a directory for the run")
     if os.path.exists(os.path.join(run_dir, CHECKPOINT)):
-        raise ValueError(f"{run_dir} already holds a run; resume it with --resume {run_dir} or choose another --out")
+        raise ValueError(f"{run_dir} already holds a run; resume it with --resume {shown_path(run_dir)} or choose "
+                         "another --out")
 
 
 def read_record(run_dir: str) -> dict:
@@ -55,9 +64,14 @@ def read_record(run_dir: str) -> dict:
 
 
 def sweep_of(run_dir: str, record: dict) -> str | None:
-    """The sweep directory when ``run_dir`` is one seed of a sweep (its carry is in the sweep's checkpoint)."""
+    """The sweep directory when ``run_dir`` is one seed of a sweep (its carry is in the sweep's checkpoint), as
+    a path that works from the current directory (:func:`shown_path`).
+
+    A seed's directory is always ``SWEEP/seed_<k>``: the sweep is its parent. (The ``"sweep"`` its config.json
+    records is the path as given when the sweep started, relative to that working directory, so it is only
+    the mark of a seed directory, not a path to use.)"""
     if "sweep" in record and not os.path.exists(os.path.join(run_dir, CHECKPOINT)):
-        return record["sweep"]
+        return shown_path(os.path.dirname(os.path.abspath(run_dir)))
     return None
 
 

@@ -283,7 +283,7 @@ def _run_config(config, run_dir, resume, generations) -> RunConfig:
     sweep = rundir.sweep_of(run_dir, record)
     if sweep is not None:
         raise ValueError(f"{run_dir} is seed {values.get('seed')} of the sweep {sweep}, whose checkpoint holds every "
-                         f"seed: resume the sweep, --resume {sweep}")
+                         f"seed: resume the sweep, --resume {sweep}")   # (sweep_of: a path from here)
     config = config_lib.from_record(values)
     if generations is not None:
         config = config.replace(generations=checks.integer(generations, "generations", minimum=1))
@@ -298,7 +298,7 @@ def _resume(run_dir: str, prepared: Prepared, generations: int | None, directori
             f"{run_dir} already has {meta['generation']} generations"
             + (f" (asked for {generations} in total)" if generations is not None else
                f", all of its config's {config.generations}")
-            + f"; extend it with a larger total: evojax-rl train --resume {run_dir} --generations N "
+            + f"; extend it with a larger total: evojax-rl train --resume {rundir.shown_path(run_dir)} --generations N "
             f"(N > {meta['generation']}; in Python, train(None, run_dir, resume=True, generations=N))")
     if generations is not None:   # the new total goes on record (the checkpoint's fingerprint omits it)
         rundir.set_generations(run_dir, config.seed_list, config.sweep, generations)
