@@ -264,6 +264,7 @@ def run_render(args) -> int:
 
 
 def run_eval(args) -> int:
+    from evojax_rl import across_seeds
     from evojax_rl.evolve import compiled, make_evaluation
     from evojax_rl.runner import format_scores
     from evojax_rl.tasks.base import evaluation_task, score_tasks
@@ -291,16 +292,20 @@ def run_eval(args) -> int:
     returns = run(evaluate)
     scores = {name: run(scorer)[:, 0] for name, scorer in scorers.items()}   # [seeds]
     report = {"generation": meta["generation"], "parameters": "best" if args.best else "center",
-              "episodes": args.episodes, "mean": float(returns.mean(axis=1).mean()),
-              "std": float(returns.std(axis=1).mean()), "seed": args.seed,
-              **{name: float(values.mean()) for name, values in scores.items()}}
-    if config.sweep:
-        report["per_seed_mean"] = dict(zip(map(str, config.seeds), returns.mean(axis=1).tolist()))
+              "episodes": args.episodes, "seed": args.seed}
+    if config.sweep:   # across seeds (evojax_rl.across_seeds), as the sweep's final line and the report
+        figure = across_seeds.summarize(returns.mean(axis=1), config.seeds)
+        report.update(mean=figure.mean, std=figure.std, std_across="seeds", definition=across_seeds.DEFINITION,
+                      per_seed_mean=dict(zip(map(str, figure.seeds), figure.values)))
+        figures = f"mean return {across_seeds.describe(figure)}, each seed's mean over {args.episodes} fresh episodes"
+    else:
+        report.update(mean=float(returns.mean()), std=float(returns.std()), std_across="episodes")
+        figures = f"mean return {report['mean']:.1f} ± {report['std']:.1f} over {args.episodes} fresh episodes"
+    report.update({name: float(values.mean()) for name, values in scores.items()})   # a sweep: mean over seeds
     with open(os.path.join(args.run_dir, "eval.json"), "w") as file:
         json.dump(report, file, indent=1)
     shown = format_scores({name: report[name] for name in scores})
-    print(f"{args.run_dir}: {report['parameters']} after generation {meta['generation']}: mean return "
-          f"{report['mean']:.1f} ± {report['std']:.1f} over {args.episodes} fresh episodes"
+    print(f"{args.run_dir}: {report['parameters']} after generation {meta['generation']}: {figures}"
           + (f"; {shown}" if shown else "") + " (eval.json)")
     return 0
 

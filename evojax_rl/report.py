@@ -2,24 +2,25 @@
 
 Runs are grouped by (task, backend, solver): each run directory written by ``evojax-rl train --out`` is one
 seed, and the runs of a group must be distinct seeds of one configuration (generation counts aside). The
-table gives, per group, the final evaluation of the deployed centre (mean ± std across seeds of the per-seed
-means), the task's scores at the last evaluation where it names any (a classification task's train and test
-accuracy; column present only then), the median env steps and wall time at which the evaluation first reached
-``--threshold``
-(columns present only when a threshold is given), the total env steps and the device. The curves show the
-evaluation's mean across seeds with a 95 % interval (mean ± 1.96 standard errors; the band is omitted for a
-single seed) against env steps and against wall time.
+table gives, per group, the final evaluation of the deployed centre across seeds (:mod:`evojax_rl.across_seeds`:
+the mean over seeds of each seed's mean return ± the std across seeds, a 95 % bootstrap interval of that mean,
+and the per-seed values: the figures the sweep's final line and ``eval`` print), the task's scores at the
+last evaluation where it names any (a classification task's train and test accuracy; column present only
+then), the median env steps and wall time at which the evaluation first reached ``--threshold`` (columns
+present only when a threshold is given), the total env steps and the device. The curves show the
+evaluation's mean over seeds with a 95 % percentile-bootstrap interval of that mean (seeded, so the same runs
+give the same band; it stays within the seeds' min and max, hence within the task's returns, where mean ±
+1.96 sd did not for few seeds; omitted for a single seed) against env steps and against wall time.
 """
 
 from __future__ import annotations
 
-import math
 import os
 from collections import defaultdict
 
 import numpy as np
 
-from evojax_rl import solvers
+from evojax_rl import across_seeds, solvers
 from evojax_rl.config import is_brax_task
 from evojax_rl.evolve import GenerationMetrics
 from evojax_rl.rundir import CONFIG, METRICS, read_metrics, read_record
@@ -56,11 +57,11 @@ def _scores_cell(members: list[dict]) -> str:
     names = [name for name in members[0]["scores"] if all(name in run["scores"] for run in members)]
     cells = []
     for name in names:
-        values = np.array([run["scores"][name] for run in members])
+        figure = across_seeds.summarize([run["scores"][name] for run in members])
         if name.endswith("accuracy"):
-            cells.append(f"{name.replace('_', ' ')} {100 * values.mean():.1f} ± {100 * values.std():.1f} %")
+            cells.append(f"{name.replace('_', ' ')} {100 * figure.mean:.1f} ± {100 * figure.std:.1f} %")
         else:
-            cells.append(f"{name.replace('_', ' ')} {values.mean():.4g} ± {values.std():.2g}")
+            cells.append(f"{name.replace('_', ' ')} {figure.mean:.4g} ± {figure.std:.2g}")
     return ", ".join(cells) or "—"
 
 
@@ -160,7 +161,7 @@ def write_report(run_dirs: list[str], out_dir: str, *, threshold: float | None =
     reach_header = f"median env steps to {threshold} | median wall s to {threshold} | " if reach else ""
     # The scores column only where a run's task reports scores (a classification task's accuracies).
     scored = any(run["scores"] for run in runs)
-    rows = ["| task | backend | solver | seeds | final evaluation (mean ± std over seeds) | "
+    rows = ["| task | backend | solver | seeds | final evaluation (mean ± std across seeds; per seed) | "
             + ("final scores (mean ± std over seeds) | " if scored else "")
             + f"{reach_header}total env steps | device |",
             "| --- | --- | --- | ---: | ---: | " + ("--- | " if scored else "") + ("---: | ---: | " if reach else "")
@@ -168,7 +169,9 @@ def write_report(run_dirs: list[str], out_dir: str, *, threshold: float | None =
     for key, members in groups.items():
         _check_group(key, members)
     for (task, backend, solver), members in sorted(groups.items()):
-        finals = np.array([run["evaluations"][-1][2] for run in members])
+        members = sorted(members, key=lambda run: run["config"].get("seed", 0))
+        final = across_seeds.summarize([run["evaluations"][-1][2] for run in members],
+                                       [run["config"].get("seed", 0) for run in members])
         reach_steps, reach_seconds = [], []
         if threshold is not None:
             for run in members:
@@ -180,7 +183,8 @@ def write_report(run_dirs: list[str], out_dir: str, *, threshold: float | None =
         seconds = f"{np.median(reach_seconds):.0f}" if reach_seconds else "—"
         reach_cells = f"{reached} | {seconds} | " if reach else ""
         score_cell = f"{_scores_cell(members)} | " if scored else ""
-        rows.append(f"| {task} | {backend} | {solver} | {len(members)} | {finals.mean():.1f} ± {finals.std():.1f} | "
+        final_cell = across_seeds.describe(final, interval=True)
+        rows.append(f"| {task} | {backend} | {solver} | {len(members)} | {final_cell} | "
                     f"{score_cell}{reach_cells}{sum(r['env_steps'] for r in members):,} | {members[0]['device']} |")
         if not plots:
             continue
@@ -192,8 +196,8 @@ def write_report(run_dirs: list[str], out_dir: str, *, threshold: float | None =
             mean = values.mean(axis=0)
             axis.plot(x, mean, marker="o", label=f"mean of {len(members)} seed(s)")
             if len(members) > 1:
-                half = 1.96 * values.std(axis=0, ddof=1) / math.sqrt(len(members))
-                axis.fill_between(x, mean - half, mean + half, alpha=0.25, label="95 % interval")
+                low, high = across_seeds.bootstrap_interval(values)
+                axis.fill_between(x, low, high, alpha=0.25, label="95 % bootstrap interval of the mean")
             if threshold is not None:
                 axis.axhline(threshold, color="grey", linestyle="--", linewidth=1, label=f"threshold {threshold}")
             axis.set_xlabel(label)

@@ -17,6 +17,7 @@ from __future__ import annotations
 import contextlib
 import importlib
 import inspect
+import os
 import signal
 import sys
 import time
@@ -25,7 +26,7 @@ from typing import Any, Callable, Mapping, NamedTuple
 import jax
 import numpy as np
 
-from evojax_rl import checks, datasets, policies, rundir, solvers, tasks
+from evojax_rl import across_seeds, checks, datasets, policies, rundir, solvers, tasks
 from evojax_rl import config as config_lib
 from evojax_rl.config import RunConfig, describe_policy, is_brax_task  # noqa: F401 (the runner's vocabulary)
 from evojax_rl.suggest import closest_hint
@@ -207,7 +208,7 @@ def format_scores(scores: Mapping[str, float]) -> str:
 
 def progress_line(status: dict, eval_episodes: int) -> str:
     """One plain progress line (for logs and non-terminal output)."""
-    seeds = f" (mean of {status['seeds']} seeds)" if status["seeds"] > 1 else ""
+    seeds = f" (mean ± std across {status['seeds']} seeds)" if status["seeds"] > 1 else ""
     scores = format_scores(status.get("scores") or {})
     return (f"generation {status['generation']:>5}/{status['generations']}: max return {status['max_return']:9.1f}, "
             f"mean {status['mean_return']:9.1f}, centre on {eval_episodes} fresh episodes "
@@ -403,7 +404,11 @@ class _Clock:
         chunk_seconds = max(seconds - self.previous, 1e-9)
         chunk_generations = report["generation"] - self.generation
         self.previous, self.generation = seconds, report["generation"]
-        self.eval_mean, self.eval_std = float(np.mean(evaluation["mean"])), float(np.mean(evaluation["std"]))
+        if self.config.sweep:   # across seeds, as every other figure of a sweep (evojax_rl.across_seeds)
+            figure = across_seeds.summarize(evaluation["mean"])
+            self.eval_mean, self.eval_std = figure.mean, figure.std
+        else:
+            self.eval_mean, self.eval_std = float(np.mean(evaluation["mean"])), float(np.mean(evaluation["std"]))
         self.scores = {name: float(np.mean(value)) for name, value in evaluation.get("scores", {}).items()}
         eta = (self.config.generations - report["generation"]) * chunk_seconds / max(chunk_generations, 1)
         return self._status(report["generation"], last(metrics.max_return), last(metrics.mean_return),
@@ -433,18 +438,25 @@ def _finish(result: Result, config: RunConfig, run_dir, resume: bool, start: int
         log(f"the {len(config.seeds)} seeds ran in groups of {result.seeds_per_call} per compiled call "
             "(all at once did not fit the device's memory)")
     final = result.evaluations[-1]
-    if config.sweep:
-        per_seed = np.asarray(final["mean"])
-        log("per seed: " + ", ".join(f"{k}: {v:.1f}" for k, v in zip(config.seeds, per_seed)))
+    if config.sweep:   # the figures across seeds (evojax_rl.across_seeds): the same as eval's and the report's
+        figure = across_seeds.summarize(final["mean"], config.seeds)
+        figures = (f"mean return {across_seeds.describe(figure)}, each seed's mean over {config.eval_episodes} "
+                   "fresh episodes")
         if run_dir is not None:
             rundir.write_summary(run_dir, {
                 "generation": final["generation"], "seeds": list(config.seeds),
-                "eval_mean": per_seed.tolist(), "eval_std": np.asarray(final["std"]).tolist(),
-                "mean_over_seeds": float(per_seed.mean()), "std_over_seeds": float(per_seed.std())})
-    log(f"evaluation: mean return {float(np.mean(final['mean'])):.1f} ± {float(np.mean(final['std'])):.1f} over "
-        f"{config.eval_episodes} fresh episodes after {final['generation']} generations; "
+                "eval_mean": list(figure.values), "eval_std": np.asarray(final["std"]).tolist(),
+                "mean_over_seeds": figure.mean, "std_over_seeds": figure.std,
+                "definition": across_seeds.DEFINITION})
+    else:
+        figures = (f"mean return {float(np.mean(final['mean'])):.1f} ± {float(np.mean(final['std'])):.1f} over "
+                   f"{config.eval_episodes} "
+                   "fresh episodes")
+    shown = rundir.shown_path(run_dir) if run_dir is not None else None
+    log(f"evaluation: {figures} after {final['generation']} generations; "
         f"{result.env_steps:,} env steps in {result.wall_seconds:.0f} s (compilation included)"
         # evolve counts this process only: a resumed run says so, and gives the run's clock as well
         + (f" in this process, from generation {start}; {clock.now():.0f} s on the run's clock" if resume else "")
-        + (f"; run directory {run_dir}, evaluate with: evojax-rl eval {run_dir}" if run_dir else "")
-        + (f" (or report: evojax-rl report {run_dir}/seed_* --out REPORT_DIR)" if run_dir and config.sweep else ""))
+        + (f"; run directory {shown}, evaluate with: evojax-rl eval {shown}" if run_dir else "")
+        + (f" (or report: evojax-rl report {os.path.join(shown, 'seed_*')} --out REPORT_DIR)"
+           if run_dir and config.sweep else ""))
