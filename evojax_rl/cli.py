@@ -157,17 +157,21 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     # The bare `evojax-rl` (the README's main job) keeps its run and writes a report: see run_train.
     args.main_job = main_job
-    if args.command == "functions":
-        return run_functions(args)
-    if args.command == "eval":
-        return run_eval(args)
-    if args.command == "list":
-        return run_list()
-    if args.command == "report":
-        return run_report(args)
-    if args.command == "render":
-        return run_render(args)
-    return run_train(args)
+    commands = {"functions": run_functions, "eval": run_eval, "list": lambda args: run_list(), "report": run_report,
+                "render": run_render, "train": run_train}
+    try:
+        return commands[args.command](args)
+    except KeyboardInterrupt:   # Ctrl-C where no handler notes it (train notes it from its first line on)
+        print(INTERRUPTED.get(args.command, INTERRUPTED[None]).format(command=args.command), file=sys.stderr,
+              flush=True)
+        return 130
+
+
+# The one line a command prints on Ctrl-C (exit code 130), instead of a traceback.
+INTERRUPTED = {
+    "functions": "evojax-rl functions: interrupted (Ctrl-C); the rows above are the runs that finished",
+    None: "evojax-rl {command}: interrupted (Ctrl-C)",
+}
 
 
 def read_config_file(path: str) -> dict:
@@ -426,7 +430,18 @@ def _refuse_changes_on_resume(args) -> None:
 
 
 def run_train(args) -> int:
-    """Resolves the flags into a config (every check before anything compiles) and runs it."""
+    """Resolves the flags into a config (every check before anything compiles) and runs it.
+
+    SIGINT/SIGTERM are noted from here on (:class:`evojax_rl.runner.StopRequest`), start-up and compilation
+    included, and acknowledged with one line at once; the run stops before writing anything when one came
+    during start-up, else after the running chunk's checkpoint (exit code 130 either way)."""
+    from evojax_rl import runner
+
+    with runner.StopRequest(notify=lambda line: print(line, flush=True)) as stop:
+        return _run_train(args, stop)
+
+
+def _run_train(args, stop) -> int:
     from evojax_rl import rundir, runner
 
     prepared = None
@@ -494,11 +509,16 @@ def run_train(args) -> int:
     try:
         runner.train(config, run_dir, resume=args.resume is not None,
                      generations=args.generations if args.resume is not None else None,
-                     log=lambda line: print(line, flush=True), prepared=prepared,
+                     log=lambda line: print(line, flush=True), prepared=prepared, stop=stop,
                      progress=bar, live=(lambda status: bar(status, chunk_done=False)) if sys.stdout.isatty() else None)
     except runner.Interrupted as stopped:
-        print(f"evojax-rl: {stopped}; checkpoint written, continue with: evojax-rl train --resume {run_dir}",
-              flush=True)
+        print(f"evojax-rl: {stopped}{_after_interruption(stopped, run_dir, args.resume is not None)}", flush=True)
+        return 130
+    except KeyboardInterrupt:   # a second Ctrl-C (runner.StopRequest): stopped at once, mid-chunk
+        kept = run_dir is not None and os.path.exists(os.path.join(run_dir, rundir.CONFIG))
+        print("evojax-rl: stopped at once by a second Ctrl-C"
+              + (f"; continue with: evojax-rl train --resume {rundir.shown_path(run_dir)} (from its last checkpoint, "
+                 "or from generation 0 if it has none)" if kept else ""), flush=True)
         return 130
     except CheckpointError as error:
         _fail(str(error))
@@ -512,6 +532,19 @@ def run_train(args) -> int:
     if args.main_job:
         print(write_main_job_report(run_dir), flush=True)
     return 0
+
+
+def _after_interruption(stopped, run_dir: str | None, resumed: bool) -> str:
+    """What the line on a stopped run adds: where it stands and the ``--resume`` that continues it, with a
+    path that works from the current directory."""
+    from evojax_rl.rundir import shown_path
+
+    if run_dir is None:
+        return " (no --out: nothing was kept)"
+    resume = f"evojax-rl train --resume {shown_path(run_dir)}"
+    if stopped.generation is not None:
+        return f"; checkpoint written, continue with: {resume}"
+    return f"; continue with: {resume}" if resumed else ""
 
 
 MAIN_JOB_RUNS = "runs"

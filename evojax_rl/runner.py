@@ -4,8 +4,9 @@
 :mod:`evojax_rl.rundir` (the files: config.json, metrics.jsonl, checkpoint, TensorBoard, summary).
 
 A checkpoint is written after every chunk of ``eval_every`` generations (after its metric lines, so a crash
-between the two loses nothing); SIGINT and SIGTERM stop the run at the end of the running chunk, after its
-checkpoint. :func:`train` with ``resume=True`` reloads the checkpoint, drops metric lines written after it,
+between the two loses nothing); SIGINT and SIGTERM (:class:`StopRequest`, installed before anything else)
+stop the run before it writes anything when they come during start-up, else at the end of the running chunk,
+after its checkpoint. :func:`train` with ``resume=True`` reloads the checkpoint, drops metric lines written after it,
 and continues: every key derives from the seed and the generation index, so the metrics equal those of an
 uninterrupted run (wall times aside). With ``generations=N`` it also extends a run, finished or not, to N
 generations in total: the metrics equal those of a run configured for N from the start, as long as its
@@ -20,6 +21,7 @@ import inspect
 import os
 import signal
 import sys
+import threading
 import time
 from typing import Any, Callable, Mapping, NamedTuple
 
@@ -35,7 +37,14 @@ from evojax_rl.config import format_seeds, parse_seeds  # noqa: F401 (re-exporte
 
 
 class Interrupted(Exception):
-    """Raised inside the run when SIGINT or SIGTERM arrived; the checkpoint of the last chunk is on disk."""
+    """Raised inside the run when SIGINT or SIGTERM arrived.
+
+    ``generation``: the generations the checkpoint on disk holds, or None when the signal came during
+    start-up and the run stopped before writing anything."""
+
+    def __init__(self, message: str, generation: int | None = None):
+        super().__init__(message)
+        self.generation = generation
 
 
 def resolve(values: Mapping[str, Any] | RunConfig) -> dict:
@@ -219,7 +228,7 @@ def progress_line(status: dict, eval_episodes: int) -> str:
 def train(config: Mapping[str, Any] | RunConfig | None, run_dir: str | None = None, *, resume: bool = False,
           generations: int | None = None, log: Callable[[str], None] = print,
           progress: Callable[[dict], None] | None = None, live: Callable[[dict], None] | None = None,
-          prepared: Prepared | None = None) -> Result:
+          prepared: Prepared | None = None, stop: StopRequest | None = None) -> Result:
     """Runs (or, with ``resume``, continues) a training run, writing ``run_dir`` when given.
 
     With ``resume``, ``config`` is ignored (``run_dir``'s config.json is used) and ``generations``, when
@@ -230,17 +239,38 @@ def train(config: Mapping[str, Any] | RunConfig | None, run_dir: str | None = No
     second, ETA); without it a plain :func:`progress_line` goes to ``log``. ``live``, when given, receives
     the same dict after every generation while a chunk runs (the evaluation is the last chunk's; in a sweep,
     the mean over the seeds); it adds a host callback to the compiled program, so leave it out for benchmarks.
-    ``prepared``: what :func:`prepare` built for this config, to build it only once. Raises
-    :class:`Interrupted` after SIGINT/SIGTERM, once the running chunk's checkpoint is written.
+    ``prepared``: what :func:`prepare` built for this config, to build it only once.
+
+    SIGINT/SIGTERM are noted from the first line on (or by ``stop``, a :class:`StopRequest` the caller
+    installed earlier still): one arriving before the first generation raises :class:`Interrupted` before
+    anything is written; later, once the running chunk's checkpoint is written. A resumed run directory that
+    has its config.json but no checkpoint (a process killed before its first chunk ended) starts from
+    generation 0 with its recorded config, its metric lines dropped.
     """
+    with contextlib.ExitStack() as stack:
+        if stop is None:   # installed before anything else, so that start-up is covered too
+            stop = stack.enter_context(StopRequest())
+        stop.phase = "start-up"
+        return _train(config, run_dir, resume, generations, log, progress, live, prepared, stop)
+
+
+def _train(config, run_dir, resume, generations, log, progress, live, prepared, stop: StopRequest) -> Result:
     config = _run_config(config, run_dir, resume, generations)
     if run_dir is not None and not resume:
         rundir.check_new(run_dir)
     prepared = prepared if prepared is not None and prepared.config == config else prepare(config)
+    if not stop.begin():   # a signal during start-up: nothing written yet, nothing to keep
+        raise Interrupted(f"stopped by {stop.name} before training started; nothing was written", generation=None)
     seeds, sweep = config.seed_list, config.sweep
     directories = [directory for _, directory in rundir.seed_dirs(run_dir, seeds, sweep)] if run_dir else []
     carry, elapsed_before, start = None, 0.0, 0
-    if run_dir is not None and resume:
+    if run_dir is not None and resume and not os.path.exists(os.path.join(run_dir, rundir.CHECKPOINT)):
+        # Stopped before its first checkpoint (killed while compiling): it starts again from generation 0,
+        # with the config its config.json recorded.
+        _restart(run_dir, config, seeds, sweep)
+        log(f"resuming {run_dir}: no checkpoint yet (it stopped before its first), starting it from generation 0 "
+            "with its config.json")
+    elif run_dir is not None and resume:
         carry, meta = _resume(run_dir, prepared, generations, directories)
         elapsed_before, start = float(meta["extra"].get("wall_seconds", 0.0)), meta["generation"]
         log(f"resuming {run_dir} at generation {start}")
@@ -254,18 +284,19 @@ def train(config: Mapping[str, Any] | RunConfig | None, run_dir: str | None = No
         seconds = clock.now()
         if run_dir is not None:
             _write_chunk(run_dir, directories, board, report, seconds, identity, sweep)
+        stop.phase = "training"
         status = clock.chunk_status(report, seconds)
         (progress or (lambda s: log(progress_line(s, config.eval_episodes))))(status)
         if stop.signal is not None and report["generation"] < config.generations:
-            raise Interrupted(f"stopped by signal {stop.signal} after generation {report['generation']}")
+            raise Interrupted(f"stopped by {stop.name} after generation {report['generation']}",
+                              generation=report["generation"])
 
     try:
-        with _Signals() as stop:
-            result = evolve(prepared.task, prepared.policy, prepared.solver, rollout=config.rollout,
-                            generations=config.generations, seed=config.seed, seeds=config.seeds,
-                            eval_every=config.eval_every, eval_episodes=config.eval_episodes, callback=after_chunk,
-                            carry=carry, seeds_per_call=config.seeds_per_call,
-                            on_generation=(lambda metrics: live(clock.live_status(metrics))) if live else None)
+        result = evolve(prepared.task, prepared.policy, prepared.solver, rollout=config.rollout,
+                        generations=config.generations, seed=config.seed, seeds=config.seeds,
+                        eval_every=config.eval_every, eval_episodes=config.eval_episodes, callback=after_chunk,
+                        carry=carry, seeds_per_call=config.seeds_per_call,
+                        on_generation=(lambda metrics: live(clock.live_status(metrics))) if live else None)
         _finish(result, config, run_dir, resume, start, clock, log)
         return result
     finally:
@@ -289,6 +320,14 @@ def _run_config(config, run_dir, resume, generations) -> RunConfig:
     if generations is not None:
         config = config.replace(generations=checks.integer(generations, "generations", minimum=1))
     return config
+
+
+def _restart(run_dir: str, config: RunConfig, seeds: list[int], sweep: bool) -> None:
+    """Makes a run directory that has its config.json but no checkpoint a new run's again: empty metric files
+    (and a sweep's seed directories) under the recorded config (with a new generation total, when the resume
+    gave one); the record's header (versions, device, command) is kept."""
+    header = {key: value for key, value in rundir.read_record(run_dir).items() if key != "config"}
+    rundir.create(run_dir, config.to_dict(), header, seeds, sweep)
 
 
 def _resume(run_dir: str, prepared: Prepared, generations: int | None, directories: list[str]):
@@ -360,21 +399,102 @@ def _metric_lines(metrics: GenerationMetrics, evaluation: dict, wall_seconds: fl
     return lines
 
 
-class _Signals(contextlib.AbstractContextManager):
-    """Notes SIGINT/SIGTERM (``signal``) instead of dying mid-chunk; restores the handlers on exit."""
+class StopRequest(contextlib.AbstractContextManager):
+    """SIGINT/SIGTERM noted (``signal``: the number, or None) instead of dying mid-run; the previous handlers
+    come back on exit.
+
+    Installed first thing (``evojax-rl train`` does so before parsing its config), it covers the whole start-up:
+    :func:`train` stops before writing anything when a signal came before its first generation, and after the
+    running chunk's checkpoint otherwise. A second SIGINT raises KeyboardInterrupt (stop at once: a run without
+    a checkpoint then starts again from generation 0 on resume).
+
+    ``notify``, when given, receives one line acknowledging the first signal at once, even while the main
+    thread is inside XLA's compiler, where Python's signal handlers wait for it to return: the signal's wakeup
+    byte (:func:`signal.set_wakeup_fd`) is read by a watcher thread. ``phase`` ("start-up", "compiling",
+    "training"; :func:`train` sets it) picks the line.
+    """
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+    ACKNOWLEDGEMENTS = {
+        "start-up": "stopping before the run starts",
+        "compiling": "stopping after the first chunk's checkpoint (compiling now)",
+        "training": "stopping after the running chunk's checkpoint",
+    }
+
+    def __init__(self, notify: Callable[[str], None] | None = None):
+        self.notify, self.signal, self.phase = notify, None, "start-up"
+        self._lock = threading.RLock()   # re-entrant: the handler may run while the main thread holds it
+        self._acknowledged = False
+        self._watcher = self._pipe = None
 
     def __enter__(self):
-        self.signal = None
-        self.previous = {s: signal.signal(s, self._note) for s in (signal.SIGINT, signal.SIGTERM)}
+        self.signal, self._acknowledged = None, False
+        self.previous = {s: signal.signal(s, self._handle) for s in self.SIGNALS}
+        if self.notify is not None:
+            read, write = os.pipe()
+            os.set_blocking(write, False)
+            self._pipe, self._previous_fd = (read, write), signal.set_wakeup_fd(write, warn_on_full_buffer=False)
+            self._watcher = threading.Thread(target=self._watch, args=(read,), daemon=True)
+            self._watcher.start()
         return self
 
-    def _note(self, number, frame):
-        self.signal = number
+    def _handle(self, number, frame):
+        """The Python-level handler (main thread): the first signal is noted, a second SIGINT stops at once."""
+        with self._lock:
+            first = self.signal is None
+            if first:
+                self.signal = number
+        if first:
+            self._acknowledge(number)
+        elif number == signal.SIGINT:
+            raise KeyboardInterrupt
+
+    def _acknowledge(self, number: int) -> None:
+        with self._lock:
+            if self._acknowledged or self.notify is None:
+                return
+            self._acknowledged = True
+            phase = self.phase
+        self.notify(f"evojax-rl: {signal.Signals(number).name} received: {self.ACKNOWLEDGEMENTS[phase]}"
+                    + ("; Ctrl-C again stops at once" if phase != "start-up" else ""))
+
+    def begin(self) -> bool:
+        """Whether the run may start: False when a signal came during start-up; else the phase moves on to
+        "compiling" (a signal from here on stops the run after the first chunk's checkpoint)."""
+        with self._lock:
+            if self.signal is not None:
+                return False
+            self.phase = "compiling"
+            return True
+
+    def _watch(self, read: int) -> None:
+        """The watcher thread: acknowledges the first signal as it arrives (noting it is the handler's)."""
+        while True:
+            try:
+                data = os.read(read, 64)
+            except OSError:
+                return
+            if not data:    # the write end closed: the context is done
+                return
+            for number in data:
+                if number in self.SIGNALS:
+                    self._acknowledge(number)
 
     def __exit__(self, *exc):
         for number, handler in self.previous.items():
             signal.signal(number, handler)
+        if self._pipe is not None:
+            signal.set_wakeup_fd(self._previous_fd)
+            os.close(self._pipe[1])
+            self._watcher.join(timeout=1.0)
+            os.close(self._pipe[0])
+            self._pipe = self._watcher = None
         return False
+
+    @property
+    def name(self) -> str:
+        """``"SIGINT"``: the signal noted (``""`` for none)."""
+        return signal.Signals(self.signal).name if self.signal is not None else ""
 
 
 class _Clock:

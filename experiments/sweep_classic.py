@@ -118,13 +118,12 @@ def main() -> int:
                 runner.train(config, run_dir, log=lambda line: None)
         except runner.Interrupted as error:
             stopped = f" (time limit: {error})"
-        except KeyboardInterrupt:
-            # The limit fell before the runner had installed its handler (while building the task or
-            # compiling): nothing was trained, and the next config still runs.
-            # A resumed run keeps what its earlier calls trained.
-            stopped = " (time limit: before the first chunk" + ("; reported as it was)" if resume else
-                                                                 "; nothing to report)")
-            trained = resume
+            if error.generation is None:
+                # The limit fell during the runner's start-up (building the task): nothing was trained, and the
+                # next config still runs. A resumed run keeps what its earlier calls trained.
+                stopped = " (time limit: before the first chunk" + ("; reported as it was)" if resume else
+                                                                     "; nothing to report)")
+                trained = resume
         finally:
             if timer is not None:
                 timer.cancel()

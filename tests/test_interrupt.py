@@ -1,0 +1,121 @@
+"""Ctrl-C early: noted from train's first line (start-up and compilation included) and acknowledged at once; a
+run stopped before its first checkpoint starts again from generation 0 on --resume; `functions` answers
+Ctrl-C with one line and exit code 130."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+from run_metrics import metrics
+
+from evojax_rl import runner
+from evojax_rl.cli import main
+
+# A sweep, so that the seed directories are covered too.
+CONFIG = {"task": "cartpole", "solver": "cma_es", "pop_size": 8, "hidden": [4], "generations": 4, "eval_every": 2,
+          "eval_episodes": 2, "seeds": [0, 1]}
+FLAGS = ["--task", "cartpole", "--solver", "cma_es", "--pop-size", "8", "--hidden", "4", "--generations", "4",
+         "--eval-every", "2", "--eval-episodes", "2", "--seeds", "0-1"]
+
+
+@pytest.fixture(scope="module")
+def uninterrupted(tmp_path_factory):
+    run_dir = str(tmp_path_factory.mktemp("whole") / "run")
+    runner.train(CONFIG, run_dir, log=lambda line: None)
+    return run_dir
+
+
+def sigint_inside(monkeypatch, name: str) -> None:
+    """``runner.<name>`` first delivers a real SIGINT to this process, then does its work."""
+    real = getattr(runner, name)
+
+    def wrapped(*args, **kwargs):
+        signal.raise_signal(signal.SIGINT)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(runner, name, wrapped)
+
+
+def test_sigint_during_start_up_stops_before_anything_is_written(tmp_path, monkeypatch, capsys):
+    sigint_inside(monkeypatch, "prepare")     # building the task: before train used to install its handler
+    run_dir = str(tmp_path / "run")
+    with pytest.raises(runner.Interrupted) as stopped:
+        runner.train(CONFIG, run_dir, log=lambda line: None)
+    assert str(stopped.value) == "stopped by SIGINT before training started; nothing was written"
+    assert stopped.value.generation is None and not os.path.exists(run_dir)
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler     # the handlers are given back
+    assert main(["train", *FLAGS, "--out", run_dir]) == 130
+    lines = capsys.readouterr().out.splitlines()
+    assert lines.count("evojax-rl: SIGINT received: stopping before the run starts") == 1   # acknowledged once
+    assert lines[-1] == "evojax-rl: stopped by SIGINT before training started; nothing was written"
+    assert not os.path.exists(run_dir)
+
+
+def test_a_run_killed_before_its_first_checkpoint_restarts_on_resume(uninterrupted, tmp_path, monkeypatch, capsys):
+    """Killed while its first chunk compiled (here: the generation raises), a run leaves config.json and empty
+    metrics; --resume used to refuse it ("no checkpoint"); it now starts from generation 0 with that config."""
+    def killed(*args, **kwargs):
+        raise MemoryError("killed while compiling")
+
+    monkeypatch.setattr(runner, "evolve", killed)
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(MemoryError):
+        main(["train", *FLAGS, "--out", "run"])
+    assert sorted(os.listdir("run")) == ["config.json", "seed_0", "seed_1"]
+    monkeypatch.undo()
+    monkeypatch.chdir(tmp_path)
+    capsys.readouterr()
+    assert main(["train", "--resume", "run"]) == 0
+    out = capsys.readouterr().out
+    assert ("resuming run: no checkpoint yet (it stopped before its first), starting it from generation 0 with its "
+            "config.json\n") in out
+    for seed in ("seed_0", "seed_1"):
+        assert metrics(os.path.join("run", seed)) == metrics(os.path.join(uninterrupted, seed))
+
+
+def test_sigint_while_compiling_is_acknowledged_at_once_and_stops_after_the_first_checkpoint(tmp_path):
+    run_dir = tmp_path / "run"
+    # 40 generations: the run is still compiling or in its first chunks when the signal arrives.
+    process = subprocess.Popen(
+        [sys.executable, "-m", "evojax_rl", "train", "--task", "cartpole", "--solver", "openai_es", "--pop-size", "12",
+         "--hidden", "5", "--generations", "40", "--eval-every", "2", "--eval-episodes", "3", "--out", "run"],
+        cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    deadline = time.time() + 120
+    while not (run_dir / "config.json").exists() and time.time() < deadline and process.poll() is None:
+        time.sleep(0.01)
+    process.send_signal(signal.SIGINT)
+    out, _ = process.communicate(timeout=120)
+    if process.returncode == 0:
+        pytest.skip("the run finished before the signal arrived")
+    assert process.returncode == 130, out
+    lines = out.splitlines()
+    acknowledged = [line for line in lines if line.startswith("evojax-rl: SIGINT received: ")]
+    assert acknowledged in (
+        ["evojax-rl: SIGINT received: stopping after the first chunk's checkpoint (compiling now); Ctrl-C again "
+         "stops at once"],
+        ["evojax-rl: SIGINT received: stopping after the running chunk's checkpoint; Ctrl-C again stops at once"]), out
+    if "compiling now" in acknowledged[0]:   # said at once, not once the compilation had ended
+        progress = [index for index, line in enumerate(lines) if line.startswith("generation ")]
+        assert lines.index(acknowledged[0]) < progress[0], out
+    assert lines[-1].startswith("evojax-rl: stopped by SIGINT after generation "), out
+    assert lines[-1].endswith("; checkpoint written, continue with: evojax-rl train --resume run"), out
+    assert "Traceback" not in out
+
+
+def test_functions_answers_ctrl_c_with_one_line():
+    process = subprocess.Popen(
+        [sys.executable, "-m", "evojax_rl", "functions", "--functions", "sphere", "--generations", "3000"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    while process.poll() is None and not process.stdout.readline().startswith("| solver |"):
+        pass
+    process.send_signal(signal.SIGINT)
+    out, err = process.communicate(timeout=120)
+    assert process.returncode == 130, err
+    assert "Traceback" not in err, err
+    assert err.splitlines()[-1] == ("evojax-rl functions: interrupted (Ctrl-C); the rows above are the runs that "
+                                    "finished")
