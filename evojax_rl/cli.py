@@ -9,6 +9,7 @@
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 import os
 import sys
@@ -198,6 +199,13 @@ def run_report(args) -> int:
     return 0
 
 
+# `evojax-rl list`'s lines on the task names no list holds.
+LIST_GYMNAX = "gymnax:<id> (any gymnax id, e.g. gymnax:CartPole-v1; pure JAX, like the classic tasks)"
+NO_GYMNAX = "gymnax is not installed: pip install 'evojax_rl[gymnax]'"
+LIST_USER_TASK = ("MODULE:CALLABLE (a task of your own, e.g. my_tasks:make_task: a callable, in a module importable "
+                  "from the working directory or sys.path, that returns an evojax_rl.tasks.Task)")
+
+
 def run_list() -> int:
     from evojax_rl import policies, tasks
     from evojax_rl.rollout import FITNESS_VARIANTS
@@ -205,6 +213,8 @@ def run_list() -> int:
     print("solvers:  " + ", ".join(solvers.ALL_NAMES))
     print("tasks:    " + ", ".join(tasks.names()) + ", gymnasium:<id> (any Gymnasium id, e.g. "
           "gymnasium:LunarLander-v3; episodes on the host)")
+    print(f"          {LIST_GYMNAX}" + ("" if importlib.util.find_spec("gymnax") else f" ({NO_GYMNAX})"))
+    print(f"          {LIST_USER_TASK}")
     print("backends: " + ", ".join(tasks.BACKENDS) + " (brax tasks)")
     print("policies: " + ", ".join(policies.NAMES) + ", " + ", ".join(
         f"{name} (with solver {name}, its default there)" for name in policies.SIZED))
@@ -318,13 +328,11 @@ def block_size_hint(config, platform: str, devices: int) -> str | None:
     """A suggestion to simulate the episodes in blocks, where experiments/RESULTS.md measured it to pay: a
     CPU split into several devices, more than 256 episodes per device and no ``block_size`` given."""
     from evojax_rl import config as config_lib
-    from evojax_rl.tasks import classic
 
     config = config_lib.resolve(config)
     episodes = config.pop_size * config.rollout.episodes_per_candidate
     block = 128 * devices
-    physics = (config.task not in classic.NAMES and not config.task.startswith("function:")
-               and not config_lib.is_gymnasium_task(config.task))   # a host task has no JAX blocks
+    physics = config_lib.is_brax_task(config.task)   # where blocks were measured (a host task has none at all)
     if (not physics or platform != "cpu" or devices < 2 or config.rollout.block_size is not None
             or episodes <= 256 * devices or episodes % block):
         return None

@@ -13,10 +13,11 @@ Everything else derives from the fields declared here and there:
 - the call into :func:`evojax_rl.evolve` (``rollout=config.rollout``).
 
 Task families (:data:`TASK_FAMILIES`): a family of task names (``classification:*``, ``function:*``,
-``gymnasium:*``) declares its defaults for keys left unset (a classification task runs with common random
-numbers, without observation normalisation, evaluated on one full pass of its test split), the keys that
-apply to it alone (refused for other tasks, naming the task), the keys it refuses and the policies it takes.
-:func:`resolve` applies them; a key set explicitly wins. A new family is one :class:`TaskFamily` entry.
+``gymnasium:*``, ``gymnax:*``, ``MODULE:CALLABLE``) declares its defaults for keys left unset (a
+classification task runs with common random numbers, without observation normalisation, evaluated on one
+full pass of its test split), the keys that apply to it alone (refused for other tasks, naming the task),
+the keys it refuses and the policies it takes. :func:`resolve` applies them; a key set explicitly wins. A
+new family is one :class:`TaskFamily` entry.
 
 A new key is one :func:`~evojax_rl.checks.setting` line in :class:`RunConfig` (or in ``RolloutConfig``, for
 how episodes run), plus its use. A key left unset is not passed to the solver's factory where its default
@@ -28,7 +29,7 @@ from __future__ import annotations
 import dataclasses
 import os
 import typing
-from typing import Any, Mapping
+from typing import Any, Callable, Mapping
 
 from evojax_rl import checks, solvers, tasks
 from evojax_rl.policies._common import ACTIVATIONS as _activations
@@ -117,7 +118,8 @@ class RunConfig:
 
     task: str = checks.setting(
         "inverted_pendulum", "task name: classic control, a brax environment, function:<name>, "
-        "classification:<dataset> or gymnasium:<id> (any Gymnasium id); `evojax-rl list` lists them", _task)
+        "classification:<dataset>, gymnasium:<id> (any Gymnasium id), gymnax:<id> (any gymnax id) or "
+        "MODULE:CALLABLE (a callable returning a Task); `evojax-rl list` lists them", _task)
     backend: str = checks.setting(
         "mjx", "brax backend: mjx, spring, positional, generalized (ignored by non-brax tasks)", _backend)
     num_envs: int | None = checks.setting(
@@ -242,6 +244,8 @@ class TaskFamily:
         constant policy unless the config names or sizes another one).
       refuses: ``{key: reason}``: keys that must stay at their defaults for this family, and why.
       policies: the policies the family's tasks take.
+      match: for a family no prefix names (``MODULE:CALLABLE``): whether a task name is the family's; it then
+        replaces ``prefix``.
     """
 
     label: str
@@ -251,6 +255,11 @@ class TaskFamily:
     unless: tuple[str, ...] = ()
     refuses: Mapping[str, str] = dataclasses.field(default_factory=dict)
     policies: tuple[str, ...] = ("mlp", "linear", "gru", "lstm", "neat")
+    match: Callable[[str], bool] | None = None
+
+    def owns(self, name: str) -> bool:
+        """Whether the task name belongs to this family."""
+        return self.match(name) if self.match is not None else name.startswith(self.prefix)
 
     def unset_defaults(self, given: Mapping[str, Any]) -> dict:
         """The family's defaults of the keys not in ``given`` (none if a key of ``unless`` is given)."""
@@ -277,13 +286,17 @@ TASK_FAMILIES = (
                refuses={"episode_length": "does not apply: a minibatch is one step and an evaluation a full pass "
                                           "over the test split"},
                policies=("mlp", "linear", "conv")),
+    # gymnax environments (an optional extra) and tasks of your own run in JAX like the classic ones: nothing
+    # of the config changes for them; the entries name them in messages and keep them apart from OTHER_TASKS.
+    TaskFamily("gymnax:*", "gymnax:"),
+    TaskFamily("MODULE:CALLABLE", "", match=tasks.is_user_task),
 )
 OTHER_TASKS = TaskFamily("other", "")
 
 
 def task_family(name: str) -> TaskFamily:
     """The :class:`TaskFamily` of a task name (:data:`OTHER_TASKS` for the classic, brax and gymnax tasks)."""
-    return next((family for family in TASK_FAMILIES if name.startswith(family.prefix)), OTHER_TASKS)
+    return next((family for family in TASK_FAMILIES if family.owns(name)), OTHER_TASKS)
 
 
 def _fields() -> dict[str, dataclasses.Field]:

@@ -1,4 +1,6 @@
-"""gymnax environments as :class:`Task`s (gymnax is an optional dependency: ``pip install gymnax``).
+"""gymnax environments as :class:`Task`s (gymnax is an optional extra: ``pip install 'evojax_rl[gymnax]'``).
+
+On the command line: ``--task gymnax:<id>``, e.g. ``gymnax:CartPole-v1`` (:func:`evojax_rl.tasks.make`).
 
 gymnax's ``step`` auto-resets; the adapter calls the underlying ``step_env`` instead, so the rollout sees the
 terminal transition and masks what follows. gymnax transitions take a key: the adapter carries one in the
@@ -13,6 +15,7 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 
+from evojax_rl.suggest import closest_hint
 from evojax_rl.tasks.base import Task, TaskState
 
 
@@ -36,13 +39,16 @@ def gymnax(name_or_env: Any, env_params: Any = None, *, episode_length: int | No
         import gymnax as gymnax_lib
         from gymnax.environments import spaces
     except ImportError as error:  # pragma: no cover - depends on the environment
-        raise ImportError("evojax_rl.tasks.gymnax needs gymnax: pip install gymnax") from error
+        raise ImportError("evojax_rl.tasks.gymnax needs gymnax, an optional extra: pip install "
+                          "'evojax_rl[gymnax]'") from error
 
     if isinstance(name_or_env, str):
         try:
             env, default_params = gymnax_lib.make(name_or_env)
-        except (ValueError, KeyError) as error:
-            raise ValueError(f"unknown gymnax environment {name_or_env!r}: {error}") from None
+        except (ValueError, KeyError):
+            known = list(getattr(gymnax_lib, "registered_envs", []))
+            raise ValueError(f"unknown gymnax environment {name_or_env!r}: choose from {', '.join(known)}"
+                             f"{closest_hint(name_or_env, known)}") from None
         name = name_or_env
     else:
         env, default_params = name_or_env, name_or_env.default_params
