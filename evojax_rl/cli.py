@@ -237,6 +237,9 @@ def load_run(run_dir: str):
         # One seed of a sweep: its carry is in the sweep's checkpoint, with every other seed's.
         _fail(f"{run_dir} is seed {config.seed} of the sweep {sweep}, whose checkpoint holds every seed: "
               f"run the command on {sweep} (eval scores each seed; render replays its first)")
+    if not os.path.exists(os.path.join(run_dir, rundir.CHECKPOINT)):
+        _fail(f"{run_dir} has no checkpoint yet (its run stopped before the first one, or has not reached it): "
+              f"evojax-rl train --resume {rundir.shown_path(run_dir)} trains it from generation 0")
     try:
         prepared = runner.prepare(config)
     except (ValueError, FileNotFoundError) as error:   # e.g. a classification run's data_dir gone since

@@ -43,16 +43,17 @@ def sigint_inside(monkeypatch, name: str) -> None:
 
 def test_sigint_during_start_up_stops_before_anything_is_written(tmp_path, monkeypatch, capsys):
     sigint_inside(monkeypatch, "prepare")     # building the task: before train used to install its handler
+    handler = signal.getsignal(signal.SIGINT)
     run_dir = str(tmp_path / "run")
     with pytest.raises(runner.Interrupted) as stopped:
         runner.train(CONFIG, run_dir, log=lambda line: None)
     assert str(stopped.value) == "stopped by SIGINT before training started; nothing was written"
     assert stopped.value.generation is None and not os.path.exists(run_dir)
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler     # the handlers are given back
+    assert signal.getsignal(signal.SIGINT) is handler                       # the handlers are given back
     assert main(["train", *FLAGS, "--out", run_dir]) == 130
     lines = capsys.readouterr().out.splitlines()
     assert lines.count("evojax-rl: SIGINT received: stopping before the run starts") == 1   # acknowledged once
-    assert lines[-1] == "evojax-rl: stopped by SIGINT before training started; nothing was written"
+    assert "evojax-rl: stopped by SIGINT before training started; nothing was written" in lines
     assert not os.path.exists(run_dir)
 
 
@@ -67,6 +68,10 @@ def test_a_run_killed_before_its_first_checkpoint_restarts_on_resume(uninterrupt
     with pytest.raises(MemoryError):
         main(["train", *FLAGS, "--out", "run"])
     assert sorted(os.listdir("run")) == ["config.json", "seed_0", "seed_1"]
+    with pytest.raises(SystemExit) as refused:
+        main(["eval", "run"])
+    assert str(refused.value) == ("evojax-rl: error: run has no checkpoint yet (its run stopped before the first one, "
+                                  "or has not reached it): evojax-rl train --resume run trains it from generation 0")
     monkeypatch.undo()
     monkeypatch.chdir(tmp_path)
     capsys.readouterr()

@@ -64,6 +64,7 @@ def _import(spec: str, module_name: str):
     added = here not in sys.path and "" not in sys.path
     if added:
         sys.path.insert(0, here)
+    importlib.invalidate_caches()   # a module written just now (or a new working directory) is found
     try:
         return importlib.import_module(module_name)
     except ModuleNotFoundError as error:
