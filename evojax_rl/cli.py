@@ -133,7 +133,8 @@ def _add_train_arguments(train: argparse.ArgumentParser) -> None:
     train.add_argument("--resume", default=None, metavar="RUN_DIR",
                        help="continue the run in RUN_DIR from its checkpoint (its config.json is used; "
                             "--generations N extends it to N in total); the metrics equal those of an "
-                            "uninterrupted run")
+                            "uninterrupted run. A run stopped before its first checkpoint starts again from "
+                            "generation 0")
 
 
 def _add_function_arguments(parser: argparse.ArgumentParser) -> None:
