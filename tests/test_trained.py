@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 
 import jax
@@ -65,8 +66,9 @@ def test_best_and_the_seeds_of_a_sweep(tmp_path):
     assert evojax_rl.load(sweep, "best").which == "best"
     with pytest.raises(ValueError, match=r"seed must be one of the sweep's seeds \[0, 1\], got 5"):
         evojax_rl.load(sweep, seed=5)
-    with pytest.raises(ValueError, match=r"seed_1 is seed 1 of the sweep .*sweep_g2, whose checkpoint holds every "
-                                         r"seed: load\('.*sweep_g2', seed=1\)"):
+    # The sweep named is the copy's (the seed's parent), not the path its config.json recorded (/tmp/fx/sweep_g2).
+    with pytest.raises(ValueError, match=rf"seed_1 is seed 1 of the sweep {re.escape(sweep)}, whose checkpoint holds "
+                                         rf"every seed: load\({re.escape(repr(sweep))}, seed=1\)"):
         evojax_rl.load(os.path.join(sweep, "seed_1"))
     with pytest.raises(ValueError, match=r"which must be one of \('center', 'best'\), got 'worst'"):
         evojax_rl.load(sweep, "worst")
