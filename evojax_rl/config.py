@@ -295,7 +295,7 @@ OTHER_TASKS = TaskFamily("other", "")
 
 
 def task_family(name: str) -> TaskFamily:
-    """The :class:`TaskFamily` of a task name (:data:`OTHER_TASKS` for the classic, brax and gymnax tasks)."""
+    """The :class:`TaskFamily` of a task name (:data:`OTHER_TASKS` for the classic and brax tasks)."""
     return next((family for family in TASK_FAMILIES if family.owns(name)), OTHER_TASKS)
 
 
