@@ -42,7 +42,7 @@ def test_bootstrap_interval_stays_within_the_seeds_where_mean_plus_1_96_sd_does_
     assert low.shape == high.shape == (3,)
     for column in range(3):
         single = across_seeds.bootstrap_interval(curves[:, column])
-        assert (low[column], high[column]) == pytest.approx(single)
+        assert (low[column], high[column]) == pytest.approx(tuple(map(float, single)))
         assert curves[:, column].min() <= low[column] <= high[column] <= curves[:, column].max()
     with pytest.raises(ValueError, match=r"^confidence must lie in \(0, 1\), got 95$"):
         across_seeds.bootstrap_interval(values, confidence=95)

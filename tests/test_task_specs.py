@@ -60,7 +60,7 @@ def test_families_are_config_entries():
                                   "--workers")
 
 
-def test_gymnax_task_trains_and_evaluates(tmp_path, capsys):
+def test_gymnax_task_trains(tmp_path, capsys):
     pytest.importorskip("gymnax")
     run_dir = str(tmp_path / "run")
     assert main(["train", "--task", "gymnax:CartPole-v1", *TINY, "--episode-length", "50", "--out", run_dir]) == 0
@@ -68,11 +68,10 @@ def test_gymnax_task_trains_and_evaluates(tmp_path, capsys):
     assert header in capsys.readouterr().out
     with open(os.path.join(run_dir, "config.json")) as file:
         assert json.load(file)["config"]["task"] == "gymnax:CartPole-v1"
-    assert [line["generation"] for line in metrics(run_dir)] == [0, 1]
-    assert all(line["mean_length"] <= 50 for line in metrics(run_dir))   # --episode-length reached the rollout
-    assert main(["eval", run_dir, "--episodes", "3"]) == 0
-    with open(os.path.join(run_dir, "eval.json")) as file:
-        assert 1 <= json.load(file)["mean"] <= 50                        # CartPole pays 1 a step, 50 steps at most
+    lines = metrics(run_dir)
+    assert [line["generation"] for line in lines] == [0, 1]
+    assert all(line["mean_length"] <= 50 for line in lines)      # --episode-length reached the rollout
+    assert all(1 <= line["eval_mean"] <= 50 for line in lines)   # CartPole pays 1 a step, 50 steps at most
 
 
 def test_gymnax_errors_name_the_task(monkeypatch):
