@@ -94,7 +94,11 @@ def test_sigint_while_compiling_is_acknowledged_at_once_and_stops_after_the_firs
     while not (run_dir / "config.json").exists() and time.time() < deadline and process.poll() is None:
         time.sleep(0.01)
     process.send_signal(signal.SIGINT)
-    out, _ = process.communicate(timeout=120)
+    sent, arrivals = time.time(), []     # (seconds after the signal, line)
+    for line in process.stdout:
+        arrivals.append((time.time() - sent, line.rstrip()))
+    process.wait(timeout=120)
+    out = "\n".join(line for _, line in arrivals)
     if process.returncode == 0:
         pytest.skip("the run finished before the signal arrived")
     assert process.returncode == 130, out
@@ -105,8 +109,10 @@ def test_sigint_while_compiling_is_acknowledged_at_once_and_stops_after_the_firs
          "stops at once"],
         ["evojax-rl: SIGINT received: stopping after the running chunk's checkpoint; Ctrl-C again stops at once"]), out
     if "compiling now" in acknowledged[0]:   # said at once, not once the compilation had ended
-        progress = [index for index, line in enumerate(lines) if line.startswith("generation ")]
-        assert lines.index(acknowledged[0]) < progress[0], out
+        said = next(after for after, line in arrivals if line == acknowledged[0])
+        progress = next(after for after, line in arrivals if line.startswith("generation "))
+        # (measured: 0.005 s after the signal, the first generation 6.7 s after it, on a 2-core CPU)
+        assert said < 0.5 * progress, arrivals
     assert lines[-1].startswith("evojax-rl: stopped by SIGINT after generation "), out
     assert lines[-1].endswith("; checkpoint written, continue with: evojax-rl train --resume run"), out
     assert "Traceback" not in out
