@@ -9,6 +9,7 @@
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 import os
 import sys
@@ -132,7 +133,8 @@ def _add_train_arguments(train: argparse.ArgumentParser) -> None:
     train.add_argument("--resume", default=None, metavar="RUN_DIR",
                        help="continue the run in RUN_DIR from its checkpoint (its config.json is used; "
                             "--generations N extends it to N in total); the metrics equal those of an "
-                            "uninterrupted run")
+                            "uninterrupted run. A run stopped before its first checkpoint starts again from "
+                            "generation 0")
 
 
 def _add_function_arguments(parser: argparse.ArgumentParser) -> None:
@@ -157,17 +159,21 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     # The bare `evojax-rl` (the README's main job) keeps its run and writes a report: see run_train.
     args.main_job = main_job
-    if args.command == "functions":
-        return run_functions(args)
-    if args.command == "eval":
-        return run_eval(args)
-    if args.command == "list":
-        return run_list()
-    if args.command == "report":
-        return run_report(args)
-    if args.command == "render":
-        return run_render(args)
-    return run_train(args)
+    commands = {"functions": run_functions, "eval": run_eval, "list": lambda args: run_list(), "report": run_report,
+                "render": run_render, "train": run_train}
+    try:
+        return commands[args.command](args)
+    except KeyboardInterrupt:   # Ctrl-C where no handler notes it (train notes it from its first line on)
+        print(INTERRUPTED.get(args.command, INTERRUPTED[None]).format(command=args.command), file=sys.stderr,
+              flush=True)
+        return 130
+
+
+# The one line a command prints on Ctrl-C (exit code 130), instead of a traceback.
+INTERRUPTED = {
+    "functions": "evojax-rl functions: interrupted (Ctrl-C); the rows above are the runs that finished",
+    None: "evojax-rl {command}: interrupted (Ctrl-C)",
+}
 
 
 def read_config_file(path: str) -> dict:
@@ -194,6 +200,13 @@ def run_report(args) -> int:
     return 0
 
 
+# `evojax-rl list`'s lines on the task names no list holds.
+LIST_GYMNAX = "gymnax:<id> (any gymnax id, e.g. gymnax:CartPole-v1; pure JAX, like the classic tasks)"
+NO_GYMNAX = "gymnax is not installed: pip install 'evojax_rl[gymnax]'"
+LIST_USER_TASK = ("MODULE:CALLABLE (a task of your own, e.g. my_tasks:make_task: a callable, in a module importable "
+                  "from the working directory or sys.path, that returns an evojax_rl.tasks.Task)")
+
+
 def run_list() -> int:
     from evojax_rl import policies, tasks
     from evojax_rl.rollout import FITNESS_VARIANTS
@@ -201,6 +214,8 @@ def run_list() -> int:
     print("solvers:  " + ", ".join(solvers.ALL_NAMES))
     print("tasks:    " + ", ".join(tasks.names()) + ", gymnasium:<id> (any Gymnasium id, e.g. "
           "gymnasium:LunarLander-v3; episodes on the host)")
+    print(f"          {LIST_GYMNAX}" + ("" if importlib.util.find_spec("gymnax") else f" ({NO_GYMNAX})"))
+    print(f"          {LIST_USER_TASK}")
     print("backends: " + ", ".join(tasks.BACKENDS) + " (brax tasks)")
     print("policies: " + ", ".join(policies.NAMES) + ", " + ", ".join(
         f"{name} (with solver {name}, its default there)" for name in policies.SIZED))
@@ -223,6 +238,9 @@ def load_run(run_dir: str):
         # One seed of a sweep: its carry is in the sweep's checkpoint, with every other seed's.
         _fail(f"{run_dir} is seed {config.seed} of the sweep {sweep}, whose checkpoint holds every seed: "
               f"run the command on {sweep} (eval scores each seed; render replays its first)")
+    if not os.path.exists(os.path.join(run_dir, rundir.CHECKPOINT)):
+        _fail(f"{run_dir} has no checkpoint yet (its run stopped before the first one, or has not reached it): "
+              f"evojax-rl train --resume {rundir.shown_path(run_dir)} trains it from generation 0")
     try:
         prepared = runner.prepare(config)
     except (ValueError, FileNotFoundError) as error:   # e.g. a classification run's data_dir gone since
@@ -264,6 +282,7 @@ def run_render(args) -> int:
 
 
 def run_eval(args) -> int:
+    from evojax_rl import across_seeds
     from evojax_rl.evolve import compiled, make_evaluation
     from evojax_rl.runner import format_scores
     from evojax_rl.tasks.base import evaluation_task, score_tasks
@@ -291,16 +310,20 @@ def run_eval(args) -> int:
     returns = run(evaluate)
     scores = {name: run(scorer)[:, 0] for name, scorer in scorers.items()}   # [seeds]
     report = {"generation": meta["generation"], "parameters": "best" if args.best else "center",
-              "episodes": args.episodes, "mean": float(returns.mean(axis=1).mean()),
-              "std": float(returns.std(axis=1).mean()), "seed": args.seed,
-              **{name: float(values.mean()) for name, values in scores.items()}}
-    if config.sweep:
-        report["per_seed_mean"] = dict(zip(map(str, config.seeds), returns.mean(axis=1).tolist()))
+              "episodes": args.episodes, "seed": args.seed}
+    if config.sweep:   # across seeds (evojax_rl.across_seeds), as the sweep's final line and the report
+        figure = across_seeds.summarize(returns.mean(axis=1), config.seeds)
+        report.update(mean=figure.mean, std=figure.std, std_across="seeds", definition=across_seeds.DEFINITION,
+                      per_seed_mean=dict(zip(map(str, figure.seeds), figure.values)))
+        figures = f"mean return {across_seeds.describe(figure)}, each seed's mean over {args.episodes} fresh episodes"
+    else:
+        report.update(mean=float(returns.mean()), std=float(returns.std()), std_across="episodes")
+        figures = f"mean return {report['mean']:.1f} ± {report['std']:.1f} over {args.episodes} fresh episodes"
+    report.update({name: float(values.mean()) for name, values in scores.items()})   # a sweep: mean over seeds
     with open(os.path.join(args.run_dir, "eval.json"), "w") as file:
         json.dump(report, file, indent=1)
     shown = format_scores({name: report[name] for name in scores})
-    print(f"{args.run_dir}: {report['parameters']} after generation {meta['generation']}: mean return "
-          f"{report['mean']:.1f} ± {report['std']:.1f} over {args.episodes} fresh episodes"
+    print(f"{args.run_dir}: {report['parameters']} after generation {meta['generation']}: {figures}"
           + (f"; {shown}" if shown else "") + " (eval.json)")
     return 0
 
@@ -309,13 +332,11 @@ def block_size_hint(config, platform: str, devices: int) -> str | None:
     """A suggestion to simulate the episodes in blocks, where experiments/RESULTS.md measured it to pay: a
     CPU split into several devices, more than 256 episodes per device and no ``block_size`` given."""
     from evojax_rl import config as config_lib
-    from evojax_rl.tasks import classic
 
     config = config_lib.resolve(config)
     episodes = config.pop_size * config.rollout.episodes_per_candidate
     block = 128 * devices
-    physics = (config.task not in classic.NAMES and not config.task.startswith("function:")
-               and not config_lib.is_gymnasium_task(config.task))   # a host task has no JAX blocks
+    physics = config_lib.is_brax_task(config.task)   # where blocks were measured (a host task has none at all)
     if (not physics or platform != "cpu" or devices < 2 or config.rollout.block_size is not None
             or episodes <= 256 * devices or episodes % block):
         return None
@@ -421,7 +442,18 @@ def _refuse_changes_on_resume(args) -> None:
 
 
 def run_train(args) -> int:
-    """Resolves the flags into a config (every check before anything compiles) and runs it."""
+    """Resolves the flags into a config (every check before anything compiles) and runs it.
+
+    SIGINT/SIGTERM are noted from here on (:class:`evojax_rl.runner.StopRequest`), start-up and compilation
+    included, and acknowledged with one line at once; the run stops before writing anything when one came
+    during start-up, else after the running chunk's checkpoint (exit code 130 either way)."""
+    from evojax_rl import runner
+
+    with runner.StopRequest(notify=lambda line: print(line, flush=True)) as stop:
+        return _run_train(args, stop)
+
+
+def _run_train(args, stop) -> int:
     from evojax_rl import rundir, runner
 
     prepared = None
@@ -489,17 +521,22 @@ def run_train(args) -> int:
     try:
         runner.train(config, run_dir, resume=args.resume is not None,
                      generations=args.generations if args.resume is not None else None,
-                     log=lambda line: print(line, flush=True), prepared=prepared,
+                     log=lambda line: print(line, flush=True), prepared=prepared, stop=stop,
                      progress=bar, live=(lambda status: bar(status, chunk_done=False)) if sys.stdout.isatty() else None)
     except runner.Interrupted as stopped:
-        print(f"evojax-rl: {stopped}; checkpoint written, continue with: evojax-rl train --resume {run_dir}",
-              flush=True)
+        print(f"evojax-rl: {stopped}{_after_interruption(stopped, run_dir, args.resume is not None)}", flush=True)
+        return 130
+    except KeyboardInterrupt:   # a second Ctrl-C (runner.StopRequest): stopped at once, mid-chunk
+        kept = run_dir is not None and os.path.exists(os.path.join(run_dir, rundir.CONFIG))
+        print("evojax-rl: stopped at once by a second Ctrl-C"
+              + (f"; continue with: evojax-rl train --resume {rundir.shown_path(run_dir)} (from its last checkpoint, "
+                 "or from generation 0 if it has none)" if kept else ""), flush=True)
         return 130
     except CheckpointError as error:
         _fail(str(error))
     except WorkerError as error:   # a Gymnasium environment raised or its worker died: the checkpoint stands
         _fail(f"{error}\nthe run stopped; its last checkpoint is intact"
-              + (f": continue with evojax-rl train --resume {run_dir}" if run_dir else ""))
+              + (f": continue with evojax-rl train --resume {rundir.shown_path(run_dir)}" if run_dir else ""))
     except (ValueError, FileNotFoundError) as error:   # a resumed run's config is checked inside train (e.g.
         if args.resume is None:                         # --generations 0), its data set read there
             raise
@@ -507,6 +544,19 @@ def run_train(args) -> int:
     if args.main_job:
         print(write_main_job_report(run_dir), flush=True)
     return 0
+
+
+def _after_interruption(stopped, run_dir: str | None, resumed: bool) -> str:
+    """What the line on a stopped run adds: where it stands and the ``--resume`` that continues it, with a
+    path that works from the current directory."""
+    from evojax_rl.rundir import shown_path
+
+    if run_dir is None:
+        return " (no --out: nothing was kept)"
+    resume = f"evojax-rl train --resume {shown_path(run_dir)}"
+    if stopped.generation is not None:
+        return f"; checkpoint written, continue with: {resume}"
+    return f"; continue with: {resume}" if resumed else ""
 
 
 MAIN_JOB_RUNS = "runs"
