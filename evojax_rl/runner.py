@@ -225,8 +225,10 @@ def train(config: Mapping[str, Any] | RunConfig | None, run_dir: str | None = No
     given, is the new total: it extends the run, finished or interrupted, and must exceed the generations its
     checkpoint has completed. Without it, a finished run cannot be resumed (the error says how to extend it).
 
-    ``progress`` receives a status dict after every chunk (generation, returns, evaluation, env steps per
-    second, ETA); without it a plain :func:`progress_line` goes to ``log``. ``live``, when given, receives
+    ``progress`` receives a status dict after every chunk (generation, returns, the evaluation and the
+    generation it was made at, env steps per second, ETA: ``eta_s`` at the last chunk's pace, and
+    ``steady_eta_s`` at the pace of the generations after this process's first chunk, None until known,
+    compilation excluded); without it a plain :func:`progress_line` goes to ``log``. ``live``, when given, receives
     the same dict after every generation while a chunk runs (the evaluation is the last chunk's; in a sweep,
     the mean over the seeds); it adds a host callback to the compiled program, so leave it out for benchmarks.
     ``prepared``: what :func:`prepare` built for this config, to build it only once. Raises
@@ -385,15 +387,26 @@ class _Clock:
         self.previous, self.generation = elapsed_before, start_generation
         self.eval_mean = self.eval_std = float("nan")
         self.scores: dict[str, float] = {}
+        self.eval_generation: int | None = None
         self.steps, self.first = 0, None
+        self.steady: tuple[float, int] | None = None   # (seconds, generation) at this process's first chunk report
 
     def now(self) -> float:
         return time.perf_counter() - self.began
 
+    def _steady_eta(self, generation: int, seconds: float) -> float | None:
+        """The remaining generations at the pace of those after this process's first chunk (which carries
+        the compilation, and after a resume the reload); None until one of them has reported."""
+        if self.steady is None or generation <= self.steady[1]:
+            return None
+        since, generation_then = self.steady
+        return (self.config.generations - generation) * (seconds - since) / (generation - generation_then)
+
     def _status(self, generation, max_return, mean_return, steps_per_s, eta_s, seconds) -> dict:
         return {"generation": generation, "generations": self.config.generations, "max_return": max_return,
                 "mean_return": mean_return, "eval_mean": self.eval_mean, "eval_std": self.eval_std,
-                "steps_per_s": steps_per_s, "eta_s": eta_s, "seconds": seconds,
+                "eval_generation": self.eval_generation, "steps_per_s": steps_per_s, "eta_s": eta_s,
+                "steady_eta_s": self._steady_eta(generation, seconds), "seconds": seconds,
                 "seeds": len(self.config.seed_list) if self.config.sweep else 1, "scores": dict(self.scores)}
 
     def chunk_status(self, report: dict, seconds: float) -> dict:
@@ -403,7 +416,10 @@ class _Clock:
         chunk_seconds = max(seconds - self.previous, 1e-9)
         chunk_generations = report["generation"] - self.generation
         self.previous, self.generation = seconds, report["generation"]
+        if self.steady is None:
+            self.steady = (seconds, report["generation"])
         self.eval_mean, self.eval_std = float(np.mean(evaluation["mean"])), float(np.mean(evaluation["std"]))
+        self.eval_generation = report["generation"]
         self.scores = {name: float(np.mean(value)) for name, value in evaluation.get("scores", {}).items()}
         eta = (self.config.generations - report["generation"]) * chunk_seconds / max(chunk_generations, 1)
         return self._status(report["generation"], last(metrics.max_return), last(metrics.mean_return),
