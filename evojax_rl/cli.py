@@ -9,10 +9,14 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
+import io
 import json
 import os
+import re
 import sys
 import time
+import warnings
 
 import jax
 import numpy as np
@@ -223,6 +227,7 @@ def load_run(run_dir: str):
         # One seed of a sweep: its carry is in the sweep's checkpoint, with every other seed's.
         _fail(f"{run_dir} is seed {config.seed} of the sweep {sweep}, whose checkpoint holds every seed: "
               f"run the command on {sweep} (eval scores each seed; render replays its first)")
+    quiet_start_up(config.task)
     try:
         prepared = runner.prepare(config)
     except (ValueError, FileNotFoundError) as error:   # e.g. a classification run's data_dir gone since
@@ -339,6 +344,37 @@ def _run_record(run_dir: str) -> dict:
         _fail(f"--resume {error}")
 
 
+# Known start-up noise of the physics packages, silenced in the CLI only (a library user keeps every message):
+# mujoco.mjx prints why its optional warp backend (NVIDIA Warp, which we do not use) did not import, and brax
+# warns on every environment it builds that its pipelines are no longer maintained (we use them as they are).
+WARP_IMPORT_NOISE = re.compile(r"Failed to import (warp|mujoco_warp): .*")
+BRAX_MAINTENANCE_WARNING = r"Brax System, piplines and environments are not actively being maintained"
+
+
+def quiet_start_up(task: str | None) -> None:
+    """Drops the two known start-up messages of a brax task (and nothing else); a no-op for other tasks.
+
+    Call it after the CPU split, where the task is about to be built: importing mujoco.mjx may initialise JAX."""
+    from evojax_rl.config import is_brax_task
+
+    if not isinstance(task, str) or not is_brax_task(task):
+        return
+    warnings.filterwarnings("ignore", message=BRAX_MAINTENANCE_WARNING, category=UserWarning,
+                            module=r"brax\.io\.mjcf")
+    if "mujoco.mjx" in sys.modules:
+        return
+    printed = io.StringIO()
+    try:
+        with contextlib.redirect_stdout(printed):
+            import mujoco.mjx  # noqa: F401
+    except ImportError:
+        pass                    # the task's own import says what is missing, with the installed versions
+    finally:
+        for line in printed.getvalue().splitlines():
+            if not WARP_IMPORT_NOISE.fullmatch(line):
+                print(line, flush=True)
+
+
 def _split_cpu(requested: str | None, pop_size: int | None, resumed_dir: str | None) -> None:
     """Splits the CPU into devices before anything runs on JAX (see :mod:`evojax_rl.cpu`).
 
@@ -442,6 +478,7 @@ def run_train(args) -> int:
     # the device): split first, then build.
     _split_cpu(args.cpu_devices, config.pop_size if config is not None else None,
                run_dir if args.resume is not None else None)
+    quiet_start_up(config.task if config is not None else _run_record(run_dir).get("config", {}).get("task"))
     if config is not None:
         try:
             prepared = runner.prepare(config)     # compiles nothing: a bad task or size fails here
@@ -471,26 +508,14 @@ def run_train(args) -> int:
             print(hint, flush=True)
     eval_episodes = shown.get("eval_episodes", 0)
 
-    def bar(status, chunk_done=True):
-        """On a terminal: one line redrawn in place, with a bar; elsewhere plain lines."""
-        if not sys.stdout.isatty():
-            print(runner.progress_line(status, eval_episodes), flush=True)
-            return
-        done = status["generation"] / status["generations"]
-        filled = int(30 * done)
-        centre = "—" if status["eval_mean"] != status["eval_mean"] else f"{status['eval_mean']:.1f}"  # NaN: none yet
-        print(f"\r[{'#' * filled}{'.' * (30 - filled)}] {status['generation']}/{status['generations']} "
-              f"best {status['max_return']:.1f} mean {status['mean_return']:.1f} centre {centre} "
-              + (f"| {runner.format_scores(status['scores'])} " if status.get("scores") else "")
-              + f"| {status['steps_per_s']:,.0f} steps/s | ETA {status['eta_s']:.0f} s ", end="", flush=True)
-        if chunk_done and status["generation"] >= status["generations"]:
-            print()
+    from evojax_rl.progress import Display
 
     try:
-        runner.train(config, run_dir, resume=args.resume is not None,
-                     generations=args.generations if args.resume is not None else None,
-                     log=lambda line: print(line, flush=True), prepared=prepared,
-                     progress=bar, live=(lambda status: bar(status, chunk_done=False)) if sys.stdout.isatty() else None)
+        with Display(eval_episodes) as display:      # stopped before any message below: each has its own line
+            runner.train(config, run_dir, resume=args.resume is not None,
+                         generations=args.generations if args.resume is not None else None,
+                         log=display.print, prepared=prepared, progress=display.chunk,
+                         live=display.live if display.live_wanted else None)
     except runner.Interrupted as stopped:
         print(f"evojax-rl: {stopped}; checkpoint written, continue with: evojax-rl train --resume {run_dir}",
               flush=True)
