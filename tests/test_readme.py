@@ -1,4 +1,4 @@
-"""The README's Python examples run as written (a user who copies one gets a working run)."""
+"""The README's and the docs pages' Python examples run as written (a user who copies one gets a working run)."""
 
 from __future__ import annotations
 
@@ -9,17 +9,19 @@ import subprocess
 import sys
 import textwrap
 
-README = pathlib.Path(__file__).resolve().parents[1] / "README.md"
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+README = ROOT / "README.md"
+PAGES = sorted((ROOT / "docs").glob("*.md"))
 
 
-def python_blocks():
-    """Every python block, dedented (blocks inside list items are indented)."""
-    return [textwrap.dedent(block) for block in re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.S)]
+def python_blocks(path: pathlib.Path = README):
+    """Every python block of a page, dedented (blocks inside list items are indented)."""
+    return [textwrap.dedent(block) for block in re.findall(r"```python\n(.*?)```", path.read_text(), flags=re.S)]
 
 
-def test_readme_cpu_split_example_runs_in_a_fresh_process():
+def test_cpu_split_example_runs_in_a_fresh_process():
     # The split has to come before any JAX computation, so it runs where a user would: a fresh process.
-    (block,) = [block for block in python_blocks() if "cpu.split(" in block]
+    (block,) = [block for path in (README, *PAGES) for block in python_blocks(path) if "cpu.split(" in block]
     env = {key: value for key, value in os.environ.items() if key != "XLA_FLAGS"}
     check = block + "\nimport jax\nassert len(jax.devices()) == evojax_rl.cpu.usable_cores()\n"
     done = subprocess.run([sys.executable, "-c", check], capture_output=True, text=True, env=env, timeout=120)
@@ -37,3 +39,15 @@ def test_readme_examples_run():
     assert abs(float(namespace["deployed"][0]) - 1.0) < 1e-2
     # The physics example balances CartPole: its deployed centre scores the maximum 500 on fresh episodes.
     assert float(namespace["result"].evaluations[-1]["mean"]) >= 475
+
+
+def test_docs_examples_run():
+    """Each page's blocks run in order in a namespace of their own: a page does not lean on the README's names."""
+    ran = 0
+    for page in PAGES:
+        namespace: dict = {}
+        for block in python_blocks(page):
+            if "cpu.split(" not in block:
+                exec(compile(block, str(page), "exec"), namespace)
+                ran += 1
+    assert ran >= 3          # getting started's config, shaping, the Gymnasium host rollout
