@@ -1,22 +1,28 @@
 """The config-key reference, generated from evojax_rl.config (the keys' names, types, defaults and help texts).
 
-A mkdocs hook (mkdocs.yml: ``hooks: [docs/gen_config.py]``): on every page, the line ``<!-- config keys -->``
-becomes the table of every key, and ``<!-- task families -->`` the table of task families. The same tables
-print with ``python docs/gen_config.py``. Nothing here is written by hand, so the page cannot fall behind
-the config: a new key (one ``checks.setting`` line) is on the page with its help text at the next build.
+``python docs/gen_config.py`` rewrites the tables of docs/config.md between their markers (``<!-- config keys
+-->`` ... ``<!-- /config keys -->``, the same for ``task families``), so the page reads on GitHub as in the built
+site; ``--check`` only says whether the page is stale (exit status 1), as tests/test_docs.py does. As a mkdocs
+hook (mkdocs.yml: ``hooks: [docs/gen_config.py]``) it fills the markers of every page at build time, so the
+site never shows a stale table. Nothing between the markers is written by hand: a new key (one
+``checks.setting`` line) reaches the page with its help text.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import json
+import pathlib
+import re
+import sys
 import typing
 
 from evojax_rl import config
 from evojax_rl.rollout import RolloutConfig
 
-KEYS_MARKER = "<!-- config keys -->"
-FAMILIES_MARKER = "<!-- task families -->"
+PAGE = pathlib.Path(__file__).resolve().parent / "config.md"
+MARKERS = ("config keys", "task families")
+KEYS_MARKER, FAMILIES_MARKER = (f"<!-- {name} -->" for name in MARKERS)
 
 
 def _cell(text: str) -> str:
@@ -92,12 +98,24 @@ def families_table() -> str:
     return "\n".join(rows)
 
 
+def fill(markdown: str) -> str:
+    """``markdown`` with each marker pair's content replaced by its generated table (pages without them
+    unchanged)."""
+    tables = {"config keys": keys_table(), "task families": families_table()}
+    for name in MARKERS:
+        pattern = re.compile(rf"(<!-- {name} -->\n).*?(<!-- /{name} -->)", flags=re.S)
+        markdown = pattern.sub(lambda match: match.group(1) + tables[name] + "\n" + match.group(2), markdown)
+    return markdown
+
+
 def on_page_markdown(markdown: str, **kwargs) -> str:
-    """mkdocs hook: fills the markers of any page."""
-    return markdown.replace(KEYS_MARKER, keys_table()).replace(FAMILIES_MARKER, families_table())
+    """mkdocs hook: the generated tables, current at every build."""
+    return fill(markdown)
 
 
 if __name__ == "__main__":
-    print(keys_table())
-    print()
-    print(families_table())
+    page = PAGE.read_text()
+    current = fill(page)
+    if "--check" in sys.argv[1:]:
+        sys.exit(0 if current == page else f"{PAGE} is stale: run python docs/gen_config.py")
+    PAGE.write_text(current)

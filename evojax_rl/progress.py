@@ -48,12 +48,13 @@ def describe(status: dict) -> str:
 
 
 class _Fields(ProgressColumn):
-    """During compilation, the elapsed seconds; then the status fields (one line, cut at the terminal's width)."""
+    """During compilation, the elapsed seconds; then the status fields (wrapped on a narrow terminal, never cut:
+    the ETA comes last)."""
 
     def render(self, task: Task) -> Text:
         if task.total is None:
             return Text(f"{task.elapsed or 0.0:.0f} s", style="progress.elapsed")
-        return Text(task.fields.get("line", ""), no_wrap=True, overflow="ellipsis")
+        return Text(task.fields.get("line", ""), overflow="fold")
 
 
 class Display:
@@ -81,7 +82,7 @@ class Display:
 
     def __enter__(self) -> "Display":
         if not self.plain:
-            self.progress = Progress(SpinnerColumn(), "{task.description}", BarColumn(bar_width=30), _Fields(),
+            self.progress = Progress(SpinnerColumn(), "{task.description}", BarColumn(bar_width=20), _Fields(),
                                      console=self.console or Console(), refresh_per_second=4)
             self.progress.start()
             self.task = self.progress.add_task("compiling…", total=None)

@@ -36,7 +36,8 @@ def test_the_config_page_lists_every_key_with_its_help():
     for family in config.TASK_FAMILIES:
         assert f"`{family.label}`" in families
     page = (ROOT / "docs" / "config.md").read_text()
-    assert generator.KEYS_MARKER in page and generator.FAMILIES_MARKER in page   # where the tables go
+    assert table in page and families in page, "docs/config.md is stale: run python docs/gen_config.py"
+    assert generator.fill(page) == page
 
 
 def test_the_site_builds_strict(tmp_path):

@@ -27,12 +27,28 @@ def terminal() -> tuple[Console, io.StringIO]:
     return Console(file=screen, force_terminal=True, width=240), screen
 
 
+class Terminal(io.StringIO):
+    """A stdout that says it is a terminal, as a user's is."""
+
+    def isatty(self) -> bool:
+        return True
+
+
 @pytest.fixture(scope="module")
 def drawn():
-    """One tiny cartpole run drawn on a (forced) terminal: what a user's screen received, escapes removed."""
-    console, screen = terminal()
-    with Display(CARTPOLE["eval_episodes"], console=console) as display:
-        runner.train(CARTPOLE, log=display.print, progress=display.chunk, live=display.live)
+    """`evojax-rl train` on a tiny cartpole run with a terminal for stdout: what the screen received, escapes
+    removed."""
+    patch = pytest.MonkeyPatch()
+    screen = Terminal()
+    patch.setattr(sys, "stdout", screen)
+    patch.setenv("COLUMNS", "240")           # rich reads the width there when stdout has no real terminal
+    patch.setenv("TERM", "xterm-256color")   # not a dumb terminal: the bar is redrawn in place
+    try:
+        flags = [f"--{key.replace('_', '-')}={','.join(map(str, value)) if isinstance(value, list) else value}"
+                 for key, value in CARTPOLE.items()]
+        assert cli.main(["train", *flags]) == 0
+    finally:
+        patch.undo()
     return ANSI.sub("", screen.getvalue())
 
 
@@ -55,8 +71,10 @@ def test_non_terminals_get_the_plain_lines_one_per_chunk(capsys):
 
 
 def test_compiling_shows_until_the_first_generation_then_the_bar_fields(drawn):
+    assert drawn.startswith("evojax_rl train: cartpole, openai_es pop 8")     # the header, then the display
     assert "compiling…" in drawn
     assert drawn.index("compiling…") < drawn.index("generation 1/4")
+    assert "generation     2/4:" not in drawn                                # no plain lines on a terminal
     last = drawn[drawn.rindex("generation 4/4"):].splitlines()[0]
     for field in ("env steps/s", "max return", "mean return", "centre", "(eval at gen 4)", "ETA"):
         assert field in last, (field, last)

@@ -20,7 +20,8 @@ SEEDS = 4
 NAN_RATE = 0.1
 
 # Hyperparameters, generation budget and the threshold on sphere(center) that every one of 4 seeds must reach.
-# These are the documented guarantees (README, "Solvers"): a solver that regresses fails here.
+# These are the documented guarantees (docs/solvers.md, "What the tests guarantee"): a solver that regresses fails
+# here.
 SPHERE = {
     "openai_es": (dict(pop_size=32, sigma=0.5, sigma_decay=0.99, sigma_limit=0.01, learning_rate=0.1), 300, 1e-1),
     "pepg": (dict(pop_size=32, sigma=0.5, learning_rate=0.1, sigma_limit=0.001), 300, 1e-2),
