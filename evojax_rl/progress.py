@@ -3,9 +3,10 @@
 On a terminal, "compiling…" with the elapsed time (the first generation's XLA compile takes 10–30 s on a CPU)
 until the first generation reports, then one bar with the generation, env steps per second, the generation's
 max and mean return, the latest evaluation of the deployed centre (with the generation it was made at: it
-is not live) and the ETA from the generations after this process's first chunk (compilation excluded; after a
-resume, this process's generations only). Lines printed meanwhile (:meth:`Display.print`) go above the bar;
-the bar stops at the last generation or when the run stops, so a stop message has its own line.
+is not live) and the ETA at the pace of the generations after this process's first chunk (until it reports,
+of its generations after the first: compilation excluded; after a resume, this process's generations only).
+Lines printed meanwhile (:meth:`Display.print`) go above the bar; the bar stops at the last generation or
+when the run stops, so a stop message has its own line.
 
 Elsewhere (stdout not a terminal: logs, pipes, CI) each chunk prints :func:`evojax_rl.runner.progress_line`,
 exactly the lines the tests and log readers rely on.
@@ -33,7 +34,7 @@ def _number(value: float, digits: int = 1) -> str:
 def describe(status: dict) -> str:
     """The bar's fields: ``"48,123 env steps/s · max return 480.0 · mean return 312.5 · centre 500.0 (eval at
     gen 10) · ETA 4 s"``; a sweep's returns are means over its seeds, and say so. A dash: not known yet (no
-    evaluation yet; no generation after the first chunk yet)."""
+    evaluation yet; no generation since the compilation yet)."""
     seeds = f" (mean of {status['seeds']} seeds)" if status.get("seeds", 1) > 1 else ""
     if status.get("eval_generation") is None:
         centre = "centre —"

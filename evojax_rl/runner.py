@@ -227,10 +227,11 @@ def train(config: Mapping[str, Any] | RunConfig | None, run_dir: str | None = No
 
     ``progress`` receives a status dict after every chunk (generation, returns, the evaluation and the
     generation it was made at, env steps per second, ETA: ``eta_s`` at the last chunk's pace, and
-    ``steady_eta_s`` at the pace of the generations after this process's first chunk, None until known,
-    compilation excluded); without it a plain :func:`progress_line` goes to ``log``. ``live``, when given, receives
-    the same dict after every generation while a chunk runs (the evaluation is the last chunk's; in a sweep,
-    the mean over the seeds); it adds a host callback to the compiled program, so leave it out for benchmarks.
+    ``steady_eta_s`` at the pace of the generations after this process's first chunk, or during it after its
+    first generation, None until known: compilation excluded); without it a plain :func:`progress_line` goes
+    to ``log``. ``live``, when given, receives the same dict after every generation while a chunk runs (the
+    evaluation is the last chunk's; in a sweep, the mean over the seeds); it adds a host callback to the
+    compiled program, so leave it out for benchmarks.
     ``prepared``: what :func:`prepare` built for this config, to build it only once. Raises
     :class:`Interrupted` after SIGINT/SIGTERM, once the running chunk's checkpoint is written.
     """
@@ -389,17 +390,22 @@ class _Clock:
         self.scores: dict[str, float] = {}
         self.eval_generation: int | None = None
         self.steps, self.first = 0, None
-        self.steady: tuple[float, int] | None = None   # (seconds, generation) at this process's first chunk report
+        # (seconds, generation) where the steady pace starts: this process's first chunk report, or until then
+        # its first per-generation report (both come after the compilation)
+        self.steady: tuple[float, int] | None = None
+        self.first_live: tuple[float, int] | None = None
 
     def now(self) -> float:
         return time.perf_counter() - self.began
 
     def _steady_eta(self, generation: int, seconds: float) -> float | None:
-        """The remaining generations at the pace of those after this process's first chunk (which carries
-        the compilation, and after a resume the reload); None until one of them has reported."""
-        if self.steady is None or generation <= self.steady[1]:
+        """The remaining generations at the pace of those after this process's first chunk (which carries the
+        compilation of the generation and of the evaluation, and after a resume the reload); during the first
+        chunk, of its generations after the first (per-generation reports only). None until one has reported."""
+        anchor = self.steady or self.first_live
+        if anchor is None or generation <= anchor[1]:
             return None
-        since, generation_then = self.steady
+        since, generation_then = anchor
         return (self.config.generations - generation) * (seconds - since) / (generation - generation_then)
 
     def _status(self, generation, max_return, mean_return, steps_per_s, eta_s, seconds) -> dict:
@@ -416,14 +422,15 @@ class _Clock:
         chunk_seconds = max(seconds - self.previous, 1e-9)
         chunk_generations = report["generation"] - self.generation
         self.previous, self.generation = seconds, report["generation"]
-        if self.steady is None:
-            self.steady = (seconds, report["generation"])
         self.eval_mean, self.eval_std = float(np.mean(evaluation["mean"])), float(np.mean(evaluation["std"]))
         self.eval_generation = report["generation"]
         self.scores = {name: float(np.mean(value)) for name, value in evaluation.get("scores", {}).items()}
         eta = (self.config.generations - report["generation"]) * chunk_seconds / max(chunk_generations, 1)
-        return self._status(report["generation"], last(metrics.max_return), last(metrics.mean_return),
-                            float(np.sum(metrics.env_steps)) / chunk_seconds, eta, seconds)
+        status = self._status(report["generation"], last(metrics.max_return), last(metrics.mean_return),
+                              float(np.sum(metrics.env_steps)) / chunk_seconds, eta, seconds)
+        if self.steady is None:
+            self.steady = (seconds, report["generation"])
+        return status
 
     def live_status(self, metrics: GenerationMetrics) -> dict:
         """Between chunks: this generation's returns (in a sweep, the mean over its seeds), the last evaluation,
@@ -438,6 +445,8 @@ class _Clock:
         rate = ((self.steps - steps_then) / (seconds - since) if seconds > since and self.steps > steps_then
                 else steps / running)
         generation = int(np.max(metrics.generation)) + 1
+        if self.first_live is None:
+            self.first_live = (seconds, generation)
         eta = (self.config.generations - generation) * running / max(generation - self.start_generation, 1)
         return self._status(generation, float(np.mean(metrics.max_return)), float(np.mean(metrics.mean_return)),
                             rate, eta, seconds)

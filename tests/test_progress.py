@@ -106,9 +106,10 @@ def test_describe_says_what_is_not_known_yet_and_whose_mean_it_is():
     assert "test accuracy 87.1 %" in sweep and sweep.endswith("ETA 61 s")
 
 
-def test_steady_eta_leaves_the_first_chunk_out(monkeypatch):
-    """On a clock that advances 1 s per reading, the first chunk's statuses have no steady ETA, and later ones
-    the pace of the generations since the first chunk's report."""
+def test_steady_eta_leaves_the_compilation_out(monkeypatch):
+    """On a clock that advances 1 s per reading: no steady ETA at the first generation (its report comes after
+    the compilation), then the pace since it, and from the first chunk's report on the pace since that report
+    (the evaluation compiled in between); without per-generation reports, none until the second chunk."""
     class Clock:
         now = -1.0
 
@@ -121,13 +122,18 @@ def test_steady_eta_leaves_the_first_chunk_out(monkeypatch):
     chunks, live = [], []
     runner.train({**CARTPOLE, "generations": 6}, log=lambda line: None, progress=chunks.append, live=live.append)
     assert [status["eval_generation"] for status in chunks] == [2, 4, 6]
-    assert [status["steady_eta_s"] for status in live[:2]] == [None, None]
-    assert chunks[0]["steady_eta_s"] is None
     # Readings: began 0, generation 1 at 1, 2 at 2, the first chunk's report at 3; generation 3 at 4, 4 at 5,
-    # the second report at 6: one second a generation since the first report, whatever the compile took.
-    assert live[2]["steady_eta_s"] == pytest.approx(3 * (4 - 3) / (3 - 2))
-    assert chunks[1]["steady_eta_s"] == pytest.approx(2 * (6 - 3) / (4 - 2))
+    # the second report at 6, ...
+    assert live[0]["steady_eta_s"] is None
+    assert live[1]["steady_eta_s"] == pytest.approx((6 - 2) * (2 - 1) / (2 - 1))
+    assert chunks[0]["steady_eta_s"] == pytest.approx((6 - 2) * (3 - 1) / (2 - 1))
+    assert live[2]["steady_eta_s"] == pytest.approx((6 - 3) * (4 - 3) / (3 - 2))
+    assert chunks[1]["steady_eta_s"] == pytest.approx((6 - 4) * (6 - 3) / (4 - 2))
     assert chunks[-1]["steady_eta_s"] == 0
+    Clock.now, chunks = -1.0, []
+    runner.train({**CARTPOLE, "generations": 6}, log=lambda line: None, progress=chunks.append)
+    assert chunks[0]["steady_eta_s"] is None
+    assert chunks[1]["steady_eta_s"] == pytest.approx((6 - 4) * (2 - 1) / (4 - 2))   # reports at 1 and 2
 
 
 def test_brax_start_up_noise_is_dropped_by_its_text_only():
