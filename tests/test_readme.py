@@ -42,12 +42,14 @@ def test_readme_examples_run():
 
 
 def test_docs_examples_run():
-    """Each page's blocks run in order in a namespace of their own: a page does not lean on the README's names."""
+    """Each page's blocks run in order in a namespace of their own: a page does not lean on the README's names.
+    A block that is one of the README's, word for word, ran above (each of those imports what it uses)."""
+    in_readme = set(python_blocks())
     ran = 0
     for page in PAGES:
         namespace: dict = {}
         for block in python_blocks(page):
-            if "cpu.split(" not in block:
+            if "cpu.split(" not in block and block not in in_readme:
                 exec(compile(block, str(page), "exec"), namespace)
                 ran += 1
     assert ran >= 3          # getting started's config, shaping, the Gymnasium host rollout
