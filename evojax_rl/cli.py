@@ -478,7 +478,8 @@ def run_train(args) -> int:
     # the device): split first, then build.
     _split_cpu(args.cpu_devices, config.pop_size if config is not None else None,
                run_dir if args.resume is not None else None)
-    quiet_start_up(config.task if config is not None else _run_record(run_dir).get("config", {}).get("task"))
+    recorded = _run_record(run_dir).get("config") if config is None else None
+    quiet_start_up(config.task if config is not None else recorded.get("task") if isinstance(recorded, dict) else None)
     if config is not None:
         try:
             prepared = runner.prepare(config)     # compiles nothing: a bad task or size fails here
