@@ -345,22 +345,26 @@ def _run_record(run_dir: str) -> dict:
 
 
 # Known start-up noise of the physics packages, silenced in the CLI only (a library user keeps every message):
-# mujoco.mjx prints why its optional warp backend (NVIDIA Warp, which we do not use) did not import, and brax
-# warns on every environment it builds that its pipelines are no longer maintained (we use them as they are).
+# mujoco.mjx prints why its optional warp backend (NVIDIA Warp, which we do not use) did not import; brax
+# warns on every environment it builds that its pipelines are no longer maintained (we use them as they are),
+# and its MJX pipeline reads a field that mujoco deprecates (shown where DeprecationWarnings are, e.g. -W default).
 WARP_IMPORT_NOISE = re.compile(r"Failed to import (warp|mujoco_warp): .*")
-BRAX_MAINTENANCE_WARNING = r"Brax System, piplines and environments are not actively being maintained"
+BRAX_WARNINGS = (
+    (r"Brax System, piplines and environments are not actively being maintained", UserWarning, r"brax\.io\.mjcf"),
+    (r"Accessing `contact` directly from `Data` is deprecated", DeprecationWarning, r"brax\.mjx\.pipeline"),
+)
 
 
 def quiet_start_up(task: str | None) -> None:
-    """Drops the two known start-up messages of a brax task (and nothing else); a no-op for other tasks.
+    """Drops the known start-up messages of a brax task (and nothing else); a no-op for other tasks.
 
     Call it after the CPU split, where the task is about to be built: importing mujoco.mjx may initialise JAX."""
     from evojax_rl.config import is_brax_task
 
     if not isinstance(task, str) or not is_brax_task(task):
         return
-    warnings.filterwarnings("ignore", message=BRAX_MAINTENANCE_WARNING, category=UserWarning,
-                            module=r"brax\.io\.mjcf")
+    for message, category, module in BRAX_WARNINGS:
+        warnings.filterwarnings("ignore", message=message, category=category, module=module)
     if "mujoco.mjx" in sys.modules:
         return
     printed = io.StringIO()

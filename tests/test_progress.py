@@ -148,6 +148,8 @@ def test_brax_start_up_noise_is_dropped_by_its_text_only():
         cli.quiet_start_up("inverted_pendulum")
         exec("import warnings\nwarnings.warn('Brax System, piplines and environments are not actively being "
              "maintained. Please see MJX', UserWarning)\nwarnings.warn('something else', UserWarning)", brax)
+        exec("import warnings\nwarnings.warn('Accessing `contact` directly from `Data` is deprecated. Access it "
+             "via', DeprecationWarning)", {"__name__": "brax.mjx.pipeline"})
         exec("import warnings\nwarnings.warn('Brax System, piplines and environments are not actively being "
              "maintained.', UserWarning)", {"__name__": "mine"})
     assert [str(warning.message) for warning in caught] == [
