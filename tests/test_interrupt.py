@@ -119,8 +119,11 @@ def test_sigint_while_compiling_is_acknowledged_at_once_and_stops_after_the_firs
 
 
 def test_functions_answers_ctrl_c_with_one_line():
+    # 50,000 generations: a few seconds of each solver's run, so the table is still being made when the signal
+    # lands after its header, however fast the machine and however warm the compilation cache (at 3,000 the
+    # whole table could finish first).
     process = subprocess.Popen(
-        [sys.executable, "-m", "evojax_rl", "functions", "--functions", "sphere", "--generations", "3000"],
+        [sys.executable, "-m", "evojax_rl", "functions", "--functions", "sphere", "--generations", "50000"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     while process.poll() is None and not process.stdout.readline().startswith("| solver |"):
         pass
