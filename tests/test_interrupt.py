@@ -118,13 +118,19 @@ def test_sigint_while_compiling_is_acknowledged_at_once_and_stops_after_the_firs
     assert "Traceback" not in out
 
 
+def default_sigint():
+    """In the child: SIGINT's default action. An xdist worker ignores SIGINT, a child inherits that, and Python
+    installs its KeyboardInterrupt handler only where SIGINT is not ignored (as a terminal's Ctrl-C finds it)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def test_functions_answers_ctrl_c_with_one_line():
     # 50,000 generations: a few seconds of each solver's run, so the table is still being made when the signal
     # lands after its header, however fast the machine and however warm the compilation cache (at 3,000 the
     # whole table could finish first).
     process = subprocess.Popen(
         [sys.executable, "-m", "evojax_rl", "functions", "--functions", "sphere", "--generations", "50000"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=default_sigint)
     while process.poll() is None and not process.stdout.readline().startswith("| solver |"):
         pass
     process.send_signal(signal.SIGINT)
