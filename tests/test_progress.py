@@ -9,6 +9,7 @@ import sys
 import warnings
 
 import pytest
+from fake_clock import OneSecondPerReading
 from rich.console import Console
 
 from evojax_rl import cli, runner
@@ -110,13 +111,8 @@ def test_steady_eta_leaves_the_compilation_out(monkeypatch):
     """On a clock that advances 1 s per reading: no steady ETA at the first generation (its report comes after
     the compilation), then the pace since it, and from the first chunk's report on the pace since that report
     (the evaluation compiled in between); without per-generation reports, none until the second chunk."""
-    class Clock:
-        now = -1.0
-
-        @classmethod
-        def perf_counter(cls):
-            cls.now += 1.0
-            return cls.now
+    Clock = OneSecondPerReading
+    Clock.now = -1.0
 
     monkeypatch.setattr(runner, "time", Clock)
     chunks, live = [], []

@@ -12,6 +12,7 @@ import time
 import jax
 import numpy as np
 import pytest
+from fake_clock import OneSecondPerReading
 
 from evojax_rl import config as config_lib
 from evojax_rl import cpu, rundir, runner
@@ -355,15 +356,7 @@ def test_a_sweep_one_seed_per_call_writes_the_runs_of_all_seeds_at_once(tmp_path
             assert a == pytest.approx(b, rel=1e-5)
 
 
-class Clock:
-    """A clock that advances 1 s per reading (for runner.time)."""
-
-    now = -1.0
-
-    @classmethod
-    def perf_counter(cls):
-        cls.now += 1.0
-        return cls.now
+Clock = OneSecondPerReading   # advances 1 s per reading (for runner.time)
 
 
 def live_run(seeds=None, **values):
