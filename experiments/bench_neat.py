@@ -1,13 +1,22 @@
 """Seconds per NEAT generation on CartPole: evojax_rl's compiled generation against neat-python 2.0.
 
-Ours: ``make_generation`` + ``make_chunk`` (ask, every 500-step episode, tell in one XLA program), timed on a
-second call after compilation, per population size. neat-python: the same settings written as its config
-file, each genome's ``FeedForwardNetwork`` run on gymnasium's ``CartPole-v1`` for one episode, timed over
-the same number of generations. Both use one episode per genome and argmax of the two outputs.
+Both sides read one neat-python config file (default ``experiments/configs/cartpole_neat.ini``, its
+``pop_size`` replaced by each ``--pops`` entry), score every genome on one 500-step CartPole episode (argmax of
+the two outputs, raw observations) and run the same generations from the same start: generations 1 .. G of a
+fresh population, so that both time populations of the same age (a CartPole generation costs more as its
+episodes get longer).
 
-    python experiments/bench_neat.py --pops 150,1000 --generations 10 --neat-python
+Ours: ``make_generation`` + ``make_chunk`` (ask, every episode with early exit, tell: one XLA program per
+chunk of G generations), compiled ahead of the clock (``lower().compile()``); the timed calls run under
+``compile_watch.no_compile``, so a trace or compilation inside them fails the row. Two chunks are timed,
+generations 1 .. G and G + 1 .. 2G. neat-python: ``neat.Population.run`` with each genome's
+``FeedForwardNetwork`` on gymnasium's ``CartPole-v1``, generations 1 .. G, timed as a whole.
 
-Figures go into experiments/RESULTS.md (NEAT section) with the device, versions and this command.
+    python experiments/bench_neat.py --pops 150,1000,10000 --generations 10 --neat-python-pops 150,1000
+
+Per row: seconds per generation, alive env steps per generation and per second, and (where both sides ran at
+that population) neat-python's seconds per generation over ours. Figures go into experiments/RESULTS.md (NEAT
+section) with the device, versions and this command.
 """
 
 from __future__ import annotations
@@ -15,152 +24,141 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import tempfile
+import sys
 import time
 
 import jax
 import numpy as np
 
-from evojax_rl import policies, solvers, tasks
-from evojax_rl.evolve import make_chunk, make_generation
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, HERE)
 
-SETTINGS = dict(elitism=2, species_elitism=2, max_stagnation=20, conn_delete_prob=0.05, node_delete_prob=0.05,
-                node_add_prob=0.2, conn_add_prob=0.3, initial_connection="full_direct")
+import compile_watch  # noqa: E402
+from neat_reference import neat_python_config  # noqa: E402
+
+from evojax_rl import policies, tasks  # noqa: E402
+from evojax_rl.evolve import make_chunk, make_generation  # noqa: E402
+from evojax_rl.solvers.neat_config import from_neat_python_config  # noqa: E402
+
+CONFIG = os.path.join(HERE, "configs", "cartpole_neat.ini")
 MAX_NODES, MAX_CONNS = 16, 40
 
 
-def ours(pop_size: int, generations: int) -> dict:
+def ours(config_path: str, pop_size: int, generations: int) -> dict:
+    config = from_neat_python_config(config_path)
     task = tasks.make("cartpole")
-    policy = policies.neat_network(task.obs_size, task.action_size, MAX_NODES, MAX_CONNS, head="argmax")
-    solver = solvers.neat(pop_size, task.obs_size, task.action_size, max_nodes=MAX_NODES, max_conns=MAX_CONNS,
-                          **SETTINGS)
-    init, step = make_generation(task, policy, solver, normalize_obs=False)
+    policy = policies.neat_network(**config.policy_kwargs(), max_nodes=MAX_NODES, max_conns=MAX_CONNS,
+                                   head="argmax")
+    solver = config._replace(pop_size=pop_size).solver(max_nodes=MAX_NODES, max_conns=MAX_CONNS)
+    init, step = make_generation(task, policy, solver, normalize_obs=False, episode_length=500)
     chunk = make_chunk(step, generations)
     key = jax.random.PRNGKey(0)
-    carry = jax.jit(init)(key)
     began = time.perf_counter()
-    carry, metrics = chunk(carry, key)
-    jax.block_until_ready(metrics)
-    first = time.perf_counter() - began
-    began = time.perf_counter()
-    carry, metrics = chunk(carry, key)
-    jax.block_until_ready(metrics)
-    seconds = time.perf_counter() - began
-    return {"impl": "evojax_rl", "pop_size": pop_size, "generations": generations,
-            "seconds_per_generation": seconds / generations, "compile_and_first_chunk_s": first,
-            "max_return_last": float(np.asarray(metrics.max_return)[-1]), "device": str(jax.devices()[0])}
+    carry = jax.block_until_ready(jax.jit(init)(key))
+    compiled = chunk.lower(carry, key).compile()
+    compile_s = time.perf_counter() - began
+    rows = []
+    for index in range(2):
+        with compile_watch.no_compile(f"ours, pop {pop_size}, chunk {index + 1}"):
+            began = time.perf_counter()
+            carry, metrics = compiled(carry, key)
+            jax.block_until_ready(metrics)
+            seconds = time.perf_counter() - began
+        steps = float(np.sum(np.asarray(metrics.env_steps)))
+        rows.append({"generations": f"{index * generations + 1}-{(index + 1) * generations}",
+                     "seconds_per_generation": seconds / generations, "env_steps_per_generation": steps / generations,
+                     "steps_per_second": steps / seconds,
+                     "max_return_last": float(np.asarray(metrics.max_return)[-1])})
+    return {"impl": "evojax_rl", "pop_size": pop_size, "compile_s": round(compile_s, 1), "chunks": rows,
+            "device": str(jax.devices()[0])}
 
 
-NEAT_PYTHON_CONFIG = """
-[NEAT]
-fitness_criterion = max
-fitness_threshold = 1000000
-no_fitness_termination = True
-pop_size = {pop_size}
-reset_on_extinction = True
-
-[DefaultGenome]
-activation_default = sigmoid
-activation_mutate_rate = 0.0
-activation_options = sigmoid
-aggregation_default = sum
-aggregation_mutate_rate = 0.0
-aggregation_options = sum
-bias_init_mean = 0.0
-bias_init_stdev = 1.0
-bias_max_value = 30.0
-bias_min_value = -30.0
-bias_mutate_power = 0.5
-bias_mutate_rate = 0.7
-bias_replace_rate = 0.1
-compatibility_disjoint_coefficient = 1.0
-compatibility_weight_coefficient = 0.5
-conn_add_prob = 0.3
-conn_delete_prob = 0.05
-enabled_default = True
-enabled_mutate_rate = 0.01
-feed_forward = True
-initial_connection = full_direct
-node_add_prob = 0.2
-node_delete_prob = 0.05
-num_hidden = 0
-num_inputs = 4
-num_outputs = 2
-response_init_mean = 1.0
-response_init_stdev = 0.0
-response_max_value = 30.0
-response_min_value = -30.0
-response_mutate_power = 0.0
-response_mutate_rate = 0.0
-response_replace_rate = 0.0
-weight_init_mean = 0.0
-weight_init_stdev = 1.0
-weight_max_value = 30
-weight_min_value = -30
-weight_mutate_power = 0.5
-weight_mutate_rate = 0.8
-weight_replace_rate = 0.1
-
-[DefaultSpeciesSet]
-compatibility_threshold = 3.0
-
-[DefaultStagnation]
-species_fitness_func = max
-max_stagnation = 20
-species_elitism = 2
-
-[DefaultReproduction]
-elitism = 2
-survival_threshold = 0.2
-"""
-
-
-def neat_python(pop_size: int, generations: int) -> dict:
+def neat_python(config_path: str, pop_size: int, generations: int) -> dict:
     import gymnasium
     import neat
 
-    with tempfile.TemporaryDirectory() as folder:
-        path = os.path.join(folder, "cartpole.ini")
-        with open(path, "w") as handle:
-            handle.write(NEAT_PYTHON_CONFIG.format(pop_size=pop_size))
-        config = neat.Config(neat.DefaultGenome, neat.DefaultReproduction, neat.DefaultSpeciesSet,
-                             neat.DefaultStagnation, path)
+    config = neat_python_config(config_path, no_termination=True, pop_size=pop_size)
     env = gymnasium.make("CartPole-v1")
-    episode = [0]
+    episode, steps = [0], [0]
+    best = []
 
     def evaluate(genomes, config):
+        top = -np.inf
         for _, genome in genomes:
             network = neat.nn.FeedForwardNetwork.create(genome, config)
             obs, _ = env.reset(seed=episode[0])
             episode[0] += 1
             total, done = 0.0, False
             while not done:
-                action = int(np.argmax(network.activate(obs)))
-                obs, reward, terminated, truncated, _ = env.step(action)
+                obs, reward, terminated, truncated, _ = env.step(int(np.argmax(network.activate(obs))))
                 total += reward
+                steps[0] += 1
                 done = terminated or truncated
             genome.fitness = total
+            top = max(top, total)
+        best.append(top)
 
-    population = neat.Population(config)
+    population = neat.Population(config, seed=0)
     began = time.perf_counter()
-    winner = population.run(evaluate, generations)
+    population.run(evaluate, generations)
     seconds = time.perf_counter() - began
-    return {"impl": "neat-python " + getattr(neat, "__version__", "?"), "pop_size": pop_size,
-            "generations": generations, "seconds_per_generation": seconds / generations,
-            "max_return_last": float(winner.fitness)}
+    return {"impl": "neat-python " + neat.__version__, "pop_size": pop_size,
+            "chunks": [{"generations": f"1-{generations}", "seconds_per_generation": seconds / generations,
+                        "env_steps_per_generation": steps[0] / generations, "steps_per_second": steps[0] / seconds,
+                        "max_return_last": float(best[-1])}]}
 
 
-def main() -> None:
+def table(rows: list[dict]) -> str:
+    reference = {row["pop_size"]: row["chunks"][0]["seconds_per_generation"]
+                 for row in rows if row["impl"].startswith("neat-python")}
+    lines = ["| side | pop | generations | s per generation | alive env steps per generation | env steps/s | "
+             "max return (last generation) | neat-python s / ours s | compile s |",
+             "| --- | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    for row in rows:
+        for chunk in row["chunks"]:
+            ratio = ""
+            if not row["impl"].startswith("neat-python") and row["pop_size"] in reference:
+                ratio = f"{reference[row['pop_size']] / chunk['seconds_per_generation']:.1f}"
+            lines.append(f"| {row['impl']} | {row['pop_size']:,} | {chunk['generations']} | "
+                         f"{chunk['seconds_per_generation']:.4g} | {chunk['env_steps_per_generation']:,.0f} | "
+                         f"{chunk['steps_per_second']:,.0f} | {chunk['max_return_last']:.0f} | {ratio} | "
+                         f"{row.get('compile_s', '')} |")
+    return "\n".join(lines)
+
+
+def _pops(text: str, flag: str, parser) -> list[int]:
+    try:
+        pops = [int(p) for p in text.split(",") if p.strip()]
+    except ValueError:
+        parser.error(f"{flag} must be a comma list of population sizes, got {text!r}")
+    if any(p < 2 for p in pops):
+        parser.error(f"{flag}: every population size must be >= 2, got {text!r}")
+    return pops
+
+
+def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--pops", default="150,1000", help="comma-separated population sizes (default 150,1000)")
-    parser.add_argument("--generations", type=int, default=10, help="generations timed (default 10)")
-    parser.add_argument("--neat-python", action="store_true", help="also time neat-python at the first pop size")
-    args = parser.parse_args()
-    pops = [int(p) for p in args.pops.split(",")]
-    for pop_size in pops:
-        print(json.dumps(ours(pop_size, args.generations)), flush=True)
-    if args.neat_python:
-        print(json.dumps(neat_python(pops[0], args.generations)), flush=True)
+    parser.add_argument("--pops", default="150,1000", help="ours: comma list of population sizes (default 150,1000)")
+    parser.add_argument("--neat-python-pops", default="", help="neat-python: comma list of population sizes "
+                        "(default none; e.g. 150,1000)")
+    parser.add_argument("--generations", type=int, default=10, help="generations per timed chunk (default 10)")
+    parser.add_argument("--config", default=CONFIG, help="neat-python config file both sides read (default "
+                        "experiments/configs/cartpole_neat.ini)")
+    parser.add_argument("--json", help="also write the rows here")
+    args = parser.parse_args(argv)
+    if args.generations < 1:
+        parser.error(f"--generations must be >= 1, got {args.generations}")
+    rows = []
+    for pop_size in _pops(args.pops, "--pops", parser):
+        rows.append(ours(args.config, pop_size, args.generations))
+        print(json.dumps(rows[-1]), flush=True)
+    for pop_size in _pops(args.neat_python_pops, "--neat-python-pops", parser):
+        rows.append(neat_python(args.config, pop_size, args.generations))
+        print(json.dumps(rows[-1]), flush=True)
+    print(table(rows))
+    if args.json:
+        with open(args.json, "w") as handle:
+            json.dump(rows, handle, indent=1)
 
 
 if __name__ == "__main__":

@@ -34,7 +34,9 @@ XOR_INPUTS = ((0.0, 0.0), (0.0, 1.0), (1.0, 0.0), (1.0, 1.0))
 XOR_TARGETS = (0.0, 1.0, 1.0, 0.0)
 
 
-def _neat_python_config(path: str, *, no_termination: bool):
+def neat_python_config(path: str, *, no_termination: bool, pop_size: int | None = None):
+    """``neat.Config`` of the file at ``path``, run to its generation limit when ``no_termination``, with
+    ``pop_size`` replaced when given."""
     import configparser
     import tempfile
 
@@ -44,6 +46,8 @@ def _neat_python_config(path: str, *, no_termination: bool):
     parser.read(path)
     if no_termination:
         parser.set("NEAT", "no_fitness_termination", "True")
+    if pop_size is not None:
+        parser.set("NEAT", "pop_size", str(pop_size))
     with tempfile.TemporaryDirectory() as folder:
         copy = os.path.join(folder, "config.ini")
         with open(copy, "w") as handle:
@@ -68,7 +72,7 @@ class _Species:
 def neat_python_xor(path: str, seeds: int, generations: int) -> dict:
     import neat
 
-    config = _neat_python_config(path, no_termination=True)
+    config = neat_python_config(path, no_termination=True)
     first, species_at_50, began = [], [], time.perf_counter()
     for seed in range(seeds):
         solved_at = [-1]
@@ -112,7 +116,7 @@ def neat_python_cartpole(path: str, seeds: int, generations: int, target: float)
     import gymnasium
     import neat
 
-    config = _neat_python_config(path, no_termination=True)
+    config = neat_python_config(path, no_termination=True)
     env = gymnasium.make("CartPole-v1")
     first, species_at_10, began = [], [], time.perf_counter()
     for seed in range(seeds):
