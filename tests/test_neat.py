@@ -232,6 +232,30 @@ def test_one_generation_of_splits_shares_markings(split_everything):
     assert np.asarray(champion["nodes"]).shape == (4, 5)
 
 
+def one_generation(**settings):
+    """The children of the first generation of pop 4 (one input, one output), every parent equally fit."""
+    policy = policies.neat_network(1, 1, 4, 6)
+    solver = neat_lib.neat(4, 1, 1, max_nodes=4, max_conns=6, node_delete_prob=0.0, conn_add_prob=0.0,
+                           conn_delete_prob=0.0, enabled_mutate_rate=0.0, elitism=0, **settings)
+    key = jax.random.PRNGKey(0)
+    state = solver.init(key, policy.init(key, 1, 1))
+    state = solver.tell(state, state.population, jnp.zeros(4))
+    return jax.tree_util.tree_map(np.asarray, solver.ask(jax.random.PRNGKey(1), state)[0])
+
+
+def test_a_split_takes_a_disabled_connection_and_surer_connects_an_unconnected_genome():
+    # neat-python 2.0 splits any connection: the only one here is disabled, and every child splits it.
+    children = one_generation(node_add_prob=1.0, enabled_default=False)
+    assert (children["conns"][:, :3, :3] == [[0, -1, 0], [1, -1, 1], [2, 1, 0]]).all()
+    assert (children["conns"][:, :3, 4] == [0, 1, 1]).all()
+    # With nothing to split, the surer variant (single_structural_mutation's default) adds a connection instead.
+    children = one_generation(node_add_prob=1.0, initial_connection="unconnected", single_structural_mutation=True)
+    assert (children["conns"][:, 0, 1:3] == [-1, 0]).all() and np.isnan(children["conns"][:, 1:, 0]).all()
+    assert np.isnan(children["nodes"][:, 2:, 0]).all()            # no hidden node
+    children = one_generation(node_add_prob=1.0, initial_connection="unconnected")
+    assert np.isnan(children["conns"][:, :, 0]).all()              # without surer: nothing
+
+
 def test_settings_errors_name_the_key():
     with pytest.raises(ValueError, match="unknown setting 'conn_add_prb'.*did you mean 'conn_add_prob'"):
         neat_lib.neat(10, 2, 1, max_nodes=8, max_conns=8, conn_add_prb=0.5)

@@ -131,9 +131,27 @@ def test_values_agree_with_neat_python(xor_file):
             assert str(theirs).lower() == str(value).lower()
         elif isinstance(theirs, list):
             assert tuple(theirs) == value, key
+        elif key == "single_structural_mutation":   # absent from the file: see the next test
+            assert theirs == "false" and bool(theirs) and value is True
         else:
             assert theirs == value, key
     assert reference.pop_size == ours.pop_size
+
+
+def test_a_file_without_single_structural_mutation_runs_it_as_neat_python_does(xor_file, tmp_path):
+    """neat-python 2.0 returns an absent key's default unparsed: the string 'false', true in its `if`. Its XOR
+    example (no such key) therefore mutates one structure per child, and so do we with that file; a file that
+    says false gets false on both sides."""
+    neat = pytest.importorskip("neat", reason="neat-python is the optional reference for the parsed values")
+    make = lambda path: neat.Config(neat.DefaultGenome, neat.DefaultReproduction,   # noqa: E731
+                                    neat.DefaultSpeciesSet, neat.DefaultStagnation, str(path))
+    assert bool(make(xor_file).genome_config.single_structural_mutation) is True
+    assert from_neat_python_config(xor_file).settings["single_structural_mutation"] is True
+    explicit = tmp_path / "explicit.ini"
+    explicit.write_text(XOR_CONFIG.replace("feed_forward            = True",
+                                           "feed_forward            = True\nsingle_structural_mutation = false"))
+    assert make(explicit).genome_config.single_structural_mutation is False
+    assert from_neat_python_config(explicit).settings["single_structural_mutation"] is False
 
 
 def test_partial_connection_fraction(tmp_path):

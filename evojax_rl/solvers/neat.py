@@ -18,9 +18,10 @@ every other solver. One generation:
    the crossover of two parents drawn uniformly from the species' best ``survival_threshold`` fraction (at
    least two), aligned by innovation (sec. 3.2: matching genes from either parent, disjoint and excess from
    the fitter, a matching connection disabled in either parent disabled with probability 0.75), then mutated:
-   add node (split an enabled connection: in -> new weight 1, new -> out the old weight, the old one
-   disabled), delete node, add connection (no duplicates, no cycles when ``feed_forward``), delete
-   connection, then every gene's weight, bias and response perturbed (``N(0, mutate_power)``, clamped) or
+   add node (split a connection: in -> new weight 1, new -> out the old weight, the old one disabled),
+   delete node, add connection (no duplicates, no cycles when ``feed_forward``), delete connection (each with
+   its probability, or, with ``single_structural_mutation``, at most one of the four, chosen with the
+   probabilities divided by their sum where it exceeds 1), then every gene's weight, bias and response perturbed (``N(0, mutate_power)``, clamped) or
    replaced (from the init distribution), ``enabled`` toggled, activation and aggregation redrawn.
    Historical markings (sec. 3.1): identical structural mutations of one generation share their numbers, i.e.
    all splits of connection ``x`` get the same new node key and the same two innovations, and all new
@@ -37,10 +38,13 @@ Fixed sizes instead of growing lists: a mutation that needs a free node row or c
 none is skipped; a child that would found a species when all ``max_species`` slots are taken joins the closest
 species instead. The population before the first ``tell`` is the initial one (``initial_connection``).
 
-Where this differs from neat-python 2.0: a split picks among enabled connections only (neat-python: any),
-and identical splits of one generation share the new node's key, as the paper asks (neat-python gives each
-genome a new key, so its split genes never match); a split of a genome without connections does nothing
-(neat-python may add a connection instead); offspring of a species fill consecutive rows, elites first.
+Where this differs from neat-python 2.0: identical splits of one generation share the new node's key, as the
+paper asks (neat-python gives each genome a new key, so its split genes never match); the compatibility
+distance aligns connection genes by innovation number (neat-python: by their (in, out) pair, so a connection
+deleted and added again later matches); with ``structural_mutation_surer`` and both mutations drawn, a split of
+a genome without connections and the add-connection mutation add one connection between them (neat-python:
+two attempts); offspring of a species fill consecutive rows, elites first. Measured against neat-python on
+XOR (experiments/RESULTS.md, NEAT), neither of the first two moves the solve rate.
 
 ``center`` is the champion: the fittest genome of the last evaluated generation (an elite of the next one when
 ``elitism >= 1``); ``best`` the fittest genome evaluated so far with its raw fitness.
@@ -646,8 +650,8 @@ def neat(pop_size: int, num_inputs: int, num_outputs: int, *, max_nodes: int, ma
 
     def split_proposal(r, genome, wanted):
         nodes, conns = genome["nodes"], genome["conns"]
-        enabled = genes.conn_valid(conns) & (conns[:, genes.ENABLED] > 0.5)
-        row, exists = choose(r["split_row"], enabled)
+        # Any connection, as neat-python 2.0: splitting a disabled one adds an enabled path through a new node.
+        row, exists = choose(r["split_row"], genes.conn_valid(conns))
         ok = wanted & exists & (free_rows(nodes[:, genes.KEY]) >= 1) & (free_rows(conns[:, genes.INNOVATION]) >= 2)
         return row, jnp.where(ok, conns[row, genes.INNOVATION], jnp.nan)
 
@@ -772,6 +776,10 @@ def neat(pop_size: int, num_inputs: int, num_outputs: int, *, max_nodes: int, ma
             "delete_conn": (max_conns,), "node_attr_u": (max_nodes, 8), "conn_attr_u": (max_conns, 4),
         }, {"split_node_z": (1, 2), "conn_weight_z": (), "node_attr_z": (max_nodes, 4), "conn_attr_z": (max_conns, 2)})
         choice = structural_choices(r["structural"], active)
+        if surer:
+            # neat-python's mutate_add_node on a genome without connections adds a connection instead.
+            unconnected = ~jnp.any(jax.vmap(genes.conn_valid)(population["conns"]), axis=1)
+            choice = choice.at[:, 2].set(choice[:, 2] | (choice[:, 0] & unconnected))
         rows, markings = jax.vmap(split_proposal)(r, population, choice[:, 0])
         node_keys, in_innovations, out_innovations, next_node, next_innovation = number_splits(
             markings, next_node, next_innovation)

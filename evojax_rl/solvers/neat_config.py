@@ -17,9 +17,12 @@ Values are parsed as neat-python parses them (booleans as ``configparser`` does,
 ``initial_connection = partial_direct 0.5`` with its fraction; ``full``, ``partial`` and ``fs_neat`` are
 neat-python's aliases of ``full_nodirect``, ``partial_nodirect`` and ``fs_neat_nohidden``). A key that is
 not neat-python's, or that asks for something not implemented here (a varying ``time_constant``, which only
-neat-python's CTRNN uses), is an error naming the section and the key. The ``[NEAT]`` run settings (fitness
-threshold and criterion, the seed) are returned for the caller's loop; ``reset_on_extinction`` is recorded but
-a complete extinction always restarts the population here (an exception cannot leave a compiled step).
+neat-python's CTRNN uses), is an error naming the section and the key. A file without
+``single_structural_mutation`` reads as ``single_structural_mutation = True``, which is what neat-python 2.0
+runs for it: it returns the missing key's default unparsed, the string ``'false'``, and tests it for truth.
+The ``[NEAT]`` run settings (fitness threshold and criterion, the seed) are returned for the caller's loop;
+``reset_on_extinction`` is recorded but a complete extinction always restarts the population here (an exception
+cannot leave a compiled step).
 """
 
 from __future__ import annotations
@@ -215,6 +218,12 @@ def from_neat_python_config(path: str | os.PathLike) -> NeatPythonConfig:
                 settings[key] = "random" if value.lower() in ("random", "none") else value
             else:
                 settings[key] = _parse(parser, section, key, kind, path)
+    if "single_structural_mutation" not in settings:
+        # neat-python 2.0 returns an absent key's default unparsed, and this one's default is the string
+        # 'false', which its `if config.single_structural_mutation:` reads as true: a file without the key runs
+        # one structural mutation per child (and, through structural_mutation_surer = default, the surer
+        # variants). The same file runs the same algorithm here.
+        settings["single_structural_mutation"] = True
     for key, where in (("pop_size", "[NEAT]"), ("num_inputs", "[DefaultGenome]"), ("num_outputs", "[DefaultGenome]")):
         value = run.get(key) if key == "pop_size" else sizes.get(key)
         if value is None:
