@@ -21,8 +21,9 @@ every other solver. One generation:
    add node (split a connection: in -> new weight 1, new -> out the old weight, the old one disabled),
    delete node, add connection (no duplicates, no cycles when ``feed_forward``), delete connection (each with
    its probability, or, with ``single_structural_mutation``, at most one of the four, chosen with the
-   probabilities divided by their sum where it exceeds 1), then every gene's weight, bias and response perturbed (``N(0, mutate_power)``, clamped) or
-   replaced (from the init distribution), ``enabled`` toggled, activation and aggregation redrawn.
+   probabilities divided by their sum where it exceeds 1), then every gene's weight, bias and response
+   perturbed (``N(0, mutate_power)``, clamped) or replaced (from the init distribution), ``enabled`` toggled,
+   activation and aggregation redrawn.
    Historical markings (sec. 3.1): identical structural mutations of one generation share their numbers, i.e.
    all splits of connection ``x`` get the same new node key and the same two innovations, and all new
    connections ``a -> b`` the same innovation; numbers come from global counters in the state.
