@@ -10,7 +10,9 @@ Each factory takes keyword hyperparameters and an output head, validates them in
 
 Factories: :func:`linear` (ARS), :func:`mlp`, :func:`gru`, :func:`lstm`, :func:`constant` (the parameters
 are the action: benchmark functions as tasks), :func:`conv` (a small conv net for images),
-:func:`neat_network` (a NEAT genome's network), and :func:`from_flax` for any flax module; :func:`batched`
+:func:`neat_network` (a NEAT genome's network), :func:`hyperneat` (a NEAT genome as a CPPN that paints the
+weights of a fixed layered network over a :func:`substrate` or :func:`grid_substrate`; Stanley et al. 2009), and
+:func:`from_flax` for any flax module; :func:`batched`
 maps a per-example network over a flattened minibatch (classification tasks). Heads
 (:mod:`evojax_rl.policies.heads`): :func:`continuous`, :func:`identity`, :func:`argmax`, :func:`softmax_sample`,
 :func:`single_value`.
@@ -27,6 +29,7 @@ from evojax_rl.policies.constant import constant
 from evojax_rl.policies.conv import conv
 from evojax_rl.policies.flax_adapter import from_flax
 from evojax_rl.policies.heads import Head, argmax, continuous, identity, single_value, softmax_sample
+from evojax_rl.policies.hyperneat import Substrate, cppn_io, grid_substrate, hyperneat, substrate
 from evojax_rl.policies.linear import linear
 from evojax_rl.policies.mlp import mlp
 from evojax_rl.policies.neat_network import neat_network
@@ -55,5 +58,6 @@ def make(name: str, **kwargs: Any) -> Policy:
 __all__ = [
     "Policy", "Head", "heads", "POLICIES", "NAMES", "SIZED", "make",
     "linear", "mlp", "gru", "lstm", "constant", "conv", "batched", "from_flax", "neat_network",
+    "hyperneat", "Substrate", "substrate", "grid_substrate", "cppn_io",
     "continuous", "identity", "argmax", "softmax_sample", "single_value",
 ]
