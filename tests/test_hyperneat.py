@@ -140,6 +140,8 @@ def test_substrate_errors_name_the_layer(layers, match):
 
 @pytest.mark.parametrize("kwargs, match", [
     (dict(substrate=[np.zeros((2, 2)), np.zeros((1, 2))]), "substrate must be a Substrate"),
+    (dict(substrate=policies.Substrate((np.zeros((2, 2)), np.zeros((1, 3))))),
+     r"hyperneat: substrate: layers\[1\] has 3 coordinates"),
     (dict(cppn_max_nodes=5), "cppn_max_nodes must be >= 2 d \\+ 2 = 6"),
     (dict(cppn_max_conns=7), "cppn_max_conns must be >= 8"),
     (dict(cppn_activations=("sigmoid", "sine")), "unknown name 'sine' in cppn_activations.*sin"),

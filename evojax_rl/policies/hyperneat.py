@@ -111,7 +111,13 @@ def substrate(*layers: Any) -> Substrate:
     Returns:
       ``Substrate(layers)`` with float32 NumPy copies. ValueError naming ``layers[i]`` for a bad layer.
     """
-    owner = "substrate"
+    return Substrate(_checked_layers(layers, owner="substrate"))
+
+
+def _checked_layers(layers: Sequence[Any], *, owner: str) -> tuple[np.ndarray, ...]:
+    """The layers as float32 NumPy arrays, each ``[n_l, d]`` with one ``d``, else ValueError naming ``layers[i]``."""
+    if not isinstance(layers, (tuple, list)):
+        raise ValueError(f"{owner}: layers must be a sequence of [n, d] arrays, got {type(layers).__name__}")
     if len(layers) < 2:
         raise ValueError(f"{owner}: needs at least two layers (inputs and outputs), got {len(layers)}")
     checked = []
@@ -129,7 +135,7 @@ def substrate(*layers: Any) -> Substrate:
         if not np.all(np.isfinite(array)):
             raise ValueError(f"{owner}: layers[{i}] must hold finite coordinates")
         checked.append(array)
-    return Substrate(tuple(checked))
+    return tuple(checked)
 
 
 def _spread(count: int) -> np.ndarray:
@@ -235,6 +241,8 @@ def hyperneat(
     if not isinstance(substrate, Substrate):
         raise ValueError(f"{owner}: substrate must be a Substrate (from policies.substrate(...) or "
                          f"policies.grid_substrate(...)), got {type(substrate).__name__}")
+    # Again here: a Substrate(...) built directly skips substrate()'s checks.
+    substrate = Substrate(_checked_layers(substrate.layers, owner=f"{owner}: substrate"))
     dim = substrate.dim
     cppn_inputs, cppn_outputs = cppn_io(substrate)
     cppn_max_nodes = _common.positive_int(cppn_max_nodes, "cppn_max_nodes", owner=owner)
