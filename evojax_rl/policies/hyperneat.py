@@ -14,7 +14,7 @@ CPPN convention (``d`` the substrate's coordinate dimension, ``2 d`` CPPN inputs
     output 0: w  = CPPN(p, q)[0]                  the connection's weight, before expression
     output 1: b  = CPPN(0, q)[1]                  the target node's bias: queried with the source at the origin
 
-and every raw value ``v`` (weights and biases alike) passes the paper's expression threshold (sec. 3.3)::
+and every raw value ``v`` (weights and biases alike) passes the paper's expression threshold::
 
     v <- clip(v, -1, 1)
     v <- 0                                                          if |v| <= weight_threshold
@@ -173,7 +173,7 @@ def cppn_io(layout: Substrate) -> tuple[int, int]:
 
 
 def express(raw: jax.Array, weight_threshold: float, max_weight: float) -> jax.Array:
-    """HyperNEAT's expression (Stanley et al. 2009, sec. 3.3) of raw CPPN outputs, elementwise: 0 where
+    """HyperNEAT's expression (Stanley et al. 2009) of raw CPPN outputs, elementwise: 0 where
     ``|clip(v, -1, 1)| <= weight_threshold``, else ``sign(v) (|v| - t) / (1 - t) max_weight``."""
     value = jnp.clip(raw, -1.0, 1.0)
     magnitude = (jnp.abs(value) - weight_threshold) / (1.0 - weight_threshold) * max_weight
