@@ -211,7 +211,7 @@ def hyperneat(
       cppn_max_conns: connection rows of a CPPN genome (>= ``4 d``, the minimal genome's).
       head: output head (a :class:`~evojax_rl.policies.heads.Head` or a name). Default ``continuous()``.
       weight_threshold: expression threshold ``t`` in [0, 1): raw CPPN outputs with ``|v| <= t`` give no
-        connection (weight 0) or a zero bias. Default 0.2 (the paper's).
+        connection (weight 0) or a zero bias. Default 0.2.
       max_weight: largest expressed magnitude (> 0). Default 3.0.
       hidden_activation: the substrate's hidden nonlinearity, a name of the policies' activations
         (``tanh``, ``relu``, ``elu``, ``gelu``, ``sigmoid``, ``identity``; these are the plain functions, not
