@@ -15,8 +15,9 @@ generations 1 .. G and G + 1 .. 2G. neat-python: ``neat.Population.run`` with ea
     python experiments/bench_neat.py --pops 150,1000,10000 --generations 10 --neat-python-pops 150,1000
 
 Per row: seconds per generation, alive env steps per generation and per second, and (where both sides ran at
-that population) neat-python's seconds per generation over ours. Figures go into experiments/RESULTS.md (NEAT
-section) with the device, versions and this command.
+that population) neat-python's seconds per generation over ours. Ours' JSON rows also give the steps it
+simulated: the batch runs in lockstep until its last episode ends, dead episodes included. Figures go into
+experiments/RESULTS.md (NEAT section) with the device, versions and this command.
 """
 
 from __future__ import annotations
@@ -44,13 +45,13 @@ CONFIG = os.path.join(HERE, "configs", "cartpole_neat.ini")
 MAX_NODES, MAX_CONNS = 16, 40
 
 
-def ours(config_path: str, pop_size: int, generations: int) -> dict:
+def ours(config_path: str, pop_size: int, generations: int, block_size: int | None = None) -> dict:
     config = from_neat_python_config(config_path)
     task = tasks.make("cartpole")
     policy = policies.neat_network(**config.policy_kwargs(), max_nodes=MAX_NODES, max_conns=MAX_CONNS,
                                    head="argmax")
     solver = config._replace(pop_size=pop_size).solver(max_nodes=MAX_NODES, max_conns=MAX_CONNS)
-    init, step = make_generation(task, policy, solver, normalize_obs=False, episode_length=500)
+    init, step = make_generation(task, policy, solver, normalize_obs=False, episode_length=500, block_size=block_size)
     chunk = make_chunk(step, generations)
     key = jax.random.PRNGKey(0)
     began = time.perf_counter()
@@ -65,12 +66,14 @@ def ours(config_path: str, pop_size: int, generations: int) -> dict:
             jax.block_until_ready(metrics)
             seconds = time.perf_counter() - began
         steps = float(np.sum(np.asarray(metrics.env_steps)))
+        simulated = float(np.sum(np.asarray(metrics.steps_simulated)))
         rows.append({"generations": f"{index * generations + 1}-{(index + 1) * generations}",
                      "seconds_per_generation": seconds / generations, "env_steps_per_generation": steps / generations,
+                     "simulated_steps_per_generation": simulated / generations,
                      "steps_per_second": steps / seconds,
                      "max_return_last": float(np.asarray(metrics.max_return)[-1])})
-    return {"impl": "evojax_rl", "pop_size": pop_size, "compile_s": round(compile_s, 1), "chunks": rows,
-            "device": str(jax.devices()[0])}
+    return {"impl": "evojax_rl", "pop_size": pop_size, "block_size": block_size, "compile_s": round(compile_s, 1),
+            "chunks": rows, "device": str(jax.devices()[0])}
 
 
 def neat_python(config_path: str, pop_size: int, generations: int) -> dict:
@@ -144,13 +147,15 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--generations", type=int, default=10, help="generations per timed chunk (default 10)")
     parser.add_argument("--config", default=CONFIG, help="neat-python config file both sides read (default "
                         "experiments/configs/cartpole_neat.ini)")
+    parser.add_argument("--block-size", type=int, default=None, help="ours: simulate the population in blocks of "
+                        "this many episodes, each ending when its own episodes have (default: all at once)")
     parser.add_argument("--json", help="also write the rows here")
     args = parser.parse_args(argv)
     if args.generations < 1:
         parser.error(f"--generations must be >= 1, got {args.generations}")
     rows = []
     for pop_size in _pops(args.pops, "--pops", parser):
-        rows.append(ours(args.config, pop_size, args.generations))
+        rows.append(ours(args.config, pop_size, args.generations, args.block_size))
         print(json.dumps(rows[-1]), flush=True)
     for pop_size in _pops(args.neat_python_pops, "--neat-python-pops", parser):
         rows.append(neat_python(args.config, pop_size, args.generations))

@@ -69,7 +69,7 @@ TARGETS = {
 # before a sin or gauss appears); connections are added more often than deleted so that structure accumulates;
 # the dynamic threshold holds about 8 species (with the fixed threshold 3.0 the population settled on one local
 # optimum within 40 generations: rings reached MSE 0.107 in 200 generations, 0.0035 in 150 with target_species=8,
-# experiments/HYPERNEAT_NOTES.md).
+# experiments/RESULTS.md, NEAT: "HyperNEAT and CPPN pictures").
 SETTINGS = dict(elitism=2, species_elitism=2, max_stagnation=25, target_species=8,
                 activation_options=CPPN_ACTIVATIONS, activation_default="random", activation_mutate_rate=0.1,
                 conn_add_prob=0.5, conn_delete_prob=0.1, node_add_prob=0.3, node_delete_prob=0.05)

@@ -187,7 +187,10 @@ def main(argv: list[str] | None = None) -> list[dict]:
         handle.write(text + "\n")
     with open(os.path.join(args.out, "study.json"), "w") as handle:
         json.dump(cells, handle)
-    plot(cells, os.path.join(args.out, "curves.png"))
+    try:
+        plot(cells, os.path.join(args.out, "curves.png"))
+    except ImportError:
+        print("curves.png not drawn: matplotlib is not installed (pip install '.[report]')")
     return cells
 
 

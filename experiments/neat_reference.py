@@ -147,7 +147,9 @@ def neat_python_cartpole(path: str, seeds: int, generations: int, target: float)
         except (_Solved, neat.CompleteExtinctionException):
             pass
         first.append(solved_at[0])
-        species_at_10.append(counts.counts[-1] if counts.counts else 0)
+        # The species of the population evaluated last (a solve ends the run inside its evaluation, before the
+        # reporter hears of it).
+        species_at_10.append(len(population.species.species))
     return _summary("neat-python " + neat.__version__, first, species_at_10, time.perf_counter() - began,
                     species_label="species when solved or at the end")
 

@@ -42,13 +42,16 @@ def run_variant(name: str, settings: dict, *, seeds: int = 20, generations: int 
 
     def generation(state, key):
         population, state = solver.ask(key, state)
+        # The species of the population being evaluated (neat-python's post_evaluate count), before tell
+        # removes the stagnant ones.
+        species = jnp.sum(state.species_alive)
         out = jax.vmap(outputs)(population)
         if paper:
             fitness = (4 - jnp.sum(jnp.abs(out - TARGETS), axis=1)) ** 2
         else:
             fitness = 4 - jnp.sum((out - TARGETS) ** 2, axis=1)
         state = solver.tell(state, population, fitness)
-        return state, (jnp.min(jnp.max(jnp.abs(out - TARGETS), axis=1)), jnp.sum(state.species_alive))
+        return state, (jnp.min(jnp.max(jnp.abs(out - TARGETS), axis=1)), species)
 
     def run(key):
         state = solver.init(key, policy.init(key, 2, 1))

@@ -1,5 +1,7 @@
 """NEAT solves XOR (Stanley & Miikkulainen 2002, sec. 4.1): output error < 0.1 on all four cases."""
 
+import pathlib
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -7,18 +9,19 @@ import pytest
 
 from evojax_rl import policies, solvers
 from evojax_rl.policies import heads
+from evojax_rl.solvers.neat_config import from_neat_python_config
 
 # The network's output node value itself (sigmoid(5 z) in [0, 1]) is the answer: no squashing head.
 IDENTITY = heads.Head("identity", False, False, lambda units: units, lambda raw, key: raw)
 INPUTS = jnp.asarray([[0, 0], [0, 1], [1, 0], [1, 1]], jnp.float32)
 TARGETS = jnp.asarray([0, 1, 1, 0], jnp.float32)
 MAX_NODES, MAX_CONNS = 24, 48
-# neat-python's XOR example settings and fitness (4 - sum of squared errors), with less structural churn (its
-# delete probabilities, 0.5 for connections and 0.2 for nodes, undo much of the structure found) and the
-# dynamic threshold aiming at 10 species (threshold 3.0 leaves XOR 2-5); the best variant measured so far
-# (experiments/RESULTS.md, NEAT section: 14 of 20), short of the bar the slow test asserts.
-XOR_SETTINGS = dict(elitism=2, species_elitism=2, max_stagnation=20, conn_delete_prob=0.05, node_delete_prob=0.05,
-                    node_add_prob=0.2, conn_add_prob=0.3, target_species=10)
+# neat-python's XOR example (fitness 4 - sum of squared errors) with less structural deletion,
+# experiments/configs/xor_neat.ini: conn_delete_prob 0.2 and node_delete_prob 0.1 (0.5 and 0.2 in the example),
+# read as neat-python 2.0 reads it (one structural mutation per child). experiments/RESULTS.md (NEAT) has both
+# sides' generations to solve with it and with the example itself.
+XOR_SETTINGS = from_neat_python_config(pathlib.Path(__file__).resolve().parents[1] / "experiments" / "configs"
+                                       / "xor_neat.ini").settings
 GENERATIONS = 100
 
 
