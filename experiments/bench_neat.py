@@ -35,7 +35,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
 
 import compile_watch  # noqa: E402
-from neat_reference import neat_python_config  # noqa: E402
+from neat_reference import neat_python_config, neat_python_episode  # noqa: E402
 
 from evojax_rl import policies, tasks  # noqa: E402
 from evojax_rl.evolve import make_chunk, make_generation  # noqa: E402
@@ -88,15 +88,9 @@ def neat_python(config_path: str, pop_size: int, generations: int) -> dict:
     def evaluate(genomes, config):
         top = -np.inf
         for _, genome in genomes:
-            network = neat.nn.FeedForwardNetwork.create(genome, config)
-            obs, _ = env.reset(seed=episode[0])
+            total, length = neat_python_episode(env, neat.nn.FeedForwardNetwork.create(genome, config), episode[0])
             episode[0] += 1
-            total, done = 0.0, False
-            while not done:
-                obs, reward, terminated, truncated, _ = env.step(int(np.argmax(network.activate(obs))))
-                total += reward
-                steps[0] += 1
-                done = terminated or truncated
+            steps[0] += length
             genome.fitness = total
             top = max(top, total)
         best.append(top)

@@ -118,21 +118,15 @@ def neat_python_cartpole(path: str, seeds: int, generations: int, target: float)
 
     config = neat_python_config(path, no_termination=True)
     env = gymnasium.make("CartPole-v1")
-    first, species_at_10, began = [], [], time.perf_counter()
+    first, species_now, began = [], [], time.perf_counter()
     for seed in range(seeds):
         solved_at, generation, episode = [-1], [0], [seed * 1_000_000]
 
         def evaluate(genomes, config):
             generation[0] += 1
             for _, genome in genomes:
-                network = neat.nn.FeedForwardNetwork.create(genome, config)
-                obs, _ = env.reset(seed=episode[0])
+                total, _ = neat_python_episode(env, neat.nn.FeedForwardNetwork.create(genome, config), episode[0])
                 episode[0] += 1
-                total, done = 0.0, False
-                while not done:
-                    obs, reward, terminated, truncated, _ = env.step(int(np.argmax(network.activate(obs))))
-                    total += reward
-                    done = terminated or truncated
                 genome.fitness = total
                 if solved_at[0] < 0 and total >= target:
                     solved_at[0] = generation[0]
@@ -140,8 +134,6 @@ def neat_python_cartpole(path: str, seeds: int, generations: int, target: float)
                 raise _Solved
 
         population = neat.Population(config, seed=seed)
-        counts = _Species()
-        population.add_reporter(counts)
         try:
             population.run(evaluate, generations)
         except (_Solved, neat.CompleteExtinctionException):
@@ -149,9 +141,22 @@ def neat_python_cartpole(path: str, seeds: int, generations: int, target: float)
         first.append(solved_at[0])
         # The species of the population evaluated last (a solve ends the run inside its evaluation, before the
         # reporter hears of it).
-        species_at_10.append(len(population.species.species))
-    return _summary("neat-python " + neat.__version__, first, species_at_10, time.perf_counter() - began,
+        species_now.append(len(population.species.species))
+    return _summary("neat-python " + neat.__version__, first, species_now, time.perf_counter() - began,
                     species_label="species when solved or at the end")
+
+
+def neat_python_episode(env, network, seed: int) -> tuple[float, int]:
+    """``(return, steps)`` of one episode of a Gymnasium ``env`` reset with ``seed``, acting with the argmax of
+    a neat-python network's outputs."""
+    obs, _ = env.reset(seed=seed)
+    total, steps, done = 0.0, 0, False
+    while not done:
+        obs, reward, terminated, truncated, _ = env.step(int(np.argmax(network.activate(obs))))
+        total += reward
+        steps += 1
+        done = terminated or truncated
+    return total, steps
 
 
 class _Solved(Exception):
