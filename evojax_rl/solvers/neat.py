@@ -612,8 +612,8 @@ def neat(pop_size: int, num_inputs: int, num_outputs: int, *, max_nodes: int, ma
 
     def init(key: jax.Array, params) -> NeatState:
         if not isinstance(params, dict) or set(params) != {"nodes", "conns"}:
-            raise ValueError(f"{name}: params must be a genome {{'nodes', 'conns'}} from policies.neat_network, "
-                             f"got {type(params).__name__}")
+            raise ValueError(f"{name}: params must be a genome {{'nodes', 'conns'}} from policies.neat_network or "
+                             f"policies.hyperneat (the CPPN), got {type(params).__name__}")
         for field, shape in genome_shapes.items():
             if tuple(jnp.shape(params[field])) != shape:
                 raise ValueError(f"{name}: params[{field!r}] must have shape {shape} (max_nodes={max_nodes}, "
