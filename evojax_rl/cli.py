@@ -24,6 +24,7 @@ import numpy as np
 
 from evojax_rl import functions, solvers
 from evojax_rl.checkpoint import CheckpointError
+from evojax_rl.distributed import ProcessLost
 from evojax_rl.tasks.gymnasium import WorkerError
 from evojax_rl.optimize import optimize
 from evojax_rl.suggest import closest_hint
@@ -131,6 +132,11 @@ def _add_train_arguments(train: argparse.ArgumentParser) -> None:
                             "faster brax generations on several cores); N must divide the population; 'auto': "
                             "the most usable cores that divide it. Default 1 (a resumed run keeps its recorded "
                             "count; evojax_rl.cpu says why it is opt-in). No effect on a GPU")
+    train.add_argument("--distributed", action="store_true", default=False,
+                       help="one process of a multi-process run (several hosts): join JAX's distributed runtime "
+                            "(JAX_COORDINATOR_ADDRESS, JAX_NUM_PROCESSES, JAX_PROCESS_ID, or a SLURM/Open MPI "
+                            "launch) and shard the population over every process's devices; process 0 writes "
+                            "the run directory. Every process runs the same command (and --resume)")
     train.add_argument("--out", default=None, metavar="RUN_DIR",
                        help="write config.json, metrics.jsonl and a checkpoint after every --eval-every "
                             "generations here; SIGINT/SIGTERM stop after the next checkpoint")
@@ -433,6 +439,21 @@ def _split_cpu(requested: str | None, pop_size: int | None, resumed_dir: str | N
         # main() called from a process whose JAX already runs (a notebook, a test): keep its devices.
 
 
+def _join_processes(config) -> None:
+    """``--distributed``: joins JAX's distributed runtime (:func:`evojax_rl.distributed.initialize`); a missing
+    or malformed launch, or a host task, fails here, before anything compiles."""
+    from evojax_rl import distributed
+    from evojax_rl.config import is_gymnasium_task
+
+    if config is not None and is_gymnasium_task(config.task):
+        _fail(f"--distributed: task {config.task!r} runs its episodes on this host's Gymnasium workers, which a "
+              "multi-process run cannot share out; run it in one process (--workers sets its worker count)")
+    try:
+        distributed.initialize()
+    except (ValueError, RuntimeError) as error:
+        _fail(f"--distributed: {error}")
+
+
 def _config_from_flags(args):
     """The run's config from --config, --set and the key flags, every check done (nothing compiled): errors
     name the flag for a value given as a flag and the key for one from the file or --set."""
@@ -514,6 +535,8 @@ def _run_train(args, stop) -> int:
     # the device): split first, then build.
     _split_cpu(args.cpu_devices, config.pop_size if config is not None else None,
                run_dir if args.resume is not None else None)
+    if args.distributed:   # after the split (it sets this process's device count), before anything runs on JAX
+        _join_processes(config)
     recorded = _run_record(run_dir).get("config") if config is None else None
     quiet_start_up(config.task if config is not None else recorded.get("task") if isinstance(recorded, dict) else None)
     if config is not None:
@@ -534,12 +557,14 @@ def _run_train(args, stop) -> int:
                   f"{shown['generations']} generations, {seeds}")
     except (KeyError, TypeError, IndexError):
         header = None              # an unreadable record: train's own checks say what is wrong with it
-    if header is not None:
+    main = jax.process_index() == 0        # across processes, process 0 speaks for the run
+    processes = f" over {jax.process_count()} processes" if jax.process_count() > 1 else ""
+    if header is not None and main:
         print(f"evojax_rl train: {header}, on {device.platform} ({device.device_kind})"
-              + (f" x{len(jax.devices())}, population sharded" if len(jax.devices()) > 1 else "")
+              + (f" x{len(jax.devices())}{processes}, population sharded" if len(jax.devices()) > 1 else "")
               + (f", run directory {run_dir}" if run_dir else ""),
               flush=True)
-    if config is not None:
+    if config is not None and main:
         hint = block_size_hint(config, device.platform, len(jax.devices()))
         if hint:
             print(hint, flush=True)
@@ -554,8 +579,16 @@ def _run_train(args, stop) -> int:
                          log=display.print, prepared=prepared, stop=stop, progress=display.chunk,
                          live=display.live if display.live_wanted else None)
     except runner.Interrupted as stopped:
-        print(f"evojax-rl: {stopped}{_after_interruption(stopped, run_dir, args.resume is not None)}", flush=True)
+        if main:
+            print(f"evojax-rl: {stopped}{_after_interruption(stopped, run_dir, args.resume is not None)}",
+                  flush=True)
         return 130
+    except ProcessLost as error:   # every process says it: any of them may be the one whose log is read
+        print(f"evojax-rl: error: {error}", file=sys.stderr, flush=True)
+        sys.stdout.flush()
+        # Exit now: JAX's exit handler would wait for the lost process at its shutdown barrier, then abort
+        # with a page of runtime logs below this message. Everything of the run is written and closed.
+        os._exit(1)
     except KeyboardInterrupt:   # a second Ctrl-C (runner.StopRequest): stopped at once, mid-chunk
         kept = run_dir is not None and os.path.exists(os.path.join(run_dir, rundir.CONFIG))
         print("evojax-rl: stopped at once by a second Ctrl-C"
@@ -583,7 +616,9 @@ def _after_interruption(stopped, run_dir: str | None, resumed: bool) -> str:
 
     if run_dir is None:
         return " (no --out: nothing was kept)"
-    resume = f"evojax-rl train --resume {shown_path(run_dir)}"
+    distributed = jax.process_count() > 1
+    resume = f"evojax-rl train{' --distributed' if distributed else ''} --resume {shown_path(run_dir)}" + (
+        " in every process" if distributed else "")
     if stopped.generation is not None:
         return f"; checkpoint written, continue with: {resume}"
     return f"; continue with: {resume}" if resumed else ""

@@ -17,9 +17,10 @@ an uninterrupted one.
 
 Devices: when more than one device is visible, the population axis is sharded over a one-axis
 ``jax.sharding.Mesh`` of all local devices with ``with_sharding_constraint``; XLA partitions the rollouts and
-gathers the fitness for the (replicated) solver update. The same program runs on 1..N devices. Multi-host:
-call ``jax.distributed.initialize()`` in every process first; ``jax.devices()`` then lists every host's
-devices and the same code shards the population across all of them (each host needs the same config).
+gathers the fitness for the (replicated) solver update. The same program runs on 1..N devices. Several
+processes (hosts): call :func:`evojax_rl.distributed.initialize` in every process first; ``jax.devices()`` then
+lists every process's devices and the same code shards the population across all of them (every process runs
+the same config; :mod:`evojax_rl.distributed` says what else must agree).
 On a CPU, :func:`evojax_rl.cpu.split` (before any JAX computation) makes one device per core, so that the
 same sharding spreads the population over the cores.
 """
@@ -35,7 +36,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from evojax_rl import checks, memory, normalize
+from evojax_rl import checks, distributed, memory, normalize
 from evojax_rl.policies.base import Policy
 from evojax_rl.rollout import EpisodeResult, RolloutConfig, is_host, make_rollout, rollout_config
 from evojax_rl.solvers.base import Solver, resolve_normalize_obs
@@ -116,6 +117,9 @@ def make_generation(
     normalize_obs, block_size = rollout.normalize_obs, rollout.block_size
     # A host task's episodes run on the host: there is nothing to shard, and its ask and tell run on one device.
     mesh = None if is_host(task) else _default_mesh(mesh)
+    if is_host(task) and distributed.process_count() > 1:
+        raise ValueError(f"task {task.name!r} runs its episodes on this host's workers, which a multi-process run "
+                         f"cannot share out ({distributed.process_count()} processes); run it in one process")
     if mesh is not None and pop_size % mesh.size:
         raise ValueError(f"pop_size {pop_size} must be divisible by the number of devices ({mesh.size}) "
                          f"to shard the population; use a multiple of {mesh.size}")
@@ -190,7 +194,8 @@ def make_generation(
             reward_stats=normalize.merge(carry.reward_stats, result.reward_stats),
             generation=carry.generation + 1,
         )
-        return replicate(new_carry), metrics
+        # (the metrics too: across processes every process reads them, and only a replicated array can be read)
+        return replicate(new_carry), replicate(metrics)
 
     if is_host(task):
         return init, HostStep(jax.jit(sample), run_episodes, jax.jit(update))
@@ -418,7 +423,8 @@ def evolve(
         equal to the all-seeds program up to float reassociation. Default ``None``: all seeds at once when
         XLA's memory analysis of that program fits the device's free memory (see :mod:`evojax_rl.memory`),
         otherwise the largest group that fits; a run-time out-of-memory error halves the group and retries.
-        The size used is ``Result.seeds_per_call``.
+        The size used is ``Result.seeds_per_call``. Across processes (:mod:`evojax_rl.distributed`) the default
+        is all seeds at once, since each process would measure its own memory.
       on_generation: host function called with every generation's metrics while a chunk runs (see
         :func:`make_chunk`); ``callback`` still comes once per chunk.
       **fields: :class:`~evojax_rl.rollout.RolloutConfig` fields replacing those of ``rollout``
@@ -440,7 +446,8 @@ def evolve(
     checks.integer(seeds_per_call, "seeds_per_call", minimum=1, optional=True, absent="automatic")
     init, step = make_generation(task, policy, solver, rollout)
     batched = seeds is not None
-    run_keys = jnp.stack([jax.random.PRNGKey(s) for s in seed_list])
+    # Host arrays: a multi-process program takes numpy inputs as the same value in every process.
+    run_keys = np.stack([np.asarray(jax.random.PRNGKey(s)) for s in seed_list])
     if not batched:
         run_keys = run_keys[0]
     if carry is None:
@@ -448,7 +455,7 @@ def evolve(
     elif (mesh := _default_mesh(None)) is not None:
         # A resumed carry (host arrays from a checkpoint) gets the replicated placement init gives, so that
         # the first chunk compiles for the same input sharding as every later one.
-        carry = jax.device_put(carry, NamedSharding(mesh, PartitionSpec()))
+        carry = distributed.replicated(carry, NamedSharding(mesh, PartitionSpec()))
     evaluate = make_evaluation(evaluation_task(task), policy, episodes=eval_episodes, rollout=rollout)
     # The task's named scores (a classification task's train and test accuracy): one pass each, at the score
     # task's own length (an episode_length meant for the training task would cut a pass short).
@@ -472,8 +479,10 @@ def evolve(
     if done >= generations:
         raise ValueError(f"the carry has already completed {done} generations; ask for more than that")
     count = len(seed_list)
-    # A host task's seeds run one after the other anyway: no memory to fit, no groups to size.
-    group = {"size": min(seeds_per_call or count, count), "automatic": seeds_per_call is None and not is_host(task)}
+    # A host task's seeds run one after the other anyway: no memory to fit, no groups to size. Across processes
+    # each would measure its own memory and could pick another group size than the others: all seeds at once.
+    group = {"size": min(seeds_per_call or count, count),
+             "automatic": seeds_per_call is None and not is_host(task) and distributed.process_count() == 1}
     while done < generations:
         length = min(eval_every, generations - done)
         if not batched:

@@ -28,7 +28,7 @@ from typing import Any, Callable, Mapping, NamedTuple
 import jax
 import numpy as np
 
-from evojax_rl import across_seeds, checks, datasets, policies, rundir, solvers, tasks
+from evojax_rl import across_seeds, checks, datasets, distributed, policies, rundir, solvers, tasks
 from evojax_rl import config as config_lib
 from evojax_rl.config import RunConfig, describe_policy, is_brax_task  # noqa: F401 (the runner's vocabulary)
 from evojax_rl.suggest import closest_hint
@@ -258,40 +258,53 @@ def train(config: Mapping[str, Any] | RunConfig | None, run_dir: str | None = No
 
 
 def _train(config, run_dir, resume, generations, log, progress, live, prepared, stop: StopRequest) -> Result:
+    # Across processes (evojax_rl.distributed) process 0 writes the run directory and prints; every process
+    # reads it on resume and runs the same chunks. A per-generation host callback is left out there: it would
+    # be one more thing each process's program must agree on, for a display only process 0 shows.
+    main = distributed.is_main()
+    if not main:
+        log, progress = (lambda line: None), (lambda status: None)
+    if distributed.process_count() > 1:
+        live = None
     config = _run_config(config, run_dir, resume, generations)
-    if run_dir is not None and not resume:
+    if run_dir is not None and not resume and main:
         rundir.check_new(run_dir)
     prepared = prepared if prepared is not None and prepared.config == config else prepare(config)
-    if not stop.begin():   # a signal during start-up: nothing written yet, nothing to keep
-        raise Interrupted(f"stopped by {stop.name} before training started; nothing was written", generation=None)
+    stopped = _agreed_stop(stop, starting=True)
+    if stopped:   # a signal during start-up: nothing written yet, nothing to keep
+        raise Interrupted(f"stopped by {stopped} before training started; nothing was written", generation=None)
     seeds, sweep = config.seed_list, config.sweep
-    directories = [directory for _, directory in rundir.seed_dirs(run_dir, seeds, sweep)] if run_dir else []
+    written = run_dir if main else None   # where this process writes
+    directories = [directory for _, directory in rundir.seed_dirs(written, seeds, sweep)] if written else []
     carry, elapsed_before, start = None, 0.0, 0
     if run_dir is not None and resume and not os.path.exists(os.path.join(run_dir, rundir.CHECKPOINT)):
         # Stopped before its first checkpoint (killed while compiling): it starts again from generation 0,
         # with the config its config.json recorded.
-        _restart(run_dir, config, seeds, sweep)
+        if main:
+            _restart(run_dir, config, seeds, sweep)
         log(f"resuming {run_dir}: no checkpoint yet (it stopped before its first), starting it from generation 0 "
             "with its config.json")
     elif run_dir is not None and resume:
-        carry, meta = _resume(run_dir, prepared, generations, directories)
+        carry, meta = _resume(run_dir, prepared, generations, directories, write=main)
         elapsed_before, start = float(meta["extra"].get("wall_seconds", 0.0)), meta["generation"]
         log(f"resuming {run_dir} at generation {start}")
-    elif run_dir is not None:
+    elif written is not None:
         rundir.create(run_dir, config.to_dict(), _header(), seeds, sweep)
     clock = _Clock(config, elapsed_before, start)
     board = rundir.TensorBoard(directories)
     identity = config_lib.identity(config)
+    saved = {"generation": start if carry is not None else None}   # what the checkpoint on disk holds
 
     def after_chunk(report):
         seconds = clock.now()
-        if run_dir is not None:
+        if written is not None:
             _write_chunk(run_dir, directories, board, report, seconds, identity, sweep)
+        saved["generation"] = report["generation"]
         stop.phase = "training"
         status = clock.chunk_status(report, seconds)
         (progress or (lambda s: log(progress_line(s, config.eval_episodes))))(status)
-        if stop.signal is not None and report["generation"] < config.generations:
-            raise Interrupted(f"stopped by {stop.name} after generation {report['generation']}",
+        if report["generation"] < config.generations and (stopped := _agreed_stop(stop)):
+            raise Interrupted(f"stopped by {stopped} after generation {report['generation']}",
                               generation=report["generation"])
 
     try:
@@ -299,11 +312,59 @@ def _train(config, run_dir, resume, generations, log, progress, live, prepared, 
                         generations=config.generations, seed=config.seed, seeds=config.seeds,
                         eval_every=config.eval_every, eval_episodes=config.eval_episodes, callback=after_chunk,
                         carry=carry, seeds_per_call=config.seeds_per_call,
-                        on_generation=(lambda metrics: live(clock.live_status(metrics))) if live else None)
-        _finish(result, config, run_dir, resume, start, clock, log)
+                        on_generation=(lambda metrics: _live(stop, live, clock, metrics)) if live else None)
+        _finish(result, config, written, resume, start, clock, log)
         return result
+    except (ValueError, RuntimeError) as error:     # (jax.errors.JaxRuntimeError is a RuntimeError)
+        if not distributed.is_peer_failure(error):
+            raise
+        raise _process_lost(error, run_dir, saved["generation"], main) from error
     finally:
         board.close()
+
+
+def _live(stop: StopRequest, live: Callable[[dict], None], clock: "_Clock", metrics: GenerationMetrics) -> None:
+    """A generation's live report: the run is past compiling once one has come (a signal from here on is
+    acknowledged as stopping after the running chunk's checkpoint, not as one during the compilation)."""
+    stop.phase = "training"
+    live(clock.live_status(metrics))
+
+
+def _agreed_stop(stop: StopRequest, starting: bool = False) -> str | None:
+    """The signal that stops the run, or None: this process's (``"SIGINT"``) in a one-process run; across
+    processes, agreed by all of them (``"SIGTERM on process 1 of 2"``), so that every process stops after the
+    same chunk. ``starting``: at the start-up check, which also moves ``stop`` on to the compiling phase."""
+    if distributed.process_count() == 1:
+        if starting:
+            return None if stop.begin() else stop.name
+        return stop.name or None
+    agreed = distributed.first_signal(stop.signal)
+    if starting:
+        stop.begin()     # a signal after the agreement is agreed on after the first chunk
+    if agreed is None:
+        return None
+    process, number = agreed
+    return f"{signal.Signals(number).name} on process {process} of {distributed.process_count()}"
+
+
+def _process_lost(error: Exception, run_dir: str | None, generation: int | None,
+                  main: bool) -> distributed.ProcessLost:
+    """The error of a multi-process run whose collective failed: another process died or stopped answering."""
+    first = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
+    count = distributed.process_count()
+    if run_dir is None:
+        kept = "nothing was kept (no run directory)"
+    elif generation is None:
+        kept = "no checkpoint was written yet"
+    else:
+        kept = (f"its last checkpoint, generation {generation}, is intact" if main else
+                f"the last checkpoint on disk is intact (process 0 writes one after every chunk; the last chunk "
+                f"that ended here was generation {generation})")
+    resume = (f"; continue with: evojax-rl train --distributed --resume {rundir.shown_path(run_dir)} in every "
+              "process" if run_dir is not None and generation is not None else "")
+    return distributed.ProcessLost(
+        f"process {jax.process_index()} of {count}: a collective with the other processes failed, so one of "
+        f"them died or stopped answering ({first}); the run stopped, {kept}{resume}", generation=generation)
 
 
 def _run_config(config, run_dir, resume, generations) -> RunConfig:
@@ -333,7 +394,7 @@ def _restart(run_dir: str, config: RunConfig, seeds: list[int], sweep: bool) -> 
     rundir.create(run_dir, config.to_dict(), header, seeds, sweep)
 
 
-def _resume(run_dir: str, prepared: Prepared, generations: int | None, directories: list[str]):
+def _resume(run_dir: str, prepared: Prepared, generations: int | None, directories: list[str], write: bool = True):
     config = prepared.config
     carry, meta = load_carry(run_dir, prepared)
     if meta["generation"] >= config.generations:
@@ -343,7 +404,7 @@ def _resume(run_dir: str, prepared: Prepared, generations: int | None, directori
                f", all of its config's {config.generations}")
             + f"; extend it with a larger total: evojax-rl train --resume {rundir.shown_path(run_dir)} --generations N "
             f"(N > {meta['generation']}; in Python, train(None, run_dir, resume=True, generations=N))")
-    if generations is not None:   # the new total goes on record (the checkpoint's fingerprint omits it)
+    if generations is not None and write:   # the new total goes on record (the checkpoint's fingerprint omits it)
         rundir.set_generations(run_dir, config.seed_list, config.sweep, generations)
     for directory in directories:
         rundir.truncate_metrics(directory, meta["generation"])
@@ -354,8 +415,10 @@ def _header() -> dict:
     device = jax.devices()[0]
     header = {"versions": _versions(), "device": f"{device.platform} ({device.device_kind})",
               "devices": len(jax.devices()), "command": " ".join(sys.argv)}
-    if device.platform == "cpu":   # how the CPU was split (evojax_rl.cpu): a resume splits it alike
-        header["cpu_devices"] = len(jax.devices())
+    if distributed.process_count() > 1:   # (devices counts every process's)
+        header["processes"] = distributed.process_count()
+    if device.platform == "cpu":   # how each process split its CPU (evojax_rl.cpu): a resume splits it alike
+        header["cpu_devices"] = len(jax.local_devices())
     return header
 
 

@@ -27,6 +27,24 @@ ENVIRONMENTS = ("ant", "halfcheetah", "hopper", "walker2d", "humanoid", "humanoi
 _OBSERVATION_SIZES: dict = {}
 
 
+@contextlib.contextmanager
+def _devices_of_this_process():
+    """While an environment is built, ``jax.devices()`` lists this process's devices only.
+
+    MJX's ``put_model``, through which brax builds its systems, places the model on ``jax.devices()[0]``. In a
+    multi-process run (:mod:`evojax_rl.distributed`) that is process 0's device, which the other processes
+    cannot address: their programs would then fail to close over the model. One process: nothing changes."""
+    if jax.process_count() == 1:
+        yield
+        return
+    every_process = jax.devices
+    jax.devices = lambda backend=None: jax.local_devices(backend=backend)
+    try:
+        yield
+    finally:
+        jax.devices = every_process
+
+
 def physics_import_message(error: BaseException) -> str:
     """Why brax did not import, with the installed physics distributions (a mismatched mujoco / mujoco-core /
     mujoco-mjx set fails deep inside mujoco.mjx with an AttributeError that names neither)."""
@@ -69,7 +87,8 @@ def brax(name_or_env: Any, backend: str = "mjx", episode_length: int = 1000, **e
                              f"{', '.join(registered)}{closest_hint(name_or_env, registered)}")
         if backend not in BACKENDS:
             raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}{closest_hint(backend, BACKENDS)}")
-        env = envs.get_environment(name_or_env, backend=backend, **env_kwargs)
+        with _devices_of_this_process():
+            env = envs.get_environment(name_or_env, backend=backend, **env_kwargs)
         name = name_or_env
         size_key = (name, backend, id(envs._envs[name]) if hasattr(envs, "_envs") else None,
                     repr(sorted(env_kwargs.items())))
