@@ -118,6 +118,27 @@ def test_sigint_while_compiling_is_acknowledged_at_once_and_stops_after_the_firs
     assert "Traceback" not in out
 
 
+def test_a_signal_after_the_first_live_generation_is_not_acknowledged_as_compiling(tmp_path):
+    """One chunk of 6 generations with live reports: a SIGINT at generation 3 comes after the compilation, inside
+    the first chunk, and is acknowledged as stopping after the running chunk's checkpoint."""
+    said = []
+
+    def live(status):
+        if status["generation"] == 3:
+            signal.raise_signal(signal.SIGINT)
+
+    config = {"task": "cartpole", "solver": "cma_es", "pop_size": 8, "hidden": [4], "generations": 12,
+              "eval_every": 6, "eval_episodes": 2}
+    with runner.StopRequest(notify=said.append) as stop:
+        with pytest.raises(runner.Interrupted, match="^stopped by SIGINT after generation 6$"):
+            runner.train(config, str(tmp_path / "run"), log=lambda line: None, live=live, stop=stop)
+        deadline = time.time() + 10          # (the acknowledgement comes from the watcher thread)
+        while not said and time.time() < deadline:
+            time.sleep(0.01)
+    assert said == ["evojax-rl: SIGINT received: stopping after the running chunk's checkpoint; Ctrl-C again "
+                    "stops at once"]
+
+
 def default_sigint():
     """In the child: SIGINT's default action. An xdist worker ignores SIGINT, a child inherits that, and Python
     installs its KeyboardInterrupt handler only where SIGINT is not ignored (as a terminal's Ctrl-C finds it)."""
