@@ -123,7 +123,6 @@ def make_generation(
     if mesh is not None and pop_size % mesh.size:
         raise ValueError(f"pop_size {pop_size} must be divisible by the number of devices ({mesh.size}) "
                          f"to shard the population; use a multiple of {mesh.size}")
-    run_episodes = make_rollout(task, policy, rollout)
     if block_size is not None:   # what it must divide is known here
         if (pop_size * episodes) % block_size:
             raise ValueError(f"block_size {block_size} must divide the batch of {pop_size * episodes} episodes "
@@ -131,6 +130,11 @@ def make_generation(
         if mesh is not None and block_size % mesh.size:
             raise ValueError(f"block_size {block_size} must be a multiple of the number of devices "
                              f"({mesh.size}), so that every block is shared by all of them")
+    if mesh is None:
+        run_episodes = make_rollout(task, policy, rollout)
+    else:   # each device runs its share of every block
+        local = rollout if block_size is None else rollout.replace(block_size=block_size // mesh.size)
+        run_episodes = per_device(make_rollout(task, policy, local), mesh)
 
     def shard(tree):
         if mesh is None:
@@ -206,6 +210,40 @@ def make_generation(
         return update(carry, population, solver_state, result)
 
     return init, step
+
+
+def per_device(run_episodes: Callable[..., EpisodeResult], mesh: Mesh) -> Callable[..., EpisodeResult]:
+    """``run_episodes`` (a :func:`~evojax_rl.rollout.make_rollout` function) run by each device of ``mesh`` on its
+    own contiguous share of the batch (``jax.shard_map``), the statistics merged afterwards.
+
+    Partitioned by XLA as one program instead, every loop whose condition looks at the whole batch waits for
+    all devices at each iteration: the early exit's "every episode done" and MJX's constraint solver, whose
+    iterations run until every episode of the batch converged (an all-reduce per solver iteration, per step).
+    On one host that costs each device the slowest one's pace; across processes (:mod:`evojax_rl.distributed`)
+    each all-reduce is a network round trip. Per device, each one stops when its own episodes end. Episodes are
+    computed alike, so results agree with the one-program rollout up to float reassociation of the merged
+    statistics; ``steps_simulated`` is the sum of the devices' own steps."""
+    batch, whole = PartitionSpec("population"), PartitionSpec()
+
+    def on_one_device(params, reset_keys, policy_keys, obs_norm, reward_norm):
+        result = run_episodes(params, reset_keys, policy_keys, obs_norm, reward_norm)
+        with_device_axis = lambda tree: jax.tree_util.tree_map(lambda leaf: leaf[None], tree)  # noqa: E731
+        return result._replace(obs_stats=with_device_axis(result.obs_stats),
+                               reward_stats=with_device_axis(result.reward_stats),
+                               steps_simulated=result.steps_simulated[None])
+
+    # check_vma off: tasks' own code (MJX's lax.cond branches) mixes per-device and replicated values in ways the
+    # checker refuses; every output here is per device, which out_specs states.
+    mapped = jax.shard_map(on_one_device, mesh=mesh, in_specs=(batch, batch, batch, whole, whole), out_specs=batch,
+                           check_vma=False)
+
+    def run(params, reset_keys, policy_keys, obs_norm, reward_norm) -> EpisodeResult:
+        result = mapped(params, reset_keys, policy_keys, obs_norm, reward_norm)
+        return result._replace(obs_stats=normalize.merge_batch(result.obs_stats),
+                               reward_stats=normalize.merge_batch(result.reward_stats),
+                               steps_simulated=jnp.sum(result.steps_simulated))
+
+    return run
 
 
 class HostStep(NamedTuple):

@@ -259,6 +259,17 @@ SHARDED = textwrap.dedent("""
     for _ in range(3):
         carry, _ = chunk(carry, key)
     out["chunk_compilations"] = chunk._cache_size()
+    # Each device runs its own episodes' loops: no collective inside any loop of the program (the early exit's
+    # "every episode done" looked at the whole batch, an all-reduce per chunk of steps); the control, a loop
+    # whose condition does look at a sharded batch, shows the count sees one where there is one.
+    from hlo_loops import collectives_in_loops
+    from jax.sharding import NamedSharding, PartitionSpec
+    out["loop_collectives"] = collectives_in_loops(chunk.lower(carry, key).compile().as_text())
+    def control(x):
+        x = jax.lax.with_sharding_constraint(x, NamedSharding(device_mesh(), PartitionSpec("population")))
+        return jax.lax.while_loop(lambda v: jax.numpy.any(v < 10), lambda v: v + 1, x)
+    control_program = jax.jit(control).lower(jax.numpy.zeros(16)).compile().as_text()
+    out["control_loop_collectives"] = collectives_in_loops(control_program)
     # The rollout in blocks of 8 episodes, 2 per device.
     result = evolve(task, policy, solvers.openai_es(16, sigma=0.1), generations=3, seed=0, block_size=8)
     out["openai_es_blocks"] = {k: np.asarray(v).tolist() for k, v in result.history.items()}
@@ -305,6 +316,7 @@ def test_four_device_sharded_run_matches_one_device(cartpole, tmp_path):
             np.testing.assert_allclose(sharded[name]["state"][index], np.ravel(leaf), rtol=1e-4, atol=1e-6,
                                        err_msg=f"{name} end state, leaf {index}")
     assert sharded["chunk_compilations"] == 1
+    assert (sharded["loop_collectives"], sharded["control_loop_collectives"]) == (0, 1)
     assert sharded["block_error"] == ("block_size 2 must be a multiple of the number of devices (4), so that "
                                       "every block is shared by all of them")
     with pytest.raises(ValueError, match=r"block_size 3 must divide the batch of 32 episodes \(pop_size 16 x "
