@@ -26,6 +26,7 @@ from evojax_rl import functions, solvers
 from evojax_rl.checkpoint import CheckpointError
 from evojax_rl.tasks.gymnasium import WorkerError
 from evojax_rl.optimize import optimize
+from evojax_rl.render import FORMATS as RENDER_FORMATS, MP4_EXTRA as RENDER_EXTRA
 from evojax_rl.suggest import closest_hint
 
 DEFAULT_FUNCTIONS = ("sphere", "rosenbrock", "rastrigin")
@@ -83,10 +84,17 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--best", action="store_true", help="score the best candidate instead of the centre")
     evaluate.add_argument("--seed", type=int, default=12345, help="seed of the evaluation episodes")
     commands.add_parser("list", help="list solvers, tasks, policies and fitness variants")
-    render = commands.add_parser("render", help="replay the deployed policy: HTML for brax, GIF for classic control",
-                                 description="Run one fresh episode of the run's deployed parameters and write "
-                                             "RUN_DIR/replay.html (brax) or RUN_DIR/replay.gif (classic control).")
+    render = commands.add_parser(
+        "render", help="replay the deployed policy: HTML, GIF or MP4 for brax, GIF or MP4 for classic control",
+        description="Run one fresh episode of the run's deployed parameters and write RUN_DIR/replay.FORMAT: "
+                    "html (brax's viewer page, which loads its scripts from brax's CDN), gif or mp4 (brax: drawn "
+                    "offline by MuJoCo's renderer on the OpenGL backend MUJOCO_GL names, egl or osmesa, both "
+                    "tried when unset; classic control: drawn with Pillow). mp4 needs the render extra: "
+                    f"{RENDER_EXTRA}.")
     render.add_argument("run_dir", metavar="RUN_DIR")
+    render.add_argument("--format", default=None, metavar="FORMAT",
+                        help=f"one of {', '.join(RENDER_FORMATS)} (default: html for brax tasks, gif for classic "
+                             "control)")
     render.add_argument("--best", action="store_true", help="replay the best candidate instead of the centre")
     render.add_argument("--seed", type=int, default=0, help="seed of the replayed episode")
     report = commands.add_parser("report", help="markdown table and PNG learning curves over run directories",
@@ -258,7 +266,10 @@ def load_run(run_dir: str):
 
 
 def run_render(args) -> int:
-    from evojax_rl import render
+    if args.format is not None and args.format not in RENDER_FORMATS:
+        _fail(f"--format must be one of {', '.join(RENDER_FORMATS)}, got {args.format!r}"
+              f"{closest_hint(args.format, RENDER_FORMATS)}")
+    from evojax_rl import config as config_lib, render
 
     config, prepared, carry, meta = load_run(args.run_dir)
     task, policy, solver = prepared.task, prepared.policy, prepared.solver
@@ -270,18 +281,27 @@ def run_render(args) -> int:
     if config.sweep:   # a sweep: replay its first seed
         carry = jax.tree_util.tree_map(lambda leaf: leaf[0], carry)
         which = f" (seed {config.seeds[0]}, the first of the sweep's {len(config.seeds)})"
+    classic, brax = task.name in render.CLASSIC_DRAWN, config_lib.is_brax_task(config.task)
+    if not (classic or brax):
+        _fail(f"no replay for task {task.name!r}: brax and classic-control tasks can be rendered")
+    fmt = args.format or ("gif" if classic else "html")
+    if classic and fmt == "html":
+        _fail(f"--format html is brax's viewer page, for brax tasks; task {task.name!r} is classic control: "
+              f"choose --format gif or --format mp4")
     params = solver.best(carry.solver_state)[0] if args.best else solver.center(carry.solver_state)
     states, steps, total = render.record_episode(task, policy, params, carry.obs_stats,
                                                  jax.random.PRNGKey(args.seed), prepared.rollout)
-    if task.name in render.CLASSIC_DRAWN:
-        path = os.path.join(args.run_dir, "replay.gif")
-        render.classic_gif(task.name, states, steps, path)
-    elif hasattr(states.env, "pipeline_state"):
-        path = os.path.join(args.run_dir, "replay.html")
-        with open(path, "w") as file:
-            file.write(render.brax_html(config.task.split(":")[-1], config.backend, states))
-    else:
-        _fail(f"no replay for task {task.name!r}: brax and classic-control tasks can be rendered")
+    path = os.path.join(args.run_dir, f"replay.{fmt}")
+    try:
+        if classic:
+            render.classic_video(task.name, states, steps, path, fmt=fmt)
+        elif fmt == "html":
+            with open(path, "w") as file:
+                file.write(render.brax_html(config.task.split(":")[-1], config.backend, states))
+        else:
+            render.brax_video(config.task.split(":")[-1], config.backend, states, steps, path, fmt=fmt)
+    except (render.RenderError, ImportError) as error:      # no OpenGL for MuJoCo; mp4 without imageio
+        _fail(str(error))
     print(f"{args.run_dir}{which}: replayed one episode of {steps} steps, return {total:.1f}; wrote {path}")
     return 0
 
