@@ -509,8 +509,12 @@ def run_train(args) -> int:
     during start-up, else after the running chunk's checkpoint (exit code 130 either way)."""
     from evojax_rl import runner
 
-    with runner.StopRequest(notify=lambda line: print(line, flush=True)) as stop:
+    with runner.StopRequest(notify=_print_line) as stop:
         return _run_train(args, stop)
+
+
+def _print_line(line: str) -> None:
+    print(line, flush=True)
 
 
 def _run_train(args, stop) -> int:
@@ -569,10 +573,17 @@ def _run_train(args, stop) -> int:
 
     try:
         with Display(eval_episodes) as display:      # stopped before any message below: each has its own line
-            runner.train(config, run_dir, resume=args.resume is not None,
-                         generations=args.generations if args.resume is not None else None,
-                         log=display.print, prepared=prepared, stop=stop, progress=display.chunk,
-                         live=display.live if display.live_wanted else None)
+            # While the bar is drawn, the signal's acknowledgement goes through the display, above the bar on a
+            # line of its own (a plain print reaches it through rich's redirection of sys.stdout, which holds
+            # only while sys.stdout is not already someone's proxy: this does not rely on it).
+            stop.notify = display.print
+            try:
+                runner.train(config, run_dir, resume=args.resume is not None,
+                             generations=args.generations if args.resume is not None else None,
+                             log=display.print, prepared=prepared, stop=stop, progress=display.chunk,
+                             live=display.live if display.live_wanted else None)
+            finally:
+                stop.notify = _print_line
     except runner.Interrupted as stopped:
         print(f"evojax-rl: {stopped}{_after_interruption(stopped, run_dir, args.resume is not None)}", flush=True)
         return 130

@@ -100,9 +100,13 @@ class Display:
             self.progress = None
 
     def print(self, line: str) -> None:
-        """One line of the run's log: above the bar while it is drawn."""
-        if self.progress is not None:
-            self.progress.console.print(line, markup=False, highlight=False, soft_wrap=True)
+        """One line of the run's log: above the bar while it is drawn, on a line of its own.
+
+        Also the acknowledgement of a Ctrl-C (``evojax-rl train`` gives it to :class:`evojax_rl.runner.StopRequest`
+        while the bar is drawn), which may come from its watcher thread: rich's console takes a lock per print."""
+        progress = self.progress         # read once: the main thread may stop the bar meanwhile
+        if progress is not None:
+            progress.console.print(line, markup=False, highlight=False, soft_wrap=True)
         elif self.console is not None and not self.plain:
             self.console.print(line, markup=False, highlight=False, soft_wrap=True)
         else:

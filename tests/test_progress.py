@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import io
 import re
+import signal
 import subprocess
 import sys
+import time
 import warnings
 
 import pytest
@@ -97,6 +99,60 @@ def test_a_stop_message_gets_its_own_line():
     console.print("evojax-rl: stopped")
     text = ANSI.sub("", screen.getvalue())
     assert "\nevojax-rl: stopped" in text and "generation 2/4" in text
+
+
+def screen_rows(stream: str) -> list[str]:
+    """The rows a terminal shows after receiving ``stream``: text, carriage returns, newlines, rich's erase-line
+    and cursor-up (other escapes, colours and the cursor's visibility, change no character)."""
+    rows, row, column = [""], 0, 0
+    for token in re.findall(r"\x1b\[[0-9;?]*[A-Za-z]|\r|\n|[^\x1b\r\n]+", stream):
+        if token == "\n":
+            row, column = row + 1, 0
+            rows.extend([""] * (row + 1 - len(rows)))
+        elif token == "\r":
+            column = 0
+        elif token.startswith("\x1b["):
+            argument, code = token[2:-1], token[-1]
+            if code == "A":
+                row = max(0, row - int(argument or 1))
+            elif code == "K":
+                rows[row] = "" if argument == "2" else rows[row][:column]
+        else:
+            line = rows[row].ljust(column)
+            rows[row] = line[:column] + token + line[column + len(token):]
+            column += len(token)
+    return rows
+
+
+def test_the_ctrl_c_acknowledgement_gets_a_line_of_its_own_above_the_bar(monkeypatch):
+    """A SIGINT while the bar is drawn: StopRequest's acknowledgement lands on its own line above the bar, not
+    after the bar's text on the bar's line, read off the screen a terminal would show (`evojax-rl train` routes
+    it through the display; rich's redirection of sys.stdout got a plain print there too, checked on a pty)."""
+    acknowledgement = ("evojax-rl: SIGINT received: stopping after the running chunk's checkpoint; Ctrl-C again "
+                       "stops at once")
+    screen = Terminal()
+
+    def train(config, run_dir=None, *, stop, progress, **ignored):     # the run's part, without compiling it
+        assert stop.begin()
+        stop.phase = "training"
+        progress(STATUS)                                               # the bar: generation 2/4
+        signal.raise_signal(signal.SIGINT)
+        deadline = time.time() + 10                                    # (the watcher thread may say it)
+        while acknowledgement not in screen.getvalue() and time.time() < deadline:
+            time.sleep(0.01)
+        raise runner.Interrupted("stopped by SIGINT after generation 2", generation=2)
+
+    monkeypatch.setattr(runner, "train", train)
+    monkeypatch.setattr(sys, "stdout", screen)
+    monkeypatch.setenv("COLUMNS", "240")
+    monkeypatch.setenv("TERM", "xterm-256color")
+    flags = ["--task", "cartpole", "--solver", "openai_es", "--pop-size", "8", "--hidden", "4", "--generations", "4"]
+    assert cli.main(["train", *flags]) == 130
+    rows = screen_rows(screen.getvalue())
+    assert rows.count(acknowledgement) == 1, rows
+    bar = next(row for row in rows if "generation 2/4" in row)
+    assert "SIGINT" not in bar and rows.index(acknowledgement) < rows.index(bar), rows
+    assert rows[rows.index(bar) + 1] == "evojax-rl: stopped by SIGINT after generation 2 (no --out: nothing was kept)"
 
 
 def test_describe_says_what_is_not_known_yet_and_whose_mean_it_is():
