@@ -10,10 +10,16 @@ Subpackages and modules:
   - :func:`evojax_rl.load`: a trained policy from a run directory, ready to act.
 """
 
-from evojax_rl import cpu, functions, policies, shaping, solvers, tasks
-from evojax_rl.evolve import Result, evolve, make_generation
-from evojax_rl.solvers import Solver
-from evojax_rl.trained import Trained, load
+from evojax_rl import _starting
+
+# Ctrl-C during these imports (seconds: JAX): the command line starting answers with one line and exit code
+# 130 (evojax_rl._starting says how it knows, and why not through KeyboardInterrupt); an importing script is
+# left as it is.
+with _starting.guard():
+    from evojax_rl import cpu, functions, policies, shaping, solvers, tasks
+    from evojax_rl.evolve import Result, evolve, make_generation
+    from evojax_rl.solvers import Solver
+    from evojax_rl.trained import Trained, load
 
 __version__ = "0.1.0"
 

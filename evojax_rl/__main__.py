@@ -2,6 +2,9 @@
 
 import sys
 
-from evojax_rl.cli import main
+from evojax_rl import _starting
+
+with _starting.guard(command_line=True):     # Ctrl-C while the command line's own modules import
+    from evojax_rl.cli import main
 
 sys.exit(main())

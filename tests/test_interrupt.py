@@ -16,6 +16,7 @@ from run_metrics import metrics
 from evojax_rl import runner
 from evojax_rl.cli import main
 
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 # A sweep, so that the seed directories are covered too.
 CONFIG = {"task": "cartpole", "solver": "cma_es", "pop_size": 8, "hidden": [4], "generations": 4, "eval_every": 2,
           "eval_episodes": 2, "seeds": [0, 1]}
@@ -139,3 +140,51 @@ def test_functions_answers_ctrl_c_with_one_line():
     assert "Traceback" not in err, err
     assert err.splitlines()[-1] == ("evojax-rl functions: interrupted (Ctrl-C); the rows above are the runs that "
                                     "finished")
+
+
+def wrapper_script(directory) -> str:
+    """The console script pip writes for pyproject's [project.scripts] entry, at DIRECTORY/evojax-rl."""
+    import tomllib
+
+    with open(os.path.join(ROOT, "pyproject.toml"), "rb") as file:
+        module, function = tomllib.load(file)["project"]["scripts"]["evojax-rl"].split(":")
+    path = os.path.join(directory, "evojax-rl")
+    with open(path, "w") as file:
+        file.write(f"import re\nimport sys\nfrom {module} import {function}\nif __name__ == '__main__':\n"
+                   f"    sys.argv[0] = re.sub(r'(-script\\.pyw|\\.exe)?$', '', sys.argv[0])\n"
+                   f"    sys.exit({function}())\n")
+    return path
+
+
+# Two fake `jax` packages, first on the path, for a Ctrl-C while the package imports JAX: one raises
+# KeyboardInterrupt as it is imported (what Python's SIGINT handler raises there); the other receives a real
+# SIGINT inside a weakref callback, where Python's handler's KeyboardInterrupt is printed as "Exception ignored"
+# and lost (as it was in JAX's gc callback and importlib's module-lock weakrefs when Ctrl-C was pressed during
+# a real `import jax`), and then fails as a fake jax must.
+FAKE_JAX = {
+    "raised": "raise KeyboardInterrupt\n",
+    "in a callback": ("import os, signal, weakref\n\nclass Thing:\n    pass\n\n"
+                      "def callback(ref):\n    os.kill(os.getpid(), signal.SIGINT)\n    sum(range(1000))\n\n"
+                      "thing = Thing()\nref = weakref.ref(thing, callback)\ndel thing\n"),
+}
+
+
+@pytest.mark.parametrize("command, fake", [(command, fake) for command in ("console script", "python -m")
+                                           for fake in FAKE_JAX] + [("importing script", "raised")])
+def test_ctrl_c_while_jax_imports_is_one_line_and_exit_code_130(tmp_path, command, fake):
+    """Ctrl-C before `main` runs, while the package imports JAX: the command line answers with one line and 130,
+    never a traceback nor a lost Ctrl-C; a script that imports evojax_rl gets its KeyboardInterrupt as it came."""
+    (tmp_path / "fake" / "jax").mkdir(parents=True)
+    (tmp_path / "fake" / "jax" / "__init__.py").write_text(FAKE_JAX[fake])
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path / "fake"), ROOT])}
+    argv = {"console script": [sys.executable, wrapper_script(tmp_path), "list"],
+            "python -m": [sys.executable, "-m", "evojax_rl", "list"],
+            "importing script": [sys.executable, "-c", "import evojax_rl"]}[command]
+    done = subprocess.run(argv, env=env, cwd=tmp_path, capture_output=True, text=True, timeout=60,
+                          preexec_fn=default_sigint)
+    if command == "importing script":
+        assert done.returncode != 0 and done.stderr.rstrip().endswith("KeyboardInterrupt"), done.stderr
+        assert "while starting" not in done.stderr
+        return
+    assert (done.returncode, done.stdout, done.stderr) == (
+        130, "", "evojax-rl: interrupted (Ctrl-C) while starting; nothing was run\n")
