@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import importlib.util
 import io
 import json
 import os
@@ -219,6 +218,15 @@ LIST_USER_TASK = ("MODULE:CALLABLE (a task of your own, e.g. my_tasks:make_task:
                   "from the working directory or sys.path, that returns an evojax_rl.tasks.Task)")
 
 
+def gymnax_ids() -> list[str] | None:
+    """The ids gymnax registers (each a task as ``gymnax:<id>``), or None when gymnax is not installed."""
+    try:
+        import gymnax
+    except ImportError:
+        return None
+    return list(gymnax.registered_envs)
+
+
 def run_list() -> int:
     from evojax_rl import policies, tasks
     from evojax_rl.rollout import FITNESS_VARIANTS
@@ -226,7 +234,10 @@ def run_list() -> int:
     print("solvers:  " + ", ".join(solvers.ALL_NAMES))
     print("tasks:    " + ", ".join(tasks.names()) + ", gymnasium:<id> (any Gymnasium id, e.g. "
           "gymnasium:LunarLander-v3; episodes on the host)")
-    print(f"          {LIST_GYMNAX}" + ("" if importlib.util.find_spec("gymnax") else f" ({NO_GYMNAX})"))
+    ids = gymnax_ids()
+    print(f"          {LIST_GYMNAX}" + ("" if ids is not None else f" ({NO_GYMNAX})"))
+    if ids is not None:
+        print(f"          gymnax ids: {', '.join(ids)}")
     print(f"          {LIST_USER_TASK}")
     print("backends: " + ", ".join(tasks.BACKENDS) + " (brax tasks)")
     print("policies: " + ", ".join(policies.NAMES) + ", " + ", ".join(

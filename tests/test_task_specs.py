@@ -47,6 +47,23 @@ def test_list_spells_the_task_families_that_have_no_list(capsys):
             "importable from the working directory or sys.path, that returns an evojax_rl.tasks.Task)") in lines
 
 
+def test_list_enumerates_gymnax_ids_or_says_how_to_install_gymnax(capsys, monkeypatch):
+    gymnax = pytest.importorskip("gymnax")
+    assert main(["list"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    gymnax_line = lines.index("          gymnax:<id> (any gymnax id, e.g. gymnax:CartPole-v1; pure JAX, like the "
+                              "classic tasks)")
+    assert lines[gymnax_line + 1] == "          gymnax ids: " + ", ".join(gymnax.registered_envs)
+    assert "CartPole-v1" in gymnax.registered_envs and "MountainCarContinuous-v0" in gymnax.registered_envs
+
+    monkeypatch.setitem(sys.modules, "gymnax", None)       # not installed: `import gymnax` raises ImportError
+    assert main(["list"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert ("          gymnax:<id> (any gymnax id, e.g. gymnax:CartPole-v1; pure JAX, like the classic tasks) "
+            "(gymnax is not installed: pip install 'evojax_rl[gymnax]')") in lines
+    assert not any("gymnax ids" in line for line in lines)
+
+
 def test_families_are_config_entries():
     assert config.task_family("gymnax:CartPole-v1").label == "gymnax:*"
     assert config.task_family("my_tasks:make_task").label == "MODULE:CALLABLE"
