@@ -37,6 +37,9 @@ plugins:
           paths: [.]
           options:
             docstring_style: google
+            # the docstrings' Sphinx roles (:func:`x`, :class:`~a.B`) as cross-references, not raw text
+            extensions:
+              - docs/sphinx_roles.py:SphinxRoles
             docstring_options:
               # `**kwargs` passed through to brax, gymnasium or RolloutConfig carry no annotation of their own
               warn_missing_types: false

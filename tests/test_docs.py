@@ -50,7 +50,15 @@ def test_the_site_builds_strict(tmp_path):
     built = (tmp_path / "site" / "config" / "index.html").read_text()
     for key in config.KEYS:
         assert f"<code>{key}</code>" in built, key
-    assert "evojax_rl.evolve.evolve" in (tmp_path / "site" / "api" / "index.html").read_text()
+    api = (tmp_path / "site" / "api" / "index.html").read_text()
+    assert "evojax_rl.evolve.evolve" in api
+    # The docstrings' Sphinx roles (docs/sphinx_roles.py): links where the page documents the object (evolve's
+    # :class:`~evojax_rl.rollout.RolloutConfig`), code elsewhere (:mod:`evojax_rl.checkpoint`); never raw.
+    raw = re.findall(r":(?:func|class|meth|attr|mod|data):`", api)
+    assert not raw, f"{len(raw)} Sphinx roles shown as text"
+    assert re.search(r'<a class="autorefs autorefs-internal"[^>]*href="#evojax_rl\.rollout\.RolloutConfig"><code>'
+                     r"RolloutConfig</code></a>", api)
+    assert '<span title="evojax_rl.checkpoint"><code>evojax_rl.checkpoint</code></span>' in api
 
 
 def test_readme_and_pages_link_to_files_that_exist():
