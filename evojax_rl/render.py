@@ -329,8 +329,9 @@ def mujoco_frames(mj_model, qpos: np.ndarray, *, width: int = 320, height: int =
                                   env=env, capture_output=True, text=True)
             if done.returncode == 0:
                 return np.load(os.path.join(work, "frames.npy"))
-            said = [line for line in done.stderr.splitlines() if line.strip()]
-            failures.append(f"MUJOCO_GL={backend}: {said[-1] if said else f'exit status {done.returncode}'}")
+            said = [line for line in done.stderr.splitlines() if line.strip()]    # the child's last line says why
+            why = said[-1].rstrip(".") if said else f"exit status {done.returncode}"
+            failures.append(f"MUJOCO_GL={backend}: {why}")
     raise RenderError(f"MuJoCo could not render offline (MUJOCO_GL tried: {', '.join(backends)}): "
                       + "; ".join(failures) + f". Install an OpenGL for one of them: {GL_INSTALL}; or set MUJOCO_GL "
                       "to a backend that works here. --format html needs no OpenGL (brax's viewer page)")
