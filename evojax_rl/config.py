@@ -101,6 +101,17 @@ def _directory(value, name):
     return os.path.abspath(os.path.expanduser(value))   # a resume from another working directory finds it
 
 
+# The config keys whose value is a table, set one entry at a time with --set KEY.NAME=VALUE.
+TABLE_KEYS = ("solver_options", "env_options")
+
+
+def _env_table(value, name):
+    if not isinstance(value, dict):
+        raise ValueError(f"{name} must be a table of the environment's keyword arguments (gymnasium.make's), got "
+                         f"{value!r}")
+    return dict(value)
+
+
 def _table(value, name):
     if not isinstance(value, dict):
         raise ValueError(f"{name} must be a table of the solver's keyword arguments, got {value!r}")
@@ -129,6 +140,9 @@ class RunConfig:
         None, "gymnasium:* tasks: worker processes stepping the environments, 1 for none (default: the usable "
         "cores); results do not depend on it or on num_envs",
         lambda v, n: checks.integer(v, n, minimum=1, optional=True, absent="the usable cores"), identity=False)
+    env_options: dict = checks.setting(
+        {}, "gymnasium:* tasks: keyword arguments of gymnasium.make, e.g. {continuous = true} for "
+        "LunarLander-v3's continuous actions (--set env_options.NAME=VALUE)", _env_table, flag="")
     solver: str = checks.setting("snes", f"one of {', '.join(solvers.ALL_NAMES)}", _solver)
     pop_size: int = checks.setting(32, "population size", lambda v, n: checks.integer(v, n, minimum=2))
     sigma: float | None = checks.setting(
@@ -274,7 +288,7 @@ TASK_FAMILIES = (
     # a policy or sizes an MLP keeps it.
     TaskFamily("function:*", "function:", defaults={"policy": "constant"}, unless=("hidden", "output_init_scale"),
                policies=("mlp", "linear", "gru", "lstm", "constant")),
-    TaskFamily("gymnasium:*", "gymnasium:", keys=("num_envs", "workers"),
+    TaskFamily("gymnasium:*", "gymnasium:", keys=("num_envs", "workers", "env_options"),
                refuses={"block_size": "is for JAX rollouts; a gymnasium task runs its episodes num_envs at a time"}),
     # One minibatch a generation for the whole population (common random numbers: the ranking compares
     # networks, not minibatches); pixels already in [0, 1] (running statistics over batch_size x pixels would
@@ -630,9 +644,10 @@ def parse_settings(items: list[str]) -> dict:
             value = text.strip()
         head, _, option = key.partition(".")
         if option:
-            if head != "solver_options":
-                raise ValueError(f"--set {item!r}: only solver_options.NAME takes a dotted key")
-            settings.setdefault("solver_options", {})[option] = value
+            if head not in TABLE_KEYS:
+                raise ValueError(f"--set {item!r}: only {' and '.join(f'{table}.NAME' for table in TABLE_KEYS)} take "
+                                 "a dotted key")
+            settings.setdefault(head, {})[option] = value
         else:
             settings[key] = value
     return settings
@@ -671,11 +686,11 @@ def format_seeds(seeds) -> str:
 
 
 def merge(*layers: Mapping[str, Any]) -> dict:
-    """Flat key layers, later ones winning; ``solver_options`` tables merge option by option."""
+    """Flat key layers, later ones winning; the tables (``solver_options``, ``env_options``) merge entry by entry."""
     merged: dict = {}
     for layer in layers:
         for key, value in layer.items():
-            if key == "solver_options" and isinstance(value, dict) and isinstance(merged.get(key), dict):
+            if key in TABLE_KEYS and isinstance(value, dict) and isinstance(merged.get(key), dict):
                 merged[key] = {**merged[key], **value}
             else:
                 merged[key] = value

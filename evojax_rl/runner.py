@@ -78,7 +78,10 @@ def build(config: Mapping[str, Any] | RunConfig):
         if is_brax_task(name):
             task = tasks.make(name, backend=config.backend)
         elif config_lib.is_gymnasium_task(name):
-            task = tasks.make(name, num_envs=config.num_envs, workers=config.workers)
+            try:
+                task = tasks.make(name, num_envs=config.num_envs, workers=config.workers, **config.env_options)
+            except TypeError as error:   # a keyword the environment's constructor does not take
+                raise ValueError(f"env_options for {name}: {error}") from None
         else:
             task = tasks.make(name)
         head = head_for(task)

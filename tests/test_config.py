@@ -72,7 +72,7 @@ def test_identity_leaves_out_defaults_and_non_identity_keys():
 
 def test_every_key_is_a_flag_and_a_config_file_key():
     entries = {entry["key"]: entry for entry in config.flags()}
-    assert set(entries) == set(config.KEYS) - {"solver_options"}
+    assert set(entries) == set(config.KEYS) - set(config.TABLE_KEYS)   # tables: --set KEY.NAME=VALUE
     assert entries["pop_size"]["flag"] == "--pop-size" and entries["pop_size"]["kind"] is int
     assert entries["common_random_numbers"]["kind"] is bool and entries["hidden"]["kind"] == "ints"
     parser = build_parser()

@@ -345,3 +345,26 @@ def test_lunar_lander_runs_with_the_box2d_extra():
     task.host_rollout.close()
     continuous = tasks.gymnasium("LunarLander-v3", continuous=True, workers=1)
     assert (continuous.obs_size, continuous.action_size, continuous.discrete) == (8, 2, False)
+
+
+def test_env_options_reach_gymnasium_make_from_a_config_and_the_command_line(tmp_path):
+    pytest.importorskip("Box2D", reason='LunarLander needs the box2d extra: pip install ".[box2d]"')
+    base = {"task": "gymnasium:LunarLander-v3", "pop_size": 8, "workers": 1, "num_envs": 2}
+    task, _, _ = runner.build(runner.resolve({**base, "env_options": {"continuous": True}}))
+    assert (task.action_size, task.discrete) == (2, False)
+    task.host_rollout.close()
+    with pytest.raises(ValueError, match=r"^env_options for gymnasium:LunarLander-v3: LunarLander.__init__\(\) got "
+                                         r"an unexpected keyword argument 'continous'"):
+        runner.build(runner.resolve({**base, "env_options": {"continous": True}}))
+    with pytest.raises(ValueError, match=r"^env_options applies to gymnasium:\* tasks only, got task 'cartpole'; "
+                                         r"drop env_options$"):
+        runner.resolve({"task": "cartpole", "env_options": {"continuous": True}})
+    from evojax_rl import cli
+
+    # --set env_options.NAME=VALUE; the run's config.json keeps it, and a resume rebuilds the same task
+    run_dir = str(tmp_path / "run")
+    assert cli.main(["train", "--task", "gymnasium:LunarLander-v3", "--set", "env_options.continuous=true",
+                     "--pop-size", "4", "--workers", "1", "--num-envs", "2", "--episode-length", "10",
+                     "--generations", "1", "--eval-episodes", "1", "--hidden", "4", "--out", run_dir]) == 0
+    with open(os.path.join(run_dir, "config.json")) as file:
+        assert json.load(file)["config"]["env_options"] == {"continuous": True}

@@ -357,7 +357,8 @@ def test_set_overrides_one_key_or_one_solver_option():
         ["sigma=0.07", "solver_options.learning_rate=0.03", "pop_size=8"]))
     assert config["sigma"] == 0.07 and config["pop_size"] == 32          # the dedicated flag comes last
     assert config["solver_options"] == {**base["solver_options"], "learning_rate": 0.03}
-    for bad, message in (("sigma", "--set takes KEY=VALUE"), ("policy.x=1", "only solver_options.NAME")):
+    for bad, message in (("sigma", "--set takes KEY=VALUE"),
+                         ("policy.x=1", "only solver_options.NAME and env_options.NAME take a dotted key")):
         with pytest.raises(ValueError, match=message):
             script.parse_settings([bad])
 
