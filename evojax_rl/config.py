@@ -34,7 +34,7 @@ from typing import Any, Callable, Mapping
 from evojax_rl import checks, solvers, tasks
 from evojax_rl.policies._common import ACTIVATIONS as _activations
 from evojax_rl.rollout import FIELDS as ROLLOUT_KEYS
-from evojax_rl.rollout import RolloutConfig
+from evojax_rl.rollout import RolloutConfig, check_combination
 from evojax_rl.suggest import closest_hint
 
 # The policies a config can name (constant, whose parameters are the action, only for benchmark functions, where
@@ -275,7 +275,9 @@ TASK_FAMILIES = (
     TaskFamily("function:*", "function:", defaults={"policy": "constant"}, unless=("hidden", "output_init_scale"),
                policies=("mlp", "linear", "gru", "lstm", "constant")),
     TaskFamily("gymnasium:*", "gymnasium:", keys=("num_envs", "workers"),
-               refuses={"block_size": "is for JAX rollouts; a gymnasium task runs its episodes num_envs at a time"}),
+               refuses={"block_size": "is for JAX rollouts; a gymnasium task runs its episodes num_envs at a time",
+                        "rollout_mode": "is for JAX rollouts; a gymnasium task streams its episodes through its "
+                                        "num_envs environments itself"}),
     # One minibatch a generation for the whole population (common random numbers: the ranking compares
     # networks, not minibatches); pixels already in [0, 1] (running statistics over batch_size x pixels would
     # cost memory for nothing); an evaluation is a full pass over the test split, the same every time.
@@ -376,6 +378,7 @@ def resolve(values: Mapping[str, Any] | RunConfig | None = None, *, names: Names
         raise ValueError(f"{names('discount')} applies to fitness 'discounted' only, got fitness "
                          f"{checked['fitness']!r} with discount {checked['discount']!r}; drop {names('discount')} or "
                          "choose fitness 'discounted'")
+    check_combination(checked, names)
     block, batch = checked["block_size"], checked["pop_size"] * checked["episodes_per_candidate"]
     if block is not None and batch % block:
         raise ValueError(f"{names('block_size')} {block} must divide the batch of {batch} episodes (pop_size "

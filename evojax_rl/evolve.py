@@ -95,14 +95,17 @@ def make_generation(
       task, policy, solver: the three layers.
       rollout: how episodes run and are scored (:class:`~evojax_rl.rollout.RolloutConfig`: episode length,
         episodes per candidate, fitness variant, discount, survival bonus, observation normalisation, common
-        random numbers, early exit, blocks). Default ``RolloutConfig()``.
+        random numbers, early exit, blocks, streaming). Default ``RolloutConfig()``.
       mesh: shard the population over this mesh's one axis. Default: all devices when there are several.
       **fields: :class:`~evojax_rl.rollout.RolloutConfig` fields replacing those of ``rollout``
         (``make_generation(task, policy, solver, episodes_per_candidate=4)``).
 
     With ``common_random_numbers`` every candidate sees the same ``episodes_per_candidate`` reset keys within
     a generation. ``block_size`` must divide the ``pop_size x episodes_per_candidate`` batch and, where the
-    population is sharded, be a multiple of the device count.
+    population is sharded, be a multiple of the device count. With ``rollout_mode="stream"`` the episodes run
+    through a pool of ``slots`` environments (:mod:`evojax_rl.streaming`); where the population is sharded,
+    each device streams its own share with ``slots / devices`` of them (``slots`` a multiple of the device
+    count).
 
     Both functions are pure; ``step`` is meant to be jit-compiled (``make_chunk`` does that). For a task whose
     episodes run on the host (:func:`evojax_rl.rollout.is_host`, e.g. :func:`evojax_rl.tasks.gymnasium`),
@@ -119,7 +122,7 @@ def make_generation(
     if mesh is not None and pop_size % mesh.size:
         raise ValueError(f"pop_size {pop_size} must be divisible by the number of devices ({mesh.size}) "
                          f"to shard the population; use a multiple of {mesh.size}")
-    run_episodes = make_rollout(task, policy, rollout)
+    run_episodes = make_rollout(task, policy, rollout, mesh=mesh)
     if block_size is not None:   # what it must divide is known here
         if (pop_size * episodes) % block_size:
             raise ValueError(f"block_size {block_size} must divide the batch of {pop_size * episodes} episodes "
@@ -347,10 +350,12 @@ def make_evaluation(task: Task, policy: Policy, *, episodes: int, rollout: Rollo
     plain return, observation statistics frozen, no early-exit bookkeeping beyond the done mask.
 
     ``rollout`` (and ``fields``, as for :func:`make_generation`) gives the episode length and the observation
-    normalisation; the episodes run as one batch (``block_size`` is for the training population). For a host
-    task the function runs its episodes on the host: call it through :func:`compiled`, not ``jax.jit``."""
+    normalisation; the episodes run as one batch (``block_size`` and ``rollout_mode`` are for the training
+    population). For a host task the function runs its episodes on the host: call it through
+    :func:`compiled`, not ``jax.jit``."""
     episodes = checks.integer(episodes, "episodes", minimum=1)
-    run_episodes = make_rollout(task, policy, rollout_config(rollout, **fields).replace(block_size=None))
+    run_episodes = make_rollout(task, policy, rollout_config(rollout, **fields).replace(
+        block_size=None, rollout_mode="batch", slots=None))
 
     def evaluate(params, obs_stats, key):
         batch = jax.tree_util.tree_map(lambda leaf: jnp.broadcast_to(leaf, (episodes, *leaf.shape)), params)

@@ -13,6 +13,12 @@ Early exit (``early_exit=True``): the steps run in chunks inside a ``lax.while_l
 every episode of the batch has ended, so early generations of terminating tasks (most episodes end after
 tens of steps) cost tens of steps, not ``episode_length``.
 
+Streaming (``rollout_mode="stream"``): a fixed pool of ``slots`` environments works through the ``N`` episodes
+as a queue; a slot whose episode ends writes that episode's sums to the episode's place and starts the next
+waiting episode, so the steps simulated track the steps alive even when one long episode outlives the rest
+(:mod:`evojax_rl.streaming`). Every episode gets the same reset state and policy keys as in the batch, so the
+results are the batch rollout's.
+
 Blocks (``block_size=B``): the ``N`` episodes run as ``N / B`` consecutive blocks of ``B`` side by side (a
 ``lax.map`` over blocks), which keeps each step's working set small; where the batch is sharded over devices,
 every block takes an equal share of each device's episodes.
@@ -48,6 +54,7 @@ from evojax_rl.policies.base import Policy
 from evojax_rl.tasks.base import Task
 
 FITNESS_VARIANTS = ("return", "discounted", "reward_to_go", "standardized")
+ROLLOUT_MODES = ("batch", "stream")
 
 
 def _survival_bonus(value, name):
@@ -94,9 +101,19 @@ class RolloutConfig:
         "count dividing pop x episodes per candidate); on a split CPU, blocks of ~128 episodes per device run large "
         "populations faster (default: all at once)",
         lambda v, n: checks.integer(v, n, minimum=1, optional=True, absent="the whole population at once"))
+    # The field is rollout_mode, not rollout: ``rollout`` is the RolloutConfig argument of make_generation/evolve.
+    rollout_mode: str = checks.setting(
+        "batch", "how the episodes are stepped: batch (all side by side, until the last one ends) or stream (a "
+        "pool of slots, each taking the next waiting episode when its own ends: on terminating tasks the steps "
+        "simulated track the steps alive; same results)", lambda v, n: checks.choice(v, n, ROLLOUT_MODES))
+    slots: int | None = checks.setting(
+        None, "rollout_mode stream: environments stepped at once, a multiple of the device count (default: "
+        "a quarter of each device's episodes, evojax_rl.streaming.default_slots)",
+        lambda v, n: checks.integer(v, n, minimum=1, optional=True, absent="a quarter of the episodes"))
 
     def __post_init__(self):
         checks.check_fields(self)
+        check_combination({field.name: getattr(self, field.name) for field in dataclasses.fields(self)})
 
     def replace(self, **changes) -> "RolloutConfig":
         """A copy with ``changes`` (field names; an unknown one is a ValueError naming the fields)."""
@@ -108,6 +125,23 @@ class RolloutConfig:
 
 
 FIELDS = tuple(field.name for field in dataclasses.fields(RolloutConfig))
+
+
+def check_combination(values, name: Callable[[str], str] = str) -> None:
+    """The settings that exclude each other, checked on a mapping of the fields' (checked) values; ``name``
+    spells a key in the message (the config passes the flag where a flag set it). Raises ValueError."""
+    mode, slots = values["rollout_mode"], values["slots"]
+    if slots is not None and mode != "stream":
+        raise ValueError(f"{name('slots')} applies to {name('rollout_mode')} 'stream' only, got {name('slots')} "
+                         f"{slots!r} with {name('rollout_mode')} {mode!r}; set {name('rollout_mode')} 'stream' or "
+                         f"drop {name('slots')}")
+    if mode == "stream" and values["block_size"] is not None:
+        raise ValueError(f"{name('block_size')} and {name('rollout_mode')} 'stream' exclude each other: the stream "
+                         f"steps its {name('slots')} environments at once already; drop {name('block_size')} (or "
+                         f"set {name('slots')})")
+    if mode == "stream" and not values["early_exit"]:
+        raise ValueError(f"{name('rollout_mode')} 'stream' ends when its last episode does; {name('early_exit')} "
+                         f"false asks for the fixed-length scan of {name('rollout_mode')} 'batch': drop one of them")
 
 
 def of_fields(fields: dict) -> dict:
@@ -150,6 +184,31 @@ class _Accumulators(NamedTuple):
     reward_sums: normalize.ShiftedSums  # per episode, shifted by the frozen reward mean
 
 
+def _zero_accumulators(batch: int, obs_size: int) -> _Accumulators:
+    """Empty sums for ``batch`` episodes."""
+    zeros = jnp.zeros(batch, jnp.float32)
+    return _Accumulators(
+        total_return=zeros, discounted=zeros, weighted=zeros, length=jnp.zeros(batch, jnp.int32),
+        obs_sums=normalize.init_sums(batch, (obs_size,)), reward_sums=normalize.init_sums(batch),
+    )
+
+
+def _accumulate(acc: _Accumulators, obs, reward, alive, t, discount: float, obs_shift, reward_shift):
+    """``acc`` [N] plus one step: ``obs`` [N, obs_size] the observation the step acted on, ``reward`` [N] its
+    reward, ``alive`` [N] whether it counts, ``t`` the episode's step index (a scalar in the batch, [N] in the
+    stream, where each slot has its own). One function for both rollouts, so that they add alike."""
+    reward = jnp.where(alive, reward.astype(jnp.float32), 0.0)
+    time = t.astype(jnp.float32)
+    return _Accumulators(
+        total_return=acc.total_return + reward,
+        discounted=acc.discounted + discount**time * reward,
+        weighted=acc.weighted + (time + 1) * reward,
+        length=acc.length + alive.astype(jnp.int32),
+        obs_sums=normalize.accumulate(acc.obs_sums, obs, alive, obs_shift),
+        reward_sums=normalize.accumulate(acc.reward_sums, reward, alive, reward_shift),
+    )
+
+
 def policy_observation(obs: jax.Array, obs_shift: jax.Array, obs_scale: jax.Array,
                        rollout: RolloutConfig) -> jax.Array:
     """What the policy sees of ``obs`` [..., obs_size]: standardised with the frozen statistics and clipped to
@@ -190,7 +249,7 @@ def is_host(task: Task) -> bool:
 
 
 def make_rollout(task: Task, policy: Policy, rollout: RolloutConfig | None = None, *, chunk_size: int = 16,
-                 **fields) -> Callable[..., EpisodeResult]:
+                 mesh=None, **fields) -> Callable[..., EpisodeResult]:
     """Builds ``rollout(params, reset_keys, policy_keys, obs_norm, reward_norm) -> EpisodeResult``.
 
     Args:
@@ -200,6 +259,10 @@ def make_rollout(task: Task, policy: Policy, rollout: RolloutConfig | None = Non
         observation normalisation and clip, early exit, blocks). Default ``RolloutConfig()``. Its
         ``episodes_per_candidate`` and ``common_random_numbers`` concern the generation, not this function.
       chunk_size: steps per while-loop iteration with ``early_exit``. Default 16.
+      mesh: with ``rollout_mode="stream"``, the one-axis ``jax.sharding.Mesh`` (axis ``"population"``) that
+        the batch is sharded over: each device streams its contiguous share of the episodes with
+        ``slots / devices`` slots (:func:`evojax_rl.streaming.make_stream`). Default None: one stream. The
+        batch rollout ignores it (XLA partitions it from the sharding of its inputs).
       **fields: :class:`RolloutConfig` fields replacing those of ``rollout``
         (``make_rollout(task, policy, episode_length=100)``).
 
@@ -208,6 +271,10 @@ def make_rollout(task: Task, policy: Policy, rollout: RolloutConfig | None = Non
     episode is computed alike, so results agree with the unblocked rollout up to float rounding (XLA may
     vectorise another batch size differently); with ``early_exit`` each block stops when its own episodes have
     ended, so fewer steps are simulated.
+
+    Streaming (``rollout_mode="stream"``, ``slots``): a pool of ``slots`` environments works through the
+    ``N`` episodes as a queue (:mod:`evojax_rl.streaming`), with every episode's return, length and
+    statistics those of the batch rollout; ``steps_simulated`` counts the slot-steps computed.
 
     The returned function takes ``params`` (a pytree with leading axis N: one parameter set per episode),
     ``reset_keys`` [N] and ``policy_keys`` [N] (PRNG keys), and the frozen ``obs_norm`` and ``reward_norm``
@@ -220,6 +287,10 @@ def make_rollout(task: Task, policy: Policy, rollout: RolloutConfig | None = Non
     """
     rollout = rollout_config(rollout, **fields)
     if is_host(task):
+        if rollout.rollout_mode == "stream":
+            raise ValueError(f"rollout_mode 'stream' is for JAX tasks; task {task.name!r} runs its episodes on the "
+                             "host (its own pool of environments, each reset as its episode ends): use "
+                             "rollout_mode 'batch'")
         return task.host_rollout(policy, rollout)
     episode_length = rollout.length(task)
     checks.integer(episode_length, "episode_length", minimum=1)
@@ -229,17 +300,17 @@ def make_rollout(task: Task, policy: Policy, rollout: RolloutConfig | None = Non
     # The largest chunk no longer than asked that divides the episode: the last chunk then ends exactly at the
     # time limit instead of simulating up to chunk_size - 1 steps past it.
     chunk_size = max(d for d in range(1, min(chunk_size, episode_length) + 1) if episode_length % d == 0)
+    stream = None
+    if rollout.rollout_mode == "stream":
+        from evojax_rl.streaming import make_stream   # here: streaming builds on this module's sums
+        stream = make_stream(task, policy, rollout, mesh=mesh)
 
     def episodes(params, reset_keys, policy_keys, obs_shift, obs_scale, reward_shift):
         """The batch's episodes, side by side: per-episode accumulators and the steps run."""
         batch = reset_keys.shape[0]
         env_states = jax.vmap(task.reset)(reset_keys)
         carries = jax.vmap(policy.initial_carry)(params)
-        zeros = jnp.zeros(batch, jnp.float32)
-        accumulators = _Accumulators(
-            total_return=zeros, discounted=zeros, weighted=zeros, length=jnp.zeros(batch, jnp.int32),
-            obs_sums=normalize.init_sums(batch, (task.obs_size,)), reward_sums=normalize.init_sums(batch),
-        )
+        accumulators = _zero_accumulators(batch, task.obs_size)
 
         def one_step(loop, _):
             env_states, carries, done, acc, t = loop
@@ -249,16 +320,7 @@ def make_rollout(task: Task, policy: Policy, rollout: RolloutConfig | None = Non
             step_keys = jax.vmap(jax.random.fold_in, in_axes=(0, None))(policy_keys, t)
             actions, carries = jax.vmap(policy.apply)(params, policy_obs, carries, step_keys)
             env_states = jax.vmap(task.step)(env_states, actions)
-            reward = jnp.where(alive, env_states.reward.astype(jnp.float32), 0.0)
-            time = t.astype(jnp.float32)
-            acc = _Accumulators(
-                total_return=acc.total_return + reward,
-                discounted=acc.discounted + discount**time * reward,
-                weighted=acc.weighted + (time + 1) * reward,
-                length=acc.length + alive.astype(jnp.int32),
-                obs_sums=normalize.accumulate(acc.obs_sums, obs, alive, obs_shift),
-                reward_sums=normalize.accumulate(acc.reward_sums, reward, alive, reward_shift),
-            )
+            acc = _accumulate(acc, obs, env_states.reward, alive, t, discount, obs_shift, reward_shift)
             done = done | (alive & env_states.done.astype(bool)) | (t + 1 >= episode_length)
             return (env_states, carries, done, acc, t + 1), None
 
@@ -281,7 +343,9 @@ def make_rollout(task: Task, policy: Policy, rollout: RolloutConfig | None = Non
         obs_shift, obs_scale = normalize.standardizer(obs_norm)
         reward_shift = jnp.where(reward_norm.count > 0, reward_norm.mean, 0.0)
         frozen = (obs_shift, obs_scale, reward_shift)
-        if block_size is None or block_size >= batch:
+        if stream is not None:
+            acc, steps_simulated = stream(params, reset_keys, policy_keys, *frozen)
+        elif block_size is None or block_size >= batch:
             acc, steps_simulated = episodes(params, reset_keys, policy_keys, *frozen)
         else:
             if batch % block_size:
