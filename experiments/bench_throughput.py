@@ -28,6 +28,12 @@ second table with every timed generation of every side, and the load average aro
 ``--early-exit ENV`` instead trains ENV for ``--gens`` generations twice, with the early-exit rollout and with
 the fixed-length scan, and reports per generation the env steps actually simulated and the wall time.
 
+``--stream ENVS`` trains each of ENVS for ``--gens`` generations from the same seed with the fixed-length scan,
+the early-exit batch and the episode-streaming rollout (``rollout_mode="stream"``; ``--stream-variants`` lists
+pool sizes and :mod:`evojax_rl.streaming`'s knobs to compare), and reports per generation the steps simulated
+against the steps alive, the wall time, and the mean returns of every side (equal: the stream's episodes are
+the batch's).
+
 ``--host`` measures the Gymnasium host rollout instead (:func:`evojax_rl.tasks.gymnasium`, ``--envs`` are
 Gymnasium ids): env steps per second of whole generations of ours (OpenAI-ES ask, every episode of an MLP
 64-64 policy on ``--num-envs`` environments over ``--workers`` processes, one policy call per step, tell),
@@ -41,6 +47,7 @@ Usage (CPU here, GPU through the device tool with ``. .whl/prelude.sh`` first; s
     python experiments/bench_throughput.py --envs ant --backends mjx --pops 256 --steps 1000 --gens 3
     python experiments/bench_throughput.py --envs ant --backends spring --pops 256 --gens 3 --cpu-devices 1,2
     python experiments/bench_throughput.py --early-exit hopper --pops 1024 --gens 30
+    python experiments/bench_throughput.py --stream hopper,walker2d,humanoid --backends spring --pops 64 --gens 10
     python experiments/bench_throughput.py --host --envs CartPole-v1,LunarLander-v3 --pops 64 --gens 3
 """
 
@@ -299,6 +306,116 @@ def early_exit_run(env: str, backend: str, pop: int, steps: int, gens: int) -> l
     return rows
 
 
+STREAM_KNOBS = {"slots": "slots", "factor": "SLOT_FACTOR", "tail": "TAIL_FACTOR", "smallest": "SMALLEST_POOL",
+                "chunk": "CHUNK_SIZE", "lookup": "LOOKUP"}
+
+
+def parse_variant(spec: str) -> dict:
+    """A streaming variant: ``"default"`` or comma-free ``key=value`` pairs joined by ``/`` (``slots=16/tail=1``):
+    ``slots`` (the rollout's), ``factor``, ``tail``, ``smallest``, ``chunk``, ``lookup``
+    (:mod:`evojax_rl.streaming`'s SLOT_FACTOR, TAIL_FACTOR, SMALLEST_POOL, CHUNK_SIZE, LOOKUP)."""
+    if spec == "default":
+        return {}
+    variant = {}
+    for part in spec.split("/"):
+        key, _, value = part.partition("=")
+        if key not in STREAM_KNOBS or not value:
+            raise SystemExit(f"--stream-variants: {part!r} is not KEY=VALUE with KEY one of {', '.join(STREAM_KNOBS)}")
+        variant[key] = value if key == "lookup" else int(value)
+    return variant
+
+
+def stream_run(env: str, backend: str, pop: int, steps: int, gens: int, variants: list[str]) -> list[dict]:
+    """Trains ``env`` from the same seed with the fixed-length scan, the early-exit batch and the stream (once per
+    variant, :func:`parse_variant`): per generation the steps simulated and alive, the wall time and the returns.
+
+    Every side gets the same populations while the rollouts' returns agree (they are the batch rollout's), so
+    the rows compare the same episodes. Each side's first call compiles and is not timed; every timed call is
+    checked for compiles (:func:`steady_state`)."""
+    import jax
+    import numpy as np
+
+    from evojax_rl import policies, solvers, streaming, tasks
+    from evojax_rl.evolve import make_chunk, make_generation
+
+    if env in ("cartpole",):
+        task = tasks.make(env)
+        policy = policies.mlp(hidden_sizes=(64, 64), head=policies.argmax())
+    else:
+        task = tasks.brax(env, backend=backend, episode_length=steps)
+        policy = policies.mlp(hidden_sizes=(64, 64))
+    solver = solvers.openai_es(pop, sigma=0.05, learning_rate=0.01)
+    sides = [("fixed", {"early_exit": False}, {}), ("early", {}, {})]
+    sides += [(f"stream {spec}", {"rollout_mode": "stream"}, parse_variant(spec)) for spec in variants]
+    rows = []
+    for label, fields, knobs in sides:
+        saved = {name: getattr(streaming, name) for name in STREAM_KNOBS.values() if name != "slots"}
+        for key, value in knobs.items():
+            if key == "slots":
+                fields = {**fields, "slots": value}
+            else:
+                setattr(streaming, STREAM_KNOBS[key], value)
+        try:
+            init, step = make_generation(task, policy, solver, **fields)
+        finally:
+            for name, value in saved.items():
+                setattr(streaming, name, value)
+        chunk = make_chunk(step, 1)
+        key = jax.random.PRNGKey(0)
+        began = time.perf_counter()
+        first_s, times, compiled, outs = timed_calls(chunk, jax.jit(init)(key), [key] * gens, label)
+        compile_s = steady_state(first_s, times, compiled, label)["compile_s"]
+        per_generation = [jax.tree_util.tree_map(lambda leaf: leaf[0], metrics) for metrics in outs]
+        rows.append({"side": label, "env": env, "backend": backend, "pop": pop, "episode_length": task.episode_length,
+                     "compile_s": compile_s, "wall_s": round(time.perf_counter() - began, 1),
+                     "device": str(jax.devices()[0].device_kind),
+                     "generations": [{"generation": int(m.generation), "seconds": round(t, 4),
+                                      "simulated": float(m.steps_simulated), "alive": int(m.env_steps),
+                                      "mean_length": round(float(m.mean_length), 1),
+                                      "mean_return": float(m.mean_return), "max_return": float(m.max_return)}
+                                     for t, m in zip(times, per_generation)],
+                     "total_seconds": round(float(np.sum(times)), 3)})
+        print(f"  {env} {label}: compile {compile_s} s, timed {rows[-1]['total_seconds']} s", file=sys.stderr,
+              flush=True)
+    return rows
+
+
+def stream_tables(rows: list[dict], after: int = 3, long_limit: float = 200.0) -> list[str]:
+    """Markdown: per generation the three rollouts side by side (the first stream variant), then one line per
+    side of totals: simulated / alive from generation ``after`` on, and the generation rate against early exit
+    over the generations whose mean episode length is at most ``long_limit``."""
+    by_side = {row["side"]: row for row in rows}
+    fixed, early = by_side["fixed"], by_side["early"]
+    streams = [row for row in rows if row["side"].startswith("stream")]
+    first = streams[0]
+    lines = [f"| gen | mean length | alive steps | simulated: fixed / early / {first['side']} | early sim/alive | "
+             "stream sim/alive | s/gen fixed | s/gen early | s/gen stream | stream vs early | mean return, max "
+             "abs. difference over the sides |",
+             "| ---: | ---: | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: | --- |"]
+    for index, (f, e, s) in enumerate(zip(fixed["generations"], early["generations"], first["generations"])):
+        returns = [row["generations"][index]["mean_return"] for row in rows]
+        lines.append(f"| {e['generation']} | {e['mean_length']} | {e['alive']:,} | {f['simulated']:,.0f} / "
+                     f"{e['simulated']:,.0f} / {s['simulated']:,.0f} | {e['simulated'] / e['alive']:.2f} | "
+                     f"{s['simulated'] / s['alive']:.2f} | {f['seconds']} | {e['seconds']} | {s['seconds']} | "
+                     f"{e['seconds'] / s['seconds']:.2f}x | {e['mean_return']:.2f}, "
+                     f"{max(returns) - min(returns):.2g} |")
+    lines += ["", f"| side | compile s | timed s (all) | simulated / alive, gen >= {after} | worst generation, gen >= "
+              f"{after} | rate vs early, gens with mean length <= {long_limit:g} | rate vs early, all gens | "
+              "max abs. mean-return difference vs early |",
+              "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    for row in rows:
+        late = [(g, e) for g, e in zip(row["generations"], early["generations"]) if g["generation"] >= after]
+        short = [(g, e) for g, e in zip(row["generations"], early["generations"]) if e["mean_length"] <= long_limit]
+        ratio = sum(g["simulated"] for g, _ in late) / max(1, sum(g["alive"] for g, _ in late))
+        worst = max((g["simulated"] / g["alive"] for g, _ in late), default=float("nan"))
+        rate_short = (sum(e["seconds"] for _, e in short) / sum(g["seconds"] for g, _ in short)) if short else None
+        rate_all = early["total_seconds"] / row["total_seconds"]
+        diff = max(abs(g["mean_return"] - e["mean_return"]) for g, e in zip(row["generations"], early["generations"]))
+        lines.append(f"| {row['side']} | {row['compile_s']} | {row['total_seconds']} | {ratio:.2f} | {worst:.2f} | "
+                     f"{cell(rate_short, '{:.2f}x')} ({len(short)} gens) | {rate_all:.2f}x | {diff:.3g} |")
+    return lines
+
+
 def host_run(env_id: str, pop: int, gens: int, workers: int | None, num_envs: int | None) -> dict:
     """Ours on a Gymnasium id (whole generations, timed after the first) and the two random-action ceilings."""
     import gymnasium
@@ -401,6 +518,13 @@ def parse_args(argv: list[str] | None = None):
     parser.add_argument("--timeout", type=float, default=1800, help="seconds per measurement process")
     parser.add_argument("--early-exit", metavar="ENV", default=None,
                         help="instead: per-generation simulated steps and wall time, early exit vs fixed length")
+    parser.add_argument("--stream", metavar="ENVS", default=None,
+                        help="instead: train each of ENVS (comma list) with the fixed scan, early exit and the "
+                             "episode-streaming rollout; per generation simulated and alive steps, wall time, returns")
+    parser.add_argument("--stream-variants", default="default",
+                        help="--stream: comma list of streaming variants, each 'default' or KEY=VALUE pairs joined "
+                             "by '/' with KEY slots, factor, tail, smallest, chunk or lookup, e.g. default,slots=8,"
+                             "slots=16/tail=1 (default: default)")
     parser.add_argument("--json", metavar="PATH", default=None, help="also write every raw row here")
     parser.add_argument("--cpu-devices", default="1",
                         help="comma list of CPU splits to measure ours and raw with: 'auto' (the most cores "
@@ -430,7 +554,7 @@ def parse_args(argv: list[str] | None = None):
     for peer in args.peers:
         if peer not in PEERS:
             parser.error(f"unknown peer {peer!r} in --peers; choose from {', '.join(PEERS)}")
-    if "evosax" in args.peers and not args.early_exit and args.gens < MIN_GENS_WITH_EVOSAX:
+    if "evosax" in args.peers and not (args.early_exit or args.stream) and args.gens < MIN_GENS_WITH_EVOSAX:
         parser.error(f"--gens must be >= {MIN_GENS_WITH_EVOSAX} when evosax is among --peers, got {args.gens}: "
                      "evosax's jitted generation retraces on its second call, so its first timed generation is "
                      "a compile, not a generation; its steady state is the median of the timed generations "
@@ -499,6 +623,26 @@ def main(argv: list[str] | None = None) -> int:
                   f"{row['ours'] / row['groups']:.2f} | {row['ours'] / row['vector']:.2f} | {row['first_s']} | "
                   f"{', '.join(map(str, row['times']))} |")
         print("load: " + " ".join(f"{x:.2f}" for x in os.getloadavg()) + " (1, 5, 15 min) at the end")
+        return 0
+
+    if args.stream:
+        backend = args.backends.split(",")[0]
+        pop = int(args.pops.split(",")[0])
+        variants = [part.strip() for part in args.stream_variants.split(",") if part.strip()]
+        for spec in variants:
+            parse_variant(spec)
+        every = []
+        for env in args.stream.split(","):
+            rows = stream_run(env, backend, pop, args.steps, args.gens, variants)
+            every += rows
+            if args.json:
+                with open(args.json, "w") as f:
+                    json.dump(every, f, indent=1)
+            where = backend if env != "cartpole" else "pure JAX"
+            print(f"\n{env} ({where}), pop {pop}, {rows[0]['episode_length']}-step limit, {args.gens} timed "
+                  "generations after a first (compiling) one\n")
+            print("\n".join(stream_tables(rows)), flush=True)
+        print("\nload: " + " ".join(f"{x:.2f}" for x in os.getloadavg()) + " (1, 5, 15 min) at the end", flush=True)
         return 0
 
     if args.early_exit:
