@@ -108,8 +108,8 @@ class RolloutConfig:
         "simulated track the steps alive; same results)", lambda v, n: checks.choice(v, n, ROLLOUT_MODES))
     slots: int | None = checks.setting(
         None, "rollout_mode stream: environments stepped at once, a multiple of the device count (default: "
-        "a quarter of each device's episodes, evojax_rl.streaming.default_slots)",
-        lambda v, n: checks.integer(v, n, minimum=1, optional=True, absent="a quarter of the episodes"))
+        "half of each device's episodes, evojax_rl.streaming.default_slots)",
+        lambda v, n: checks.integer(v, n, minimum=1, optional=True, absent="half of the episodes"))
 
     def __post_init__(self):
         checks.check_fields(self)

@@ -14,7 +14,7 @@ the physics computed is for episodes that are over. The stream steps ``slots`` e
 Tail: a pool is stepped whole, idle slots included, so while a last long episode runs on, every other slot
 of the pool is simulated for nothing. The pool therefore shrinks as it drains: once the queue is empty and at
 most ``size / TAIL_FACTOR`` slots are busy, the busy ones are packed into a pool of that size (sizes ``S``,
-``S / 4``, ``S / 16``, ..., down to ``SMALLEST_POOL`` = 2, each a ``lax.while_loop`` of its own). Not 1: XLA
+``S / 2``, ``S / 4``, ..., down to ``SMALLEST_POOL`` = 2, each a ``lax.while_loop`` of its own). Not 1: XLA
 compiles a batch of one as an unbatched program, which rounds differently from the batch rollout (returns
 then agree to ~1e-7, not bitwise); a pool of two costs one idle slot for the last episode.
 
@@ -59,8 +59,8 @@ from evojax_rl.tasks.base import Task
 # smaller once at most that many slots are busy (1: never), but never below SMALLEST_POOL; the while loop
 # checks its condition every CHUNK_SIZE steps; a slot's parameters are copied into the pool at refill or
 # gathered at every step (LOOKUP).
-SLOT_FACTOR = 4
-TAIL_FACTOR = 4
+SLOT_FACTOR = 2
+TAIL_FACTOR = 2
 CHUNK_SIZE = 1
 LOOKUP = "refill"
 SMALLEST_POOL = 2

@@ -330,10 +330,12 @@ def stream_run(env: str, backend: str, pop: int, steps: int, gens: int, variants
     variant, :func:`parse_variant`): per generation the steps simulated and alive, the wall time and the returns.
 
     Every side gets the same populations while the rollouts' returns agree (they are the batch rollout's), so
-    the rows compare the same episodes. Each side's first call compiles and is not timed; every timed call is
-    checked for compiles (:func:`steady_state`)."""
+    the rows compare the same episodes. Each side's first call compiles and is not timed. The timed generations
+    are interleaved, generation g of every side before generation g + 1 of any, so that a change in the
+    machine's load reaches every side alike; every timed call is checked for compiles (:func:`steady_state`)."""
     import jax
     import numpy as np
+    from compile_watch import watch
 
     from evojax_rl import policies, solvers, streaming, tasks
     from evojax_rl.evolve import make_chunk, make_generation
@@ -347,36 +349,49 @@ def stream_run(env: str, backend: str, pop: int, steps: int, gens: int, variants
     solver = solvers.openai_es(pop, sigma=0.05, learning_rate=0.01)
     sides = [("fixed", {"early_exit": False}, {}), ("early", {}, {})]
     sides += [(f"stream {spec}", {"rollout_mode": "stream"}, parse_variant(spec)) for spec in variants]
-    rows = []
+    key = jax.random.PRNGKey(0)
+    runs = []
     for label, fields, knobs in sides:
         saved = {name: getattr(streaming, name) for name in STREAM_KNOBS.values() if name != "slots"}
-        for key, value in knobs.items():
-            if key == "slots":
+        for name, value in knobs.items():
+            if name == "slots":
                 fields = {**fields, "slots": value}
             else:
-                setattr(streaming, STREAM_KNOBS[key], value)
+                setattr(streaming, STREAM_KNOBS[name], value)
         try:
             init, step = make_generation(task, policy, solver, **fields)
         finally:
             for name, value in saved.items():
                 setattr(streaming, name, value)
         chunk = make_chunk(step, 1)
-        key = jax.random.PRNGKey(0)
         began = time.perf_counter()
-        first_s, times, compiled, outs = timed_calls(chunk, jax.jit(init)(key), [key] * gens, label)
-        compile_s = steady_state(first_s, times, compiled, label)["compile_s"]
-        per_generation = [jax.tree_util.tree_map(lambda leaf: leaf[0], metrics) for metrics in outs]
-        rows.append({"side": label, "env": env, "backend": backend, "pop": pop, "episode_length": task.episode_length,
-                     "compile_s": compile_s, "wall_s": round(time.perf_counter() - began, 1),
+        carry, out = chunk(jax.jit(init)(key), key)     # the compile, with generation 0
+        jax.block_until_ready(out)
+        runs.append({"label": label, "chunk": chunk, "carry": carry, "first_s": time.perf_counter() - began,
+                     "times": [], "compiled": [], "outs": []})
+        print(f"  {env} {label}: compile + generation 0 {runs[-1]['first_s']:.1f} s", file=sys.stderr, flush=True)
+    for _ in range(gens):
+        for run in runs:
+            with watch() as seen:
+                began = time.perf_counter()
+                run["carry"], out = run["chunk"](run["carry"], key)
+                jax.block_until_ready(out)
+                run["times"].append(time.perf_counter() - began)
+            run["compiled"].append(bool(seen))
+            run["outs"].append(out)
+    rows = []
+    for run in runs:
+        compile_s = steady_state(run["first_s"], run["times"], run["compiled"], run["label"])["compile_s"]
+        per_generation = [jax.tree_util.tree_map(lambda leaf: leaf[0], metrics) for metrics in run["outs"]]
+        rows.append({"side": run["label"], "env": env, "backend": backend, "pop": pop,
+                     "episode_length": task.episode_length, "compile_s": compile_s,
                      "device": str(jax.devices()[0].device_kind),
                      "generations": [{"generation": int(m.generation), "seconds": round(t, 4),
                                       "simulated": float(m.steps_simulated), "alive": int(m.env_steps),
                                       "mean_length": round(float(m.mean_length), 1),
                                       "mean_return": float(m.mean_return), "max_return": float(m.max_return)}
-                                     for t, m in zip(times, per_generation)],
-                     "total_seconds": round(float(np.sum(times)), 3)})
-        print(f"  {env} {label}: compile {compile_s} s, timed {rows[-1]['total_seconds']} s", file=sys.stderr,
-              flush=True)
+                                     for t, m in zip(run["times"], per_generation)],
+                     "total_seconds": round(float(np.sum(run["times"])), 3)})
     return rows
 
 
@@ -640,7 +655,8 @@ def main(argv: list[str] | None = None) -> int:
                     json.dump(every, f, indent=1)
             where = backend if env != "cartpole" else "pure JAX"
             print(f"\n{env} ({where}), pop {pop}, {rows[0]['episode_length']}-step limit, {args.gens} timed "
-                  "generations after a first (compiling) one\n")
+                  "generations after a first (compiling) one, the sides interleaved generation by generation; load "
+                  + " ".join(f"{x:.2f}" for x in os.getloadavg()) + " (1, 5, 15 min) after it\n")
             print("\n".join(stream_tables(rows)), flush=True)
         print("\nload: " + " ".join(f"{x:.2f}" for x in os.getloadavg()) + " (1, 5, 15 min) at the end", flush=True)
         return 0
