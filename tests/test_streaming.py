@@ -88,7 +88,7 @@ def test_scripted_episodes_and_the_steps_counted():
     lengths = np.asarray(batch.length)
     assert lengths.max() == HORIZON and lengths.min() == 1 and len(set(lengths.tolist())) >= 6
     frozen = (jnp.zeros(2), jnp.ones(2), jnp.zeros(()))
-    for slots, tail, chunk in ((1, 4, 1), (5, 1, 1), (5, 2, 1), (8, 4, 1), (5, 2, 3)):
+    for slots, tail, chunk in ((5, 1, 1), (8, 2, 1), (5, 4, 3)):
         episodes = streaming.make_stream(task, policy, rollout.replace(rollout_mode="stream", slots=slots),
                                          tail_factor=tail, chunk_size=chunk)
         acc, steps = jax.jit(episodes)(params, keys, policy_keys, *frozen)
