@@ -69,6 +69,11 @@ class RolloutConfig:
 
     Every field is checked when the config is made (a ValueError naming the field). Each field is also a key of
     a run's config file and a command-line flag (``--episode-length``, ``--no-normalize-obs``, ...).
+
+    How the episodes are stepped is ``rollout_mode`` (``"batch"``, the default, or ``"stream"`` with ``slots``;
+    see :mod:`evojax_rl.streaming`), not ``rollout``: that name is this config's own argument of
+    :func:`evojax_rl.evolve.make_generation` and :func:`evojax_rl.evolve`. Settings that exclude each other
+    (``slots`` without the stream, the stream with ``block_size`` or without ``early_exit``) are refused here.
     """
 
     episode_length: int | None = checks.setting(
