@@ -273,6 +273,10 @@ SHARDED = textwrap.dedent("""
     # The rollout in blocks of 8 episodes, 2 per device.
     result = evolve(task, policy, solvers.openai_es(16, sigma=0.1), generations=3, seed=0, block_size=8)
     out["openai_es_blocks"] = {k: np.asarray(v).tolist() for k, v in result.history.items()}
+    # Streamed: each device works through its 8 episodes with 2 of the 8 slots.
+    result = evolve(task, policy, solvers.openai_es(16, sigma=0.1), generations=3, seed=0, rollout_mode="stream",
+                    slots=8)
+    out["openai_es_stream"] = {k: np.asarray(v).tolist() for k, v in result.history.items()}
     try:
         make_generation(task, policy, solvers.openai_es(16, sigma=0.1), block_size=2)
     except ValueError as error:
@@ -312,6 +316,8 @@ def test_four_device_sharded_run_matches_one_device(cartpole, tmp_path):
             if name == "openai_es":
                 np.testing.assert_allclose(sharded["openai_es_blocks"][field], single.history[field], rtol=1e-5,
                                            err_msg=f"{field}, blocks of 8")
+                np.testing.assert_allclose(sharded["openai_es_stream"][field], single.history[field], rtol=1e-5,
+                                           err_msg=f"{field}, streamed")
         for index, leaf in enumerate(state_leaves(single)):
             np.testing.assert_allclose(sharded[name]["state"][index], np.ravel(leaf), rtol=1e-4, atol=1e-6,
                                        err_msg=f"{name} end state, leaf {index}")
