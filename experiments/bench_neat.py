@@ -45,13 +45,15 @@ CONFIG = os.path.join(HERE, "configs", "cartpole_neat.ini")
 MAX_NODES, MAX_CONNS = 16, 40
 
 
-def ours(config_path: str, pop_size: int, generations: int, block_size: int | None = None) -> dict:
+def ours(config_path: str, pop_size: int, generations: int, block_size: int | None = None,
+         rollout_mode: str = "batch", slots: int | None = None) -> dict:
     config = from_neat_python_config(config_path)
     task = tasks.make("cartpole")
     policy = policies.neat_network(**config.policy_kwargs(), max_nodes=MAX_NODES, max_conns=MAX_CONNS,
                                    head="argmax")
     solver = config._replace(pop_size=pop_size).solver(max_nodes=MAX_NODES, max_conns=MAX_CONNS)
-    init, step = make_generation(task, policy, solver, normalize_obs=False, episode_length=500, block_size=block_size)
+    init, step = make_generation(task, policy, solver, normalize_obs=False, episode_length=500, block_size=block_size,
+                                 rollout_mode=rollout_mode, slots=slots)
     chunk = make_chunk(step, generations)
     key = jax.random.PRNGKey(0)
     began = time.perf_counter()
@@ -72,7 +74,8 @@ def ours(config_path: str, pop_size: int, generations: int, block_size: int | No
                      "simulated_steps_per_generation": simulated / generations,
                      "steps_per_second": steps / seconds,
                      "max_return_last": float(np.asarray(metrics.max_return)[-1])})
-    return {"impl": "evojax_rl", "pop_size": pop_size, "block_size": block_size, "compile_s": round(compile_s, 1),
+    return {"impl": "evojax_rl", "pop_size": pop_size, "block_size": block_size, "rollout_mode": rollout_mode,
+            "slots": slots, "compile_s": round(compile_s, 1),
             "chunks": rows, "device": str(jax.devices()[0])}
 
 
@@ -108,17 +111,20 @@ def neat_python(config_path: str, pop_size: int, generations: int) -> dict:
 def table(rows: list[dict]) -> str:
     reference = {row["pop_size"]: row["chunks"][0]["seconds_per_generation"]
                  for row in rows if row["impl"].startswith("neat-python")}
-    lines = ["| side | pop | generations | s per generation | alive env steps per generation | env steps/s | "
-             "max return (last generation) | neat-python s / ours s | compile s |",
-             "| --- | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    lines = ["| side | pop | generations | s per generation | alive env steps per generation | simulated per alive | "
+             "env steps/s | max return (last generation) | neat-python s / ours s | compile s |",
+             "| --- | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
     for row in rows:
         for chunk in row["chunks"]:
             ratio = ""
             if not row["impl"].startswith("neat-python") and row["pop_size"] in reference:
                 ratio = f"{reference[row['pop_size']] / chunk['seconds_per_generation']:.1f}"
-            lines.append(f"| {row['impl']} | {row['pop_size']:,} | {chunk['generations']} | "
+            side = row["impl"] + (f" ({row['rollout_mode']})" if row.get("rollout_mode", "batch") != "batch" else "")
+            simulated = chunk.get("simulated_steps_per_generation")
+            per_alive = f"{simulated / chunk['env_steps_per_generation']:.2f}" if simulated else ""
+            lines.append(f"| {side} | {row['pop_size']:,} | {chunk['generations']} | "
                          f"{chunk['seconds_per_generation']:.4g} | {chunk['env_steps_per_generation']:,.0f} | "
-                         f"{chunk['steps_per_second']:,.0f} | {chunk['max_return_last']:.0f} | {ratio} | "
+                         f"{per_alive} | {chunk['steps_per_second']:,.0f} | {chunk['max_return_last']:.0f} | {ratio} | "
                          f"{row.get('compile_s', '')} |")
     return "\n".join(lines)
 
@@ -143,13 +149,18 @@ def main(argv: list[str] | None = None) -> None:
                         "experiments/configs/cartpole_neat.ini)")
     parser.add_argument("--block-size", type=int, default=None, help="ours: simulate the population in blocks of "
                         "this many episodes, each ending when its own episodes have (default: all at once)")
+    parser.add_argument("--rollout-mode", default="batch", choices=("batch", "stream"),
+                        help="ours: the rollout (stream: a pool of slots works through the episodes, so the steps "
+                        "simulated track the alive ones; default batch)")
+    parser.add_argument("--slots", type=int, default=None, help="ours, with --rollout-mode stream: the pool's size "
+                        "(default: the streaming rollout's own rule)")
     parser.add_argument("--json", help="also write the rows here")
     args = parser.parse_args(argv)
     if args.generations < 1:
         parser.error(f"--generations must be >= 1, got {args.generations}")
     rows = []
     for pop_size in _pops(args.pops, "--pops", parser):
-        rows.append(ours(args.config, pop_size, args.generations, args.block_size))
+        rows.append(ours(args.config, pop_size, args.generations, args.block_size, args.rollout_mode, args.slots))
         print(json.dumps(rows[-1]), flush=True)
     for pop_size in _pops(args.neat_python_pops, "--neat-python-pops", parser):
         rows.append(neat_python(args.config, pop_size, args.generations))
