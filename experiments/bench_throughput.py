@@ -271,21 +271,26 @@ def evosax_worker(env_name: str, backend: str, pop: int, steps: int, gens: int) 
             "best_max": max(best), "peak_gib": peak_gib()}
 
 
+def training_layers(env: str, backend: str, pop: int, steps: int):
+    """``(task, policy, solver)`` of the early-exit and streaming runs: cartpole (argmax head) or a brax
+    environment, MLP 64-64, OpenAI-ES."""
+    from evojax_rl import policies, solvers, tasks
+
+    if env in ("cartpole",):
+        return (tasks.make(env), policies.mlp(hidden_sizes=(64, 64), head=policies.argmax()),
+                solvers.openai_es(pop, sigma=0.05, learning_rate=0.01))
+    return (tasks.brax(env, backend=backend, episode_length=steps), policies.mlp(hidden_sizes=(64, 64)),
+            solvers.openai_es(pop, sigma=0.05, learning_rate=0.01))
+
+
 def early_exit_run(env: str, backend: str, pop: int, steps: int, gens: int) -> list[dict]:
     """Trains twice from the same seed (identical trajectories): early-exit rollout vs fixed-length scan."""
     import jax
     import numpy as np
 
-    from evojax_rl import policies, solvers, tasks
     from evojax_rl.evolve import make_chunk, make_generation
 
-    if env in ("cartpole",):
-        task = tasks.make(env)
-        policy = policies.mlp(hidden_sizes=(64, 64), head=policies.argmax())
-    else:
-        task = tasks.brax(env, backend=backend, episode_length=steps)
-        policy = policies.mlp(hidden_sizes=(64, 64))
-    solver = solvers.openai_es(pop, sigma=0.05, learning_rate=0.01)
+    task, policy, solver = training_layers(env, backend, pop, steps)
     rows = []
     for early in (True, False):
         init, step = make_generation(task, policy, solver, early_exit=early)
@@ -337,16 +342,10 @@ def stream_run(env: str, backend: str, pop: int, steps: int, gens: int, variants
     import numpy as np
     from compile_watch import watch
 
-    from evojax_rl import policies, solvers, streaming, tasks
+    from evojax_rl import streaming
     from evojax_rl.evolve import make_chunk, make_generation
 
-    if env in ("cartpole",):
-        task = tasks.make(env)
-        policy = policies.mlp(hidden_sizes=(64, 64), head=policies.argmax())
-    else:
-        task = tasks.brax(env, backend=backend, episode_length=steps)
-        policy = policies.mlp(hidden_sizes=(64, 64))
-    solver = solvers.openai_es(pop, sigma=0.05, learning_rate=0.01)
+    task, policy, solver = training_layers(env, backend, pop, steps)
     sides = [("fixed", {"early_exit": False}, {}), ("early", {}, {})]
     sides += [(f"stream {spec}", {"rollout_mode": "stream"}, parse_variant(spec)) for spec in variants]
     key = jax.random.PRNGKey(0)
