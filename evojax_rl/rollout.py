@@ -254,7 +254,7 @@ def is_host(task: Task) -> bool:
 
 
 def make_rollout(task: Task, policy: Policy, rollout: RolloutConfig | None = None, *, chunk_size: int = 16,
-                 mesh=None, **fields) -> Callable[..., EpisodeResult]:
+                 **fields) -> Callable[..., EpisodeResult]:
     """Builds ``rollout(params, reset_keys, policy_keys, obs_norm, reward_norm) -> EpisodeResult``.
 
     Args:
@@ -264,10 +264,6 @@ def make_rollout(task: Task, policy: Policy, rollout: RolloutConfig | None = Non
         observation normalisation and clip, early exit, blocks). Default ``RolloutConfig()``. Its
         ``episodes_per_candidate`` and ``common_random_numbers`` concern the generation, not this function.
       chunk_size: steps per while-loop iteration with ``early_exit``. Default 16.
-      mesh: with ``rollout_mode="stream"``, the one-axis ``jax.sharding.Mesh`` (axis ``"population"``) that
-        the batch is sharded over: each device streams its contiguous share of the episodes with
-        ``slots / devices`` slots (:func:`evojax_rl.streaming.make_stream`). Default None: one stream. The
-        batch rollout ignores it (XLA partitions it from the sharding of its inputs).
       **fields: :class:`RolloutConfig` fields replacing those of ``rollout``
         (``make_rollout(task, policy, episode_length=100)``).
 
@@ -308,7 +304,7 @@ def make_rollout(task: Task, policy: Policy, rollout: RolloutConfig | None = Non
     stream = None
     if rollout.rollout_mode == "stream":
         from evojax_rl.streaming import make_stream   # here: streaming builds on this module's sums
-        stream = make_stream(task, policy, rollout, mesh=mesh)
+        stream = make_stream(task, policy, rollout)
 
     def episodes(params, reset_keys, policy_keys, obs_shift, obs_scale, reward_shift):
         """The batch's episodes, side by side: per-episode accumulators and the steps run."""

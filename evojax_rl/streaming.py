@@ -32,9 +32,10 @@ both).
 
 ``steps_simulated`` counts the slot-steps computed: pool size x steps, summed over the pools (and devices).
 
-Devices: with a mesh, each device streams its own contiguous share of the episodes with ``slots / devices``
-slots under ``jax.shard_map`` and stops when its own episodes have ended; only the count of simulated steps
-is summed across devices (a single global loop would gather the sharded queue on every device).
+Devices: :func:`evojax_rl.evolve.make_generation` runs every rollout per device
+(:func:`evojax_rl.evolve.per_device`), so each device streams its own contiguous share of the episodes with
+``slots / devices`` slots and stops when its own episodes have ended (a single global loop would gather the
+sharded queue on every device).
 
 Memory: the ``[N]`` buffers of per-episode sums and the ``N`` reset states, which the batch rollout holds
 too; nothing grows with the episode length.
@@ -47,7 +48,6 @@ from typing import Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
-from jax.sharding import PartitionSpec
 
 from evojax_rl import checks
 from evojax_rl.policies.base import Policy
@@ -116,7 +116,7 @@ def _take(tree, index):
     return jax.tree_util.tree_map(lambda leaf: leaf[index], tree)
 
 
-def make_stream(task: Task, policy: Policy, rollout: RolloutConfig, *, mesh=None, chunk_size: int | None = None,
+def make_stream(task: Task, policy: Policy, rollout: RolloutConfig, *, chunk_size: int | None = None,
                 tail_factor: int | None = None, lookup: str | None = None) -> Callable:
     """Builds ``episodes(params, reset_keys, policy_keys, obs_shift, obs_scale, reward_shift) -> (acc, steps)``:
     the batch's episodes streamed through a pool of ``rollout.slots`` environments.
@@ -126,8 +126,6 @@ def make_stream(task: Task, policy: Policy, rollout: RolloutConfig, *, mesh=None
       rollout: the :class:`~evojax_rl.rollout.RolloutConfig`; its ``slots`` (None: :func:`default_slots` of
         each device's episodes) sizes the pool, its episode length, discount and observation settings are the
         batch rollout's.
-      mesh: a one-axis mesh (axis ``"population"``) the batch is sharded over: one stream per device, each
-        with ``slots / devices`` slots. Default None: one stream.
       chunk_size: steps per while-loop iteration. Default :data:`CHUNK_SIZE`.
       tail_factor: the draining pool shrinks by this factor (:func:`pool_sizes`); 1: it keeps its size.
         Default :data:`TAIL_FACTOR`.
@@ -144,11 +142,7 @@ def make_stream(task: Task, policy: Policy, rollout: RolloutConfig, *, mesh=None
     chunk_size = checks.integer(CHUNK_SIZE if chunk_size is None else chunk_size, "chunk_size", minimum=1)
     tail_factor = checks.integer(TAIL_FACTOR if tail_factor is None else tail_factor, "tail_factor", minimum=1)
     lookup = checks.choice(LOOKUP if lookup is None else lookup, "lookup", LOOKUPS)
-    devices = 1 if mesh is None else mesh.size
     slots = rollout.slots
-    if slots is not None and slots % devices:
-        raise ValueError(f"slots {slots} must be a multiple of the number of devices ({devices}): each device "
-                         "streams its share of the episodes with slots / devices slots")
     discount = rollout.discount
 
     slot_factor = SLOT_FACTOR
@@ -156,7 +150,7 @@ def make_stream(task: Task, policy: Policy, rollout: RolloutConfig, *, mesh=None
     def stream(params, reset_keys, policy_keys, obs_shift, obs_scale, reward_shift):
         """One device's episodes [n] through one pool."""
         n = reset_keys.shape[0]
-        size = min(n, default_slots(n, slot_factor) if slots is None else slots // devices)
+        size = min(n, default_slots(n, slot_factor) if slots is None else slots)
         # The queue: every episode's start, computed as the batch rollout computes it.
         queue = _Pool(env=jax.vmap(task.reset)(reset_keys), carry=jax.vmap(policy.initial_carry)(params),
                       params=params if lookup == "refill" else (), keys=policy_keys,
@@ -214,23 +208,4 @@ def make_stream(task: Task, policy: Policy, rollout: RolloutConfig, *, mesh=None
                 state = state._replace(pool=_take(state.pool, order))
         return state.done, state.steps.astype(jnp.float32)
 
-    if mesh is None:
-        return stream
-
-    def sharded(params, reset_keys, policy_keys, obs_shift, obs_scale, reward_shift):
-        batch = reset_keys.shape[0]
-        if batch % devices:
-            raise ValueError(f"the batch of {batch} episodes must be divisible by the number of devices "
-                             f"({devices}) to stream each device's share")
-
-        def per_device(*args):
-            done, steps = stream(*args)
-            return done, jax.lax.psum(steps, "population")
-
-        shard, whole = PartitionSpec("population"), PartitionSpec()
-        # check_vma off: the loop's carry starts replicated (zeros) and becomes device-varying in the body.
-        return jax.shard_map(per_device, mesh=mesh, in_specs=(shard, shard, shard, whole, whole, whole),
-                             out_specs=(shard, whole), check_vma=False)(
-            params, reset_keys, policy_keys, obs_shift, obs_scale, reward_shift)
-
-    return sharded
+    return stream

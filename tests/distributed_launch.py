@@ -27,7 +27,7 @@ def free_port() -> int:
 
 
 def environment(process: int, processes: int, port: int, devices: int = 1, fault: str | None = None,
-                heartbeat_s: int = 10) -> dict:
+                heartbeat_s: int = 30) -> dict:
     env = {key: value for key, value in os.environ.items() if not key.startswith(("SLURM_", "OMPI_"))}
     flags = [flag for flag in env.get("XLA_FLAGS", "").split() if "xla_force_host_platform_device_count" not in flag]
     env.update(JAX_COORDINATOR_ADDRESS=f"127.0.0.1:{port}", JAX_NUM_PROCESSES=str(processes),

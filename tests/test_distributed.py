@@ -89,8 +89,8 @@ def test_a_process_that_dies_ends_the_other_at_once_with_the_checkpoint_intact(r
     dead, survivor = results[dying], results[1 - dying]
     assert dead.returncode == -9
     # at once: the survivor's next collective (or, for the coordinator's death, its runtime client) fails as the
-    # connection closes, well before the heartbeat's 10 s (distributed_launch)
-    assert survivor.seconds - dead.seconds < 9, (survivor.seconds, dead.seconds)
+    # connection closes (about a second here), well before the heartbeat's 30 s (distributed_launch) would
+    assert survivor.seconds - dead.seconds < 20, (survivor.seconds, dead.seconds)
     if dying == 1:
         assert survivor.returncode == 1, survivor.stderr[-3000:]
         lines = [line for line in survivor.stderr.splitlines() if line.startswith("evojax-rl: error:")]

@@ -242,10 +242,6 @@ def test_settings_are_checked_before_tracing():
     with pytest.raises(ValueError, match=r"^rollout_mode 'stream' ends when its last episode does; early_exit "
                                          r"false asks for the fixed-length scan"):
         make_rollout(task, policy, rollout_mode="stream", early_exit=False)
-    fake_mesh = type("FakeMesh", (), {"size": 4})()
-    with pytest.raises(ValueError, match=r"^slots 6 must be a multiple of the number of devices \(4\): each device "
-                                         r"streams its share of the episodes with slots / devices slots$"):
-        make_rollout(task, policy, rollout_mode="stream", slots=6, mesh=fake_mesh)
     host = task._replace(name="on_the_host", host_rollout=lambda policy, rollout: None)
     with pytest.raises(ValueError, match=r"^rollout_mode 'stream' is for JAX tasks; task 'on_the_host' runs its "
                                          r"episodes on the host"):
@@ -312,8 +308,12 @@ def sharded_case(mesh, slots, *, device_share=None, batch=False):
         slots = None if slots is None else slots // 4
     elif mesh is not None:
         args = jax.device_put(args, NamedSharding(mesh, PartitionSpec("population")))
+        slots = None if slots is None else slots // mesh.size
     mode = {} if batch else {"rollout_mode": "stream", "slots": slots}
-    rollout = make_rollout(task, policy, episode_length=150, mesh=mesh, **mode)
+    rollout = make_rollout(task, policy, episode_length=150, **mode)
+    if mesh is not None:    # as make_generation runs it on a mesh: each device streams its own share
+        from evojax_rl.evolve import per_device
+        rollout = per_device(rollout, mesh)
     return jax.jit(rollout)(*args, normalize.init((task.obs_size,)), normalize.init(()))
 
 
