@@ -108,8 +108,9 @@ def test_innovation_numbering_is_shared_by_identical_mutations():
     assert int(next_innovation) == 33
 
 
-def reference_speciate(values, old_reps, threshold, next_key):
-    """neat-python 2.0's speciate, with |a - b| as the distance; old_reps: {species key: value}."""
+def reference_speciate(values, old_reps, threshold, next_key, max_species=None):
+    """neat-python 2.0's speciate, with |a - b| as the distance; old_reps: {species key: value}. With
+    ``max_species`` species at most (our slots), a genome that would found one joins its closest instead."""
     unspeciated = list(range(len(values)))
     reps, members = {}, {}
     for key in sorted(old_reps):
@@ -123,16 +124,18 @@ def reference_speciate(values, old_reps, threshold, next_key):
                       if abs(values[reps[key]] - values[i]) < threshold]
         if candidates:
             members[min(candidates)[1]].append(i)
+        elif max_species is not None and len(reps) >= max_species:
+            members[min((abs(values[reps[key]] - values[i]), key) for key in reps)[1]].append(i)
         else:
             reps[next_key], members[next_key] = i, [i]
             next_key += 1
     return reps, members
 
 
-def test_species_assignment_matches_neat_python_speciate():
+@pytest.mark.parametrize("slots, threshold", [(12, 1.3), (6, 0.3)])   # the second fills every slot
+def test_species_assignment_matches_neat_python_speciate(slots, threshold):
     rng = np.random.default_rng(3)
     values = rng.uniform(0, 10, 40).astype(np.float32)
-    slots = 12
     # Two existing species in slots 5 and 2 (keys 4 and 7) with representatives from the last generation.
     alive = np.zeros(slots, bool)
     alive[[2, 5]] = True
@@ -143,9 +146,11 @@ def test_species_assignment_matches_neat_python_speciate():
     fields = {"alive": jnp.asarray(alive), "key": jnp.asarray(key), "created": jnp.zeros(slots, jnp.int32),
               "last_improved": jnp.zeros(slots, jnp.int32), "best": jnp.zeros(slots),
               "representatives": {"x": jnp.asarray(reps)}, "next_key": jnp.asarray(8)}
-    found = neat_lib.speciate({"x": jnp.asarray(values)}, fields, 1.3, 5,
+    found = neat_lib.speciate({"x": jnp.asarray(values)}, fields, threshold, 5,
                               distance=lambda a, b: jnp.abs(a["x"] - b["x"]))
-    expected_reps, expected_members = reference_speciate(values.tolist(), {4: 1.0, 7: 8.5}, 1.3, 8)
+    expected_reps, expected_members = reference_speciate(values.tolist(), {4: 1.0, 7: 8.5}, threshold, 8,
+                                                         max_species=slots)
+    assert (len(expected_reps) == slots) == (threshold < 1)      # the case is what it says
     species = np.asarray(found["species"])
     slot_keys = np.asarray(found["key"])
     got_members = {}

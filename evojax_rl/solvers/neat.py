@@ -256,27 +256,38 @@ def speciate(population: dict, state_species: dict, threshold, generation, *, di
     num_species = state_species["alive"].shape[0]
     alive, key_of = state_species["alive"], state_species["key"]
     order = jnp.argsort(jnp.where(alive, key_of, jnp.iinfo(jnp.int32).max), stable=True)
-    to_old = jax.vmap(jax.vmap(distance, (None, 0)), (0, None))(state_species["representatives"], population)
+    num_alive = jnp.sum(alive.astype(jnp.int32))
+    to_all = jax.vmap(distance, (None, 0))
+    # The distances are most of a NEAT generation, and most slots are usually free: both passes below run
+    # over the alive species only (they come first in ``order``), one [P] row of distances at a time.
 
     def closest(t, loop):
         assigned, species_of, rep_index = loop
         s = order[t]
-        d = jnp.where(assigned, jnp.inf, to_old[s])
+        rep = jax.tree_util.tree_map(lambda leaf: leaf[s], state_species["representatives"])
+        d = jnp.where(assigned, jnp.inf, to_all(rep, population))
         i = jnp.argmin(d)
-        ok = alive[s] & ~assigned[i]
-        return (assigned.at[i].set(assigned[i] | ok), species_of.at[i].set(jnp.where(ok, s, species_of[i])),
+        ok = ~assigned[i]
+        return (assigned.at[i].set(True), species_of.at[i].set(jnp.where(ok, s, species_of[i])),
                 rep_index.at[s].set(jnp.where(ok, i, rep_index[s])))
 
     assigned = jnp.zeros(pop_size, bool)
     species_of = jnp.zeros(pop_size, jnp.int32)
     rep_index = jnp.zeros(num_species, jnp.int32)
-    assigned, species_of, rep_index = jax.lax.fori_loop(0, num_species, closest,
+    assigned, species_of, rep_index = jax.lax.fori_loop(0, num_alive, closest,
                                                         (assigned, species_of, rep_index))
-    reps = jax.tree_util.tree_map(lambda leaf: leaf[rep_index], population)
-    to_new = jax.vmap(jax.vmap(distance, (None, 0)), (0, None))(reps, population)
-    to_new = jnp.where(alive[:, None], to_new, jnp.inf)[order]        # rows in species-key order
-    best_d = jnp.min(to_new, axis=0)
-    best_s = order[jnp.argmin(to_new, axis=0)]
+
+    def nearest(t, loop):
+        # Species in key order and a strict ``<``: ties go to the older species.
+        best_d, best_s = loop
+        s = order[t]
+        rep = jax.tree_util.tree_map(lambda leaf: leaf[rep_index[s]], population)
+        d = to_all(rep, population)
+        closer = d < best_d
+        return jnp.where(closer, d, best_d), jnp.where(closer, s, best_s)
+
+    best_d, best_s = jax.lax.fori_loop(0, num_alive, nearest,
+                                       (jnp.full(pop_size, jnp.inf), jnp.full(pop_size, order[0])))
     index = jnp.arange(pop_size)
 
     def found(loop):
@@ -310,7 +321,9 @@ def speciate(population: dict, state_species: dict, threshold, generation, *, di
 
     loop = (assigned, species_of, rep_index, best_d, best_s, alive, key_of, state_species["created"],
             state_species["next_key"], jnp.asarray(True))
-    loop = jax.lax.while_loop(lambda loop: loop[-1] & ~jnp.all(loop[0]), found, loop)
+    # With every slot taken no founder can found, and each would only join its closest species: the loop
+    # stops there and the line after it assigns them all at once (not one [P] distance row per genome).
+    loop = jax.lax.while_loop(lambda loop: loop[-1] & ~jnp.all(loop[0]) & ~jnp.all(loop[5]), found, loop)
     assigned, species_of, rep_index, _, _, new_alive, key_of, created, next_key, _ = loop
     # Genomes still unassigned (no founder left among them) join their closest species.
     species_of = jnp.where(assigned, species_of, loop[4])
