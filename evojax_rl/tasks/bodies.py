@@ -489,6 +489,9 @@ def make_body(sys, spec: BodySpec, env_name: str = "the model") -> Body:
         "body_pos", "body_ipos", "body_iquat", "body_mass", "body_inertia", "body_subtreemass", "geom_size",
         "geom_pos", "geom_rbound", "geom_aabb", "actuator_gear", "init_q")}
 
+    # The default body's lowest point, a constant: on the host once, not traced into every program's reset.
+    default_lowest = np.float32(_host_heights(model, {key: np.asarray(value) for key, value in base.items()})[0])
+
     def initial() -> jax.Array:
         inside = np.where(span > 0, (1.0 - low) / np.where(span > 0, span, 1.0), 0.5)
         inside = np.clip(inside, 0.05, 0.95)
@@ -558,7 +561,7 @@ def make_body(sys, spec: BodySpec, env_name: str = "the model") -> Body:
                    body_inertia=body_inertia, body_subtreemass=subtree_mass, geom_size=geom_size, geom_pos=geom_pos,
                    geom_rbound=rbound, geom_aabb=aabb, actuator_gear=gear, init_q=base["init_q"])
         if spec.ground == "lift":
-            drop = lowest(system(dict(base))) - lowest(system(out))
+            drop = default_lowest - lowest(system(out))
             if free_root:
                 out["init_q"] = out["init_q"].at[root_height].add(drop)
             else:
@@ -650,9 +653,34 @@ def corners(spec: BodySpec) -> np.ndarray:
     return np.stack([low, high, *singles]).astype(np.float32)
 
 
+def _reset_heights(body: Body, model, scales: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The lowest point of the agent's geoms and the torso's height at the reset pose, [C] each, of the bodies
+    ``scales`` [C, fields]: MuJoCo's own kinematics on the host (``mj_kinematics`` on the model with each body's
+    fields written in), which costs microseconds where tracing and compiling ``mjx.kinematics`` cost seconds."""
+    fields = jax.tree_util.tree_map(np.asarray, jax.jit(jax.vmap(body.fields))(jnp.asarray(scales)))
+    heights = [_host_heights(model, {key: value[index] for key, value in fields.items()})
+               for index in range(len(scales))]
+    return np.array([h[0] for h in heights]), np.array([h[1] for h in heights])
+
+
+def _host_heights(model, fields: Mapping[str, Any]) -> tuple[float, float]:
+    """:func:`lowest` and the torso's height at the reset pose ``fields["init_q"]`` of one body (its model
+    fields, host arrays), by MuJoCo's ``mj_kinematics`` on the host."""
+    import mujoco
+
+    scaled = mj_model_with(model, fields)
+    data = mujoco.MjData(scaled)
+    data.qpos[:] = np.asarray(fields["init_q"])
+    mujoco.mj_kinematics(scaled, data)
+    types = np.asarray(model.geom_type)
+    agent = (np.asarray(model.geom_bodyid) != 0) & np.isin(types, SOLIDS)
+    below = _extent_below(types, scaled.geom_size, data.geom_xmat.reshape(-1, 3, 3), xp=np)
+    return float(np.min(np.where(agent, data.geom_xpos[:, 2] - below, np.inf))), float(data.xpos[1, 2])
+
+
 def check_bounds(body: Body, spec: BodySpec, model, env_name: str, healthy_z: tuple | None = None) -> None:
-    """Refuses bounds whose bodies are invalid at the reset pose, trying :func:`corners` (a small computation
-    compiled once, before the task's), with a ValueError naming the fields' values at the worst corner:
+    """Refuses bounds whose bodies are invalid at the reset pose, trying :func:`corners` (MuJoCo's kinematics on
+    the host, :func:`_reset_heights`), with a ValueError naming the fields' values at the worst corner:
 
     - with ``ground="fixed"``, a geom deeper below the floor than the default body's lowest point (ant's feet
       already start 6 mm into it);
@@ -664,14 +692,9 @@ def check_bounds(body: Body, spec: BodySpec, model, env_name: str, healthy_z: tu
     if not check_floor and healthy_z is None:
         return
     tried = corners(spec)
-
-    def measure(scales):
-        system = body.system(body.fields(scales))
-        data = reset_kinematics(system)
-        return lowest(system, data), data.xpos[1, 2]
-
-    bottoms, torso = (np.asarray(value) for value in jax.jit(jax.vmap(measure))(tried))
-    default_bottom = float(jax.jit(measure)(np.ones(len(spec.fields), np.float32))[0])
+    bottoms, torso = _reset_heights(body, model, np.concatenate([tried, np.ones((1, len(spec.fields)), np.float32)]))
+    default_bottom = float(bottoms[-1])
+    bottoms, torso = bottoms[:-1], torso[:-1]
 
     def at(index):
         return ", ".join(f"{name}={value:g}" for name, value in zip(spec.names, tried[index]))
