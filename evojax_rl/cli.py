@@ -312,9 +312,14 @@ def run_list() -> int:
     print("policies: " + ", ".join(policies.NAMES) + ", " + ", ".join(
         f"{name} (with solver {name}, its default there)" for name in policies.SIZED))
     print("fitness:  " + ", ".join(FITNESS_VARIANTS))
+    from evojax_rl.tasks import biped_body
     from evojax_rl.tasks.bodies import PRESETS
-    print("bodies:   " + "; ".join(f"{name} ({', '.join(envs)})" for name, envs in PRESETS.items())
-          + " — --body NAME puts the body in the genome, with --randomize-body draws one per episode")
+
+    def envs_of(name):
+        bipeds = [f"gymnasium:{env_id}" for env_id in biped_body.BIPED_IDS] if name in biped_body.PRESETS else []
+        return ", ".join([*PRESETS[name], *bipeds])
+    print("bodies:   " + "; ".join(f"{name} ({envs_of(name)})" for name in PRESETS)
+          + " — --body NAME puts the body in the genome, with --randomize-body (brax) draws one per episode")
     return 0
 
 

@@ -210,8 +210,9 @@ class RunConfig:
         "config.json keeps the settings)", _neat_config, identity=False)
     body: str | None = checks.setting(
         None, "brax hopper, walker2d, ant: a body preset whose scale factors join the genome (morphology "
-        "co-design, Ha 2018): legs (each leg geom's length in [0.5, 1.5] of the default's); absent: the fixed "
-        "default body", _body)
+        "co-design, Ha 2018): legs (each leg geom's length in [0.5, 1.5] of the default's); for "
+        "gymnasium:BipedalWalker-v3 and its Hardcore: legs (each leg segment's length and width in [0.25, 1.75] "
+        "of the stock walker's); absent: the fixed default body", _body)
     randomize_body: bool = checks.setting(
         False, "with body: draw every episode's body uniformly from the preset's bounds instead of evolving it "
         "(one policy trained across bodies)", checks.boolean)
@@ -495,10 +496,18 @@ def _check_body(checked: dict, names: Names) -> None:
                 raise ValueError(f"{names(key)} {what} a body preset: set {names('body')} too (one of "
                                  f"{', '.join(PRESETS)})")
         return
-    env = task.split(":", 1)[1] if task.startswith("brax:") else task
-    if not is_brax_task(task) or env not in PRESETS[body]:
-        raise ValueError(f"{names('body')} {body!r} is defined for the brax tasks {', '.join(PRESETS[body])}, got task "
-                         f"{task!r}; drop {names('body')} or choose one of those tasks")
+    from evojax_rl.tasks import biped_body
+    env = task.split(":", 1)[1] if task.startswith(("brax:", "gymnasium:")) else task
+    bipeds = [f"gymnasium:{env_id}" for env_id in biped_body.BIPED_IDS] if body in biped_body.PRESETS else []
+    if task in bipeds:
+        for key in ("randomize_body", "smaller_body_bonus"):
+            if checked[key]:
+                raise ValueError(f"{names(key)} is for the brax bodies; {task}'s learnable legs are evolved only: "
+                                 f"drop {names(key)}")
+    elif not is_brax_task(task) or env not in PRESETS[body]:
+        raise ValueError(f"{names('body')} {body!r} is defined for the brax tasks {', '.join(PRESETS[body])}"
+                         + (f" and for {', '.join(bipeds)}" if bipeds else "")
+                         + f", got task {task!r}; drop {names('body')} or choose one of those tasks")
     if checked["solver"] in TOPOLOGY_POLICIES:
         raise ValueError(f"{names('body')} puts a body beside the policy's parameters, which solver "
                          f"{checked['solver']!r} (its own genomes) cannot evolve; drop {names('body')} or choose "

@@ -83,7 +83,9 @@ def build(config: Mapping[str, Any] | RunConfig):
             task = tasks.make(name, backend=config.backend, **body)
         elif config_lib.is_gymnasium_task(name):
             try:
-                task = tasks.make(name, num_envs=config.num_envs, workers=config.workers, **config.env_options)
+                body = {} if config.body is None else {"body": config.body}
+                task = tasks.make(name, num_envs=config.num_envs, workers=config.workers, **body,
+                                  **config.env_options)
             except TypeError as error:   # a keyword the environment's constructor does not take
                 raise ValueError(f"env_options for {name}: {error}") from None
         else:

@@ -265,7 +265,8 @@ def test_evolve_codesigns_a_body_within_its_bounds(hopper):
 def test_config_body_key_is_checked_naming_the_allowed_values():
     with pytest.raises(ValueError, match=r"body must be a body preset, one of legs, got 'leg'.*did you mean 'legs'"):
         config.resolve({"task": "hopper", "body": "leg"})
-    with pytest.raises(ValueError, match=r"body 'legs' is defined for the brax tasks hopper, walker2d, ant, got task "
+    with pytest.raises(ValueError, match=r"body 'legs' is defined for the brax tasks hopper, walker2d, ant and for "
+                                         r"gymnasium:BipedalWalker-v3, gymnasium:BipedalWalkerHardcore-v3, got task "
                                          r"'cartpole'"):
         config.resolve({"task": "cartpole", "body": "legs"})
     with pytest.raises(ValueError, match="randomize_body draws bodies from a body preset: set body too"):
@@ -297,7 +298,8 @@ def test_cli_trains_a_body_resumes_and_reports_it(tmp_path, capsys):
     assert all(0.5 <= value <= 1.5 for value in final["body"].values())
     text = report.write_report([out], str(tmp_path / "report"), plots=False)
     main(["list"])
-    assert "bodies:   legs (hopper, walker2d, ant)" in capsys.readouterr().out
+    assert ("bodies:   legs (hopper, walker2d, ant, gymnasium:BipedalWalker-v3, gymnasium:BipedalWalkerHardcore-v3)"
+            in capsys.readouterr().out)
     assert "## Final bodies" in text and "hopper (spring), snes, seed 0, generation 2: length:thigh_geom" in text
 
 

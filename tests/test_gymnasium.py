@@ -347,6 +347,35 @@ def test_lunar_lander_runs_with_the_box2d_extra():
     assert (continuous.obs_size, continuous.action_size, continuous.discrete) == (8, 2, False)
 
 
+def test_a_box2d_episode_does_not_depend_on_the_episodes_its_slot_ran_before():
+    """Box2D keeps state in a world across the bodies destroyed and made again, so the stock BipedalWalker's
+    episode changed with its environment's history: each reset now starts a fresh world (gravity kept)."""
+    pytest.importorskip("Box2D", reason='BipedalWalker needs the box2d extra: pip install ".[box2d]"')
+    policy = policies.linear(head=policies.continuous())
+    params = jax.jit(jax.vmap(lambda key: policy.init(key, 24, 4)))(jax.random.split(jax.random.PRNGKey(0), 6))
+    params = jax.tree_util.tree_map(lambda leaf: leaf * 3.0, params)
+    keys = jax.random.split(jax.random.PRNGKey(1), 6)
+    stats = normalize.init((24,)), normalize.init(())
+    returns = []
+    for num_envs in (1, 6):     # one slot runs the six episodes one after another; six run one each
+        task = tasks.gymnasium("BipedalWalker-v3", num_envs=num_envs, workers=1)
+        try:
+            returns.append(np.asarray(make_rollout(task, policy, episode_length=60)(params, keys, keys, *stats)
+                                      .total_return))
+        finally:
+            task.host_rollout.close()
+    np.testing.assert_array_equal(returns[0], returns[1])
+    lander = tasks.gymnasium("LunarLander-v3", num_envs=1, workers=1)
+    try:
+        make_rollout(lander, policies.linear(head=policies.argmax()), episode_length=20)(
+            jax.jit(jax.vmap(lambda key: policies.linear(head=policies.argmax()).init(key, 8, 4)))(keys[:2]),
+            keys[:2], keys[:2], normalize.init((8,)), normalize.init(()))
+        world = lander.host_rollout._envs.envs[0].envs[0].unwrapped.world
+        assert tuple(world.gravity) == (0.0, -10.0)      # LunarLander's own gravity, kept in the fresh world
+    finally:
+        lander.host_rollout.close()
+
+
 def test_env_options_reach_gymnasium_make_from_a_config_and_the_command_line(tmp_path):
     pytest.importorskip("Box2D", reason='LunarLander needs the box2d extra: pip install ".[box2d]"')
     base = {"task": "gymnasium:LunarLander-v3", "pop_size": 8, "workers": 1, "num_envs": 2}

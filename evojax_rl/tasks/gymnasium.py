@@ -61,7 +61,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from evojax_rl import checks, normalize
-from evojax_rl.tasks.base import Task
+from evojax_rl.tasks import biped_body
+from evojax_rl.tasks.base import Task, TaskGenome
 
 # Commands, one per environment and step (the action row's second-to-last column).
 IDLE, RESET, STEP, LAST = 0, 1, 2, 3
@@ -161,7 +162,7 @@ class EnvGroup:
     Duck-typed rather than a ``gymnasium.Env`` subclass, so that importing this module does not import
     Gymnasium; the vector environments need only the attributes set here."""
 
-    def __init__(self, env_id: str, make_kwargs: dict, count: int):
+    def __init__(self, env_id: str, make_kwargs: dict, count: int, body_width: int = 0):
         import gymnasium
         from gymnasium import spaces
 
@@ -174,7 +175,10 @@ class EnvGroup:
         self.space = spaces_of(env_id, self.envs[0].observation_space, self.envs[0].action_space)
         width = self.space.obs_size
         self.observation_space = spaces.Box(-np.inf, np.inf, (count, width + 4), np.float64)
-        self.action_space = spaces.Box(-np.inf, np.inf, (count, self.space.action_width + 2), np.float64)
+        # command rows: the action, the body of the episode a reset starts (body_width columns), mode, seed
+        self.body_width = body_width
+        self.action_space = spaces.Box(-np.inf, np.inf, (count, self.space.action_width + body_width + 2),
+                                       np.float64)
         self.metadata: dict = {}
         self.render_mode = None
         self.spec = None
@@ -191,20 +195,22 @@ class EnvGroup:
 
     def _step(self, commands: np.ndarray) -> np.ndarray:
         rows, space, width = self._rows, self.space, self.space.obs_size
+        act, body = space.action_width, self.body_width
         for row, command, env in zip(rows, commands, self.envs):
             mode, seed = int(command[-2]), int(command[-1])
+            options = {"body": command[act:act + body].copy()} if body else None
             row[width:] = 0.0
             if mode == IDLE:
                 continue
             if mode == RESET:
-                obs, _ = env.reset(seed=seed)
+                obs, _ = _reset(env, seed, options)
                 row[:width] = _observation(space, obs)
                 row[width + STARTED] = 1.0
                 continue
-            obs, reward, terminated, truncated, _ = env.step(_action(space, command[:-2]))
+            obs, reward, terminated, truncated, _ = env.step(_action(space, command[:act]))
             row[width + REWARD], row[width + TERMINATED], row[width + TRUNCATED] = reward, terminated, truncated
             if (terminated or truncated or mode == LAST) and seed >= 0:
-                obs, _ = env.reset(seed=seed)
+                obs, _ = _reset(env, seed, options)
                 row[width + STARTED] = 1.0
             row[:width] = _observation(space, obs)
         return rows.copy()
@@ -214,8 +220,26 @@ class EnvGroup:
             env.close()
 
 
-def _make_group(env_id: str, make_kwargs: dict, count: int) -> EnvGroup:
-    return EnvGroup(env_id, make_kwargs, count)
+def _reset(env, seed: int, options: dict | None):
+    """``env.reset(seed=seed, options=options)`` in a fresh Box2D world where the environment has one (Gymnasium's
+    Box2D environments keep theirs across resets, and Box2D's world keeps state across the bodies destroyed and
+    made again: an episode of BipedalWalker-v3 depended on the episodes its environment ran before). The world's
+    gravity and contact listener are kept; the environment's own ``_destroy`` empties the old world first."""
+    inner = env.unwrapped
+    world = getattr(inner, "world", None)
+    if world is not None and type(world).__module__.startswith("Box2D") and hasattr(inner, "_destroy"):
+        import Box2D
+
+        inner._destroy()
+        fresh = Box2D.b2World(gravity=world.gravity)
+        if world.contactListener is not None:
+            fresh.contactListener = world.contactListener
+        inner.world = fresh
+    return env.reset(seed=seed, options=options)
+
+
+def _make_group(env_id: str, make_kwargs: dict, count: int, body_width: int = 0) -> EnvGroup:
+    return EnvGroup(env_id, make_kwargs, count, body_width)
 
 
 class _Slots(NamedTuple):
@@ -235,8 +259,11 @@ class HostRollout:
     checkpoint, starts no process) and kept for the next ones; :meth:`close` stops it."""
 
     def __init__(self, env_id: str, make_kwargs: dict, space: Spaces, num_envs: int, workers: int,
-                 episode_length: int):
+                 episode_length: int, body: tuple | None = None):
         self.env_id, self.make_kwargs, self.space = env_id, dict(make_kwargs), space
+        # body: (names, low, high) of the fields a candidate's "body" genome scales (tasks.biped_body), or None
+        self.body = body
+        self.body_width = 0 if body is None else len(biped_body.FIELDS)
         self.num_envs, self.workers, self.episode_length = num_envs, workers, episode_length
         self._envs = None
         self._episode_length = None
@@ -263,7 +290,7 @@ class HostRollout:
 
         # The rollout's time limit is the environment's: Gymnasium's TimeLimit truncates where the rollout stops.
         kwargs = {**self.make_kwargs, "max_episode_steps": episode_length}
-        make = functools.partial(_make_group, self.env_id, kwargs, self.num_envs // self.workers)
+        make = functools.partial(_make_group, self.env_id, kwargs, self.num_envs // self.workers, self.body_width)
         if self.workers == 1:
             envs = SyncVectorEnv([make], autoreset_mode=AutoresetMode.DISABLED)
         else:
@@ -360,6 +387,10 @@ class HostRollout:
 
         def run(params, reset_keys, policy_keys, obs_norm, reward_norm) -> EpisodeResult:
             episode_length = self.episode_length if rollout.episode_length is None else rollout.episode_length
+            if self.body is not None:      # each episode's body goes to its worker with the reset
+                names, low, high = self.body
+                body = biped_body.all_fields(names, biped_body.scale_factors(params["body"], low, high))
+                params = params["policy"]
             seeds = np.asarray(_seeds_of(reset_keys)).astype(np.int64)
             batch = seeds.shape[0]
             envs = self._vector_env(episode_length)
@@ -374,12 +405,15 @@ class HostRollout:
             reward_sums = [0.0, 0.0, 0.0]
             slots = _Slots(np.full(slots_count, -1), np.full(slots_count, -1), np.zeros(slots_count, np.int32))
             queue = iter(range(batch))
-            width = space.obs_size
-            commands = np.zeros((slots_count, space.action_width + 2))
+            width, act_width, body_width = space.obs_size, space.action_width, self.body_width
+            commands = np.zeros((slots_count, act_width + body_width + 2))
+            body_columns = slice(act_width, act_width + body_width)
             # First round: every slot starts an episode and reserves the one after.
             for slot in range(min(slots_count, batch)):
                 slots.episode[slot] = next(queue)
                 commands[slot, -2], commands[slot, -1] = RESET, seeds[slots.episode[slot]]
+                if body_width:
+                    commands[slot, body_columns] = body[slots.episode[slot]]
             for slot in range(slots_count):
                 slots.reserved[slot] = next(queue, -1) if slots.episode[slot] >= 0 else -1
             rows = self._step(envs, commands)
@@ -395,9 +429,11 @@ class HostRollout:
                 actions = np.asarray(actions).reshape(slots_count, -1)
                 last = slots.time + 1 >= episode_length
                 commands[:] = 0.0
-                commands[:, :space.action_width] = actions
+                commands[:, :act_width] = actions
                 commands[:, -2] = np.where(active, np.where(last, LAST, STEP), IDLE)
                 commands[:, -1] = np.where(slots.reserved >= 0, seeds[np.maximum(slots.reserved, 0)], -1)
+                if body_width:     # the reserved episode's body, for the reset that follows an episode's end
+                    commands[:, body_columns] = body[np.maximum(slots.reserved, 0)]
                 starting = {}
                 for slot in np.flatnonzero(~active):   # idle slots take what another slot has reserved
                     holders = np.flatnonzero(slots.reserved >= 0)
@@ -407,6 +443,8 @@ class HostRollout:
                     starting[slot], slots.reserved[holder] = slots.reserved[holder], -1
                     commands[holder, -1] = -1
                     commands[slot, -2], commands[slot, -1] = RESET, seeds[starting[slot]]
+                    if body_width:
+                        commands[slot, body_columns] = body[starting[slot]]
                 rows = self._step(envs, commands)
                 steps += int(np.sum(active))
                 reward = rows[:, width + REWARD].astype(np.float32)
@@ -480,7 +518,8 @@ def _not_a_host_step(name: str):
     return refuse
 
 
-def gymnasium(env_id: str, *, num_envs: int | None = None, workers: int | None = None, **make_kwargs) -> Task:
+def gymnasium(env_id: str, *, num_envs: int | None = None, workers: int | None = None, body=None,
+              **make_kwargs) -> Task:
     """A Gymnasium environment as a host task (see the module docstring).
 
     Args:
@@ -490,11 +529,15 @@ def gymnasium(env_id: str, *, num_envs: int | None = None, workers: int | None =
         ``8 x workers``.
       workers: worker processes stepping them (``1``: in this process, no subprocess). Default: the usable
         cores (:func:`evojax_rl.cpu.usable_cores`), at most ``num_envs`` and dividing it.
+      body: ``None`` (default), or for ``BipedalWalker-v3`` and ``BipedalWalkerHardcore-v3`` a body whose leg
+        segments join the genome (:mod:`evojax_rl.tasks.biped_body`): the preset ``"legs"`` (every segment's
+        length and width within 25-175 % of the stock walker's) or ``{field: (low, high)}``.
       **make_kwargs: keyword arguments of ``gymnasium.make`` (e.g. ``continuous=True``, ``max_episode_steps``).
 
     Returns:
       A :class:`Task` named ``"gymnasium:<env_id>"`` with ``host_rollout`` set (its ``reset`` and ``step``
       raise); ``episode_length`` is the id's time limit (``max_episode_steps``; 1000 where it names none).
+      With ``body``, ``task.genome`` is the body (``"body"``, one unconstrained float per field).
 
     Raises:
       ValueError: an unknown id (with Gymnasium's close names), spaces a policy cannot take (naming the space),
@@ -518,8 +561,15 @@ def gymnasium(env_id: str, *, num_envs: int | None = None, workers: int | None =
     if num_envs % workers:
         raise ValueError(f"num_envs {num_envs} must be a multiple of workers {workers} (every worker steps as many "
                          f"environments); e.g. num_envs={workers * max(1, num_envs // workers)}")
+    bounds, made_id = None, env_id
+    if body is not None:
+        if env_id not in biped_body.BIPED_IDS:
+            raise ValueError(f"body= is defined for the Gymnasium ids {', '.join(biped_body.BIPED_IDS)} (legs "
+                             f"learnt with the policy), not for {env_id!r}; drop body or choose one of those")
+        bounds = biped_body.body_bounds(body)
+        made_id = biped_body.MODULE_ID.format(biped_body.BIPED_IDS[env_id])
     try:
-        env = gym.make(env_id, **make_kwargs)
+        env = gym.make(made_id, **make_kwargs)
     except (gym_error.NameNotFound, gym_error.VersionNotFound, gym_error.NamespaceNotFound,
             gym_error.UnregisteredEnv) as error:
         raise _unknown_id(env_id, error) from None
@@ -532,11 +582,23 @@ def gymnasium(env_id: str, *, num_envs: int | None = None, workers: int | None =
         episode_length = (env.spec.max_episode_steps if env.spec is not None else None) or DEFAULT_EPISODE_LENGTH
     finally:
         env.close()
-    host = HostRollout(env_id, make_kwargs, space, num_envs, workers, int(episode_length))
+    host = HostRollout(made_id, make_kwargs, space, num_envs, workers, int(episode_length), body=bounds)
     name = f"gymnasium:{env_id}"
+    genome = None if bounds is None else _body_genome(name, *bounds)
     return Task(name, _not_a_host_step(name), _not_a_host_step(name), obs_size=space.obs_size,
                 action_size=space.action_size, discrete=space.discrete, episode_length=int(episode_length),
-                host_rollout=host)
+                host_rollout=host, genome=genome)
+
+
+def _body_genome(name: str, names: tuple, low: np.ndarray, high: np.ndarray) -> TaskGenome:
+    """The biped's body as a task genome: starts at the stock body; its episodes start in the host rollout."""
+    initial = biped_body.initial_genome(low, high)
+
+    def describe(params) -> dict:
+        return {field: float(value) for field, value in zip(names, biped_body.scale_factors(params, low, high))}
+
+    return TaskGenome("body", init=lambda key: jnp.asarray(initial), reset=_not_a_host_step(name),
+                      describe=describe)
 
 
 def close(task: Task) -> None:
