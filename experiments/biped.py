@@ -10,6 +10,7 @@ episodes). The same script runs ``--env BipedalWalkerHardcore-v3`` and ``--env L
     python experiments/biped.py --out runs/biped                                       # 5 seeds, the full budget
     python experiments/biped.py --seeds 2 --generations 30 --pop-size 32 --out runs/biped_cpu
     python experiments/biped.py --env LunarLander-v3 --solvers cma_es,openai_es --out runs/lunar
+    python experiments/biped.py --solvers cma_es --bodies fixed,legs --out runs/biped_design   # issue #32
 
 Rows (``--solvers``), each in the source's configuration where it names one:
 
@@ -20,6 +21,11 @@ Rows (``--solvers``), each in the source's configuration where it names one:
   :func:`evojax_rl.policies.neat_network`, ``--pop-size`` genomes;
 - ``cma_es``, ``openai_es``, ``pepg``: the library's solvers with initial sigma 0.1 (estool's setting) on the
   same MLP policy (``--hidden``, tanh, tanh head; the source's 40-40 network by default).
+
+Bodies (``--bodies``, issue #32's comparison, Ha 2018's "Reinforcement Learning for Improving Agent Design"):
+``fixed`` (the stock walker) and ``legs`` (the length and width of each leg segment in the genome, 25-175 % of
+the stock sizes: :mod:`evojax_rl.tasks.biped_body`), for every row but NEAT (its genomes have no room for a
+body); a ``legs`` cell records the learnt body, and the table lists it under the scores.
 
 TD3, the source's RL column, runs from a maintained library in a separate virtual environment
 (``experiments/biped_td3.py``, stable-baselines3 or sbx): it writes ``cells/td3_seed<N>.json`` in the same
@@ -46,6 +52,7 @@ import numpy as np
 HERE = os.path.dirname(os.path.abspath(__file__))
 NEAT_CONFIG = os.path.join(HERE, "configs", "biped_neat.ini")
 SOLVERS = ("simple_ga", "neat", "cma_es", "openai_es", "pepg")
+BODIES = ("fixed", "legs")
 ENVS = ("BipedalWalker-v3", "BipedalWalkerHardcore-v3", "LunarLander-v3")
 CONTINUOUS = ("BipedalWalker-v3", "BipedalWalkerHardcore-v3")    # the envs a TD3 row can run on
 # The source's table (BipedalWalker-v3): final / best score, None where it gives one number.
@@ -57,12 +64,12 @@ SIGMA = 0.1            # every row's initial mutation / search scale (estool's s
 MAX_HIDDEN_NODES, MAX_CONNS = 24, 192   # NEAT's padded genome: hidden-node rows beyond the I/O, connection rows
 
 
-def build(args, solver_name: str):
+def build(args, solver_name: str, body: str = "fixed"):
     """The task, policy and solver of one row (validated arguments)."""
     from evojax_rl import policies, solvers, tasks
     from evojax_rl.solvers.neat_config import from_neat_python_config
 
-    task = tasks.gymnasium(args.env, workers=args.workers)
+    task = tasks.gymnasium(args.env, workers=args.workers, body=None if body == "fixed" else body)
     head = "argmax" if task.discrete else "continuous"
     if solver_name == "neat":
         config = from_neat_python_config(NEAT_CONFIG)._replace(
@@ -91,15 +98,21 @@ def budget(args) -> dict:
             "eval_episodes": args.eval_episodes, "hidden": list(args.hidden)}
 
 
-def run_cell(args, solver_name: str, seed: int) -> dict:
-    """Trains one (solver, seed) run and scores its final and best policies on the same fresh episodes."""
+def row_name(cell: dict) -> str:
+    """A table row: the solver, with the body variant where it is not the stock one."""
+    body = cell.get("body", "fixed")
+    return cell["solver"] if body == "fixed" else f"{cell['solver']} + {body}"
+
+
+def run_cell(args, solver_name: str, seed: int, body: str = "fixed") -> dict:
+    """Trains one (solver, body, seed) run and scores its final and best policies on the same fresh episodes."""
     import jax
 
     # Names from the modules themselves: the packages export functions of the same names.
     from evojax_rl.evolve import compiled, evolve, make_evaluation
     from evojax_rl.tasks.gymnasium import close
 
-    task, policy, solver = build(args, solver_name)
+    task, policy, solver = build(args, solver_name, body)
     curve = {"max_return": [], "mean_return": [], "env_steps": [], "wall_s": []}
     began = time.perf_counter()
 
@@ -125,9 +138,11 @@ def run_cell(args, solver_name: str, seed: int) -> dict:
         key = jax.random.fold_in(jax.random.PRNGKey(seed), 1_000_003)   # apart from every training key
         scores = {name: np.asarray(evaluate(params, result.obs_stats, key), np.float64)
                   for name, params in (("final", result.center), ("best", result.best_params))}
+        learnt = None if task.genome is None else task.genome.describe(np.asarray(result.center["body"]))
     finally:
         close(task)
-    return {"solver": solver_name, "seed": seed, "budget": budget(args), "curve": curve,
+    return {"solver": solver_name, "body": body, "learnt_body": learnt, "seed": seed, "budget": budget(args),
+            "curve": curve,
             "final": {"mean": scores["final"].mean(), "std": scores["final"].std()},
             "best": {"mean": scores["best"].mean(), "std": scores["best"].std(),
                      "training_fitness": float(np.asarray(result.best_fitness))},
@@ -147,15 +162,19 @@ def _source(env: str, name: str) -> str:
     return f"{final:.0f}" if best is None else f"{final:.0f} / {best:.0f}"
 
 
-def table(env: str, cells: list[dict], solver_names: list[str], td3_command: str | None) -> str:
-    """The markdown table: one row per solver, mean ± std over its seeds, the source's numbers beside
-    (``td3_command`` None: a discrete env, where the TD3 row says why it has no run)."""
+def table(env: str, cells: list[dict], solver_names: list[str], td3_command: str | None,
+          bodies: tuple[str, ...] = ("fixed",)) -> str:
+    """The markdown table: one row per solver (and body variant), mean ± std over its seeds, the source's numbers
+    beside (``td3_command`` None: a discrete env, where the TD3 row says why it has no run), then each learnt
+    body's scale factors."""
     lines = [f"| {env} | seeds | final: centre, {{E}} fresh episodes | best: best candidate, same episodes | "
              "source final / best | env steps per run | wall s per run |",
              "| --- | ---: | ---: | ---: | ---: | ---: | ---: |"]
     episodes = "-"
-    for name in [*solver_names, "td3"]:
-        mine = [cell for cell in cells if cell["solver"] == name]
+    rows = [name if body == "fixed" else f"{name} + {body}" for name in solver_names for body in bodies
+            if not (name == "neat" and body != "fixed")]
+    for name in [*rows, "td3"]:
+        mine = [cell for cell in cells if row_name(cell) == name]
         if not mine:
             why = (("not measured: run `" + td3_command + "`" if td3_command else
                     f"not a row: TD3 takes continuous actions and {env}'s are discrete") if name == "td3"
@@ -166,9 +185,17 @@ def table(env: str, cells: list[dict], solver_names: list[str], td3_command: str
         best = (_mean_std([cell["best"]["mean"] for cell in mine]) if all("best" in cell for cell in mine)
                 else "-")
         lines.append(f"| {name} | {len(mine)} | {_mean_std([cell['final']['mean'] for cell in mine])} | {best} | "
-                     f"{_source(env, name)} | {np.mean([cell['env_steps'] for cell in mine]):,.0f} | "
+                     f"{_source(env, name)} | "
+                     f"{np.mean([cell['env_steps'] for cell in mine]):,.0f} | "
                      f"{np.mean([cell['wall_s'] for cell in mine]):.0f} |")
     lines[0] = lines[0].replace("{E}", episodes)
+    learnt = [cell for cell in cells if cell.get("learnt_body")]
+    if learnt:
+        fields = list(learnt[0]["learnt_body"])
+        lines += ["", "| learnt body (scale of the stock size) | seed | " + " | ".join(fields) + " |",
+                  "| --- | ---: | " + " | ".join("---:" for _ in fields) + " |"]
+        lines += [f"| {row_name(cell)} | {cell['seed']} | "
+                  + " | ".join(f"{cell['learnt_body'][field]:.2f}" for field in fields) + " |" for cell in learnt]
     return "\n".join(lines)
 
 
@@ -179,16 +206,16 @@ def plot(env: str, cells: list[dict], path: str) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    names = sorted({cell["solver"] for cell in cells}, key=lambda n: ([*SOLVERS, "td3"].index(n), n))
+    names = sorted({row_name(cell) for cell in cells}, key=lambda n: ([*SOLVERS, "td3"].index(n.split(" + ")[0]), n))
     colours = {name: f"C{index}" for index, name in enumerate(names)}
     figure, axes = plt.subplots(1, 2, figsize=(11, 4), sharey=True)
     for cell in cells:
         curve = cell["curve"]
         values = curve["max_return"] if "max_return" in curve else curve["return"]
         for axis, x in zip(axes, (curve["env_steps"], curve["wall_s"])):
-            axis.plot(x, values, color=colours[cell["solver"]], linewidth=1,
-                      label=cell["solver"] if cell["seed"] == min(c["seed"] for c in cells
-                                                                   if c["solver"] == cell["solver"]) else None)
+            axis.plot(x, values, color=colours[row_name(cell)], linewidth=1,
+                      label=row_name(cell) if cell["seed"] == min(c["seed"] for c in cells
+                                                                   if row_name(c) == row_name(cell)) else None)
     for axis, label in zip(axes, ("env steps", "wall time, s")):
         axis.axhline(TARGETS[env], color="grey", linewidth=0.8, linestyle="--")
         axis.set_xlabel(label)
@@ -216,6 +243,8 @@ def parse(argv: list[str] | None):
                         "BipedalWalker-v3)")
     parser.add_argument("--solvers", default=",".join(SOLVERS), help=f"comma list of {', '.join(SOLVERS)} "
                         "(default all)")
+    parser.add_argument("--bodies", default="fixed", help=f"comma list of {', '.join(BODIES)}: the stock walker "
+                        "and/or its legs in the genome (default fixed; NEAT runs fixed only)")
     parser.add_argument("--seeds", type=int, default=5, help="seeds per solver, 0..N-1 (default 5)")
     parser.add_argument("--generations", type=int, default=500, help="generations per run (default 500)")
     parser.add_argument("--pop-size", type=int, default=64, help="candidates per generation (default 64)")
@@ -233,6 +262,11 @@ def parse(argv: list[str] | None):
     if args.env not in ENVS:
         parser.error(f"--env: unknown {args.env!r}: choose from {', '.join(ENVS)}")
     args.solvers = _choices(args.solvers, SOLVERS, "--solvers", parser)
+    args.bodies = tuple(_choices(args.bodies, BODIES, "--bodies", parser))
+    if "legs" in args.bodies and args.env not in CONTINUOUS:
+        parser.error(f"--bodies legs: learnable legs are BipedalWalker's ({', '.join(CONTINUOUS)}), not {args.env}'s")
+    if args.bodies == ("legs",) and args.solvers == ["neat"]:
+        parser.error("--bodies legs: NEAT's genomes have no room for a body; choose another solver or add fixed")
     for flag, value, low in (("--seeds", args.seeds, 1), ("--generations", args.generations, 1),
                              ("--pop-size", args.pop_size, 4),
                              ("--episode-length", 1 if args.episode_length is None else args.episode_length, 1),
@@ -261,20 +295,22 @@ def main(argv: list[str] | None = None) -> list[dict]:
     cells_dir = os.path.join(args.out, "cells")
     os.makedirs(cells_dir, exist_ok=True)
     cells = []
-    for solver_name in args.solvers:
+    runs = [(name, body) for name in args.solvers for body in args.bodies if not (name == "neat" and body != "fixed")]
+    for solver_name, body in runs:
         for seed in range(args.seeds):
-            path = os.path.join(cells_dir, f"{solver_name}_seed{seed}.json")
+            variant = "" if body == "fixed" else f"_{body}"
+            path = os.path.join(cells_dir, f"{solver_name}{variant}_seed{seed}.json")
             kept = _load(path)
             if kept is not None and kept.get("budget") == budget(args):
                 cells.append(kept)
                 print(f"kept {path}", flush=True)
                 continue
-            cell = run_cell(args, solver_name, seed)
+            cell = run_cell(args, solver_name, seed, body)
             with open(path + ".tmp", "w") as handle:
                 json.dump(cell, handle)
             os.replace(path + ".tmp", path)     # a cell on disk is always a finished one
             cells.append(cell)
-            print(f"{solver_name} seed {seed}: final {cell['final']['mean']:.1f}, best {cell['best']['mean']:.1f}, "
+            print(f"{row_name(cell)} seed {seed}: final {cell['final']['mean']:.1f}, best {cell['best']['mean']:.1f}, "
                   f"{cell['env_steps']:,} env steps, {cell['wall_s']:.0f} s", flush=True)
     # TD3 cells come from experiments/biped_td3.py (another virtual environment), on this env only.
     for path in sorted(glob.glob(os.path.join(cells_dir, "td3_seed*.json"))):
@@ -284,7 +320,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
     steps = int(np.mean([cell["env_steps"] for cell in cells if cell["solver"] != "td3"]))
     td3_command = (f"python experiments/biped_td3.py --env {args.env} --steps {steps} --seeds {args.seeds} "
                    f"--eval-episodes {args.eval_episodes} --out {args.out}" if args.env in CONTINUOUS else None)
-    text = table(args.env, cells, args.solvers, td3_command)
+    text = table(args.env, cells, args.solvers, td3_command, args.bodies)
     print(text)
     with open(os.path.join(args.out, "table.md"), "w") as handle:
         handle.write(text + "\n")

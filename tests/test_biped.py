@@ -49,6 +49,30 @@ def test_cells_run_resume_and_write_the_table(tmp_path, capsys):
     assert {name: open(os.path.join(out, "cells", name)).read() for name in written} == written
 
 
+def test_learnable_legs_cells_record_the_learnt_body_beside_the_fixed_ones(tmp_path, capsys):
+    _needs_box2d()
+    biped = experiment_scripts.load("biped")
+    out = str(tmp_path / "design")
+    walker = [*TINY, "--solvers", "pepg"]
+    walker[walker.index("--env") + 1] = "BipedalWalker-v3"
+    walker[walker.index("--episode-length") + 1] = "30"
+    cells = biped.main([*walker, "--bodies", "fixed,legs", "--out", out])
+    assert [(cell["solver"], cell["body"]) for cell in cells] == [("pepg", "fixed"), ("pepg", "legs")]
+    assert cells[0]["learnt_body"] is None
+    learnt = cells[1]["learnt_body"]
+    assert list(learnt) == ["length:left_thigh", "width:left_thigh", "length:left_shin", "width:left_shin",
+                            "length:right_thigh", "width:right_thigh", "length:right_shin", "width:right_shin"]
+    assert all(0.25 <= value <= 1.75 for value in learnt.values()) and len(set(learnt.values())) > 1
+    assert sorted(os.listdir(os.path.join(out, "cells"))) == ["pepg_legs_seed0.json", "pepg_seed0.json"]
+    table = open(os.path.join(out, "table.md")).read()
+    assert "| pepg | 1 |" in table and "| pepg + legs | 1 |" in table
+    assert "| pepg + legs | 0 | " + " | ".join(f"{value:.2f}" for value in learnt.values()) + " |" in table
+    capsys.readouterr()
+    with pytest.raises(SystemExit):
+        biped.parse([*TINY, "--bodies", "legs", "--out", out])      # LunarLander has no legs to learn
+    assert "--bodies legs: learnable legs are BipedalWalker's" in capsys.readouterr().err
+
+
 def test_a_cell_of_another_budget_runs_again(tmp_path, capsys):
     _needs_box2d()
     biped = experiment_scripts.load("biped")
@@ -84,6 +108,8 @@ def test_the_table_marks_missing_rows_and_shows_the_source():
     (["--eval-episodes", "0"], ["--eval-episodes"]),
     (["--workers", "0"], ["--workers"]),
     (["--hidden", "0"], ["--hidden"]),
+    (["--bodies", "fixed,wings"], ["--bodies", "wings", "fixed, legs"]),
+    (["--bodies", "legs", "--solvers", "neat"], ["--bodies legs", "NEAT's genomes have no room for a body"]),
 ])
 def test_bad_arguments_name_the_argument_and_the_allowed_values(argv, names, capsys, tmp_path):
     biped = experiment_scripts.load("biped")
