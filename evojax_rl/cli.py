@@ -31,7 +31,7 @@ from evojax_rl.suggest import closest_hint
 
 DEFAULT_FUNCTIONS = ("sphere", "rosenbrock", "rastrigin")
 # evojax_rl.world_models.pipeline.STAGES, spelled here so that --help does not import flax
-WORLD_MODELS_STAGES = ("collect", "train-vae", "train-mdnrnn", "evolve", "eval", "dream")
+WORLD_MODELS_STAGES = ("collect", "train-vae", "train-mdnrnn", "evolve", "eval", "dream", "iterate")
 
 
 def solver_for_function(name: str, objective: functions.Objective) -> solvers.Solver:

@@ -485,6 +485,49 @@ def test_pipeline_outputs_and_resume(run, tmp_path):
         pipeline.run(run_dir, pipeline.WorldModelsConfig(**{**CONFIG.to_dict(), "temperature": 1.3}), task=task)
 
 
+def test_iterative_training_collects_with_c_retrains_m_on_all_episodes_and_resumes(run, tmp_path):
+    """The paper's iterative procedure: iteration 2 collects with iteration 1's agent, trains M on both
+    iterations' episodes from iteration 1's M, evolves and evaluates C again; a second call does nothing."""
+    from evojax_rl.world_models import iterate
+
+    run_dir, task, _ = run
+    config = pipeline.WorldModelsConfig(**{**CONFIG.to_dict(), "iterations": 2, "mdnrnn_epochs": 3,
+                                           "generations": 2, "collect_episodes": 4})
+    target = tmp_path / "iterated"
+    target.mkdir()
+    for name in os.listdir(run_dir):      # iteration 1: the module's run (its config differs only in these keys)
+        source = os.path.join(run_dir, name)
+        (shutil.copytree if os.path.isdir(source) else shutil.copy)(source, target / name)
+    pipeline._write_json(str(target / "config.json"), config.to_dict())
+    lines = []
+    pipeline.run(str(target), stages=("iterate",), task=task, log=lines.append)
+    second = target / "iteration_2"
+    assert len(pipeline.load_episodes(str(second / "rollouts")).lengths) == 4
+    assert read_json(second / "mdnrnn.json")["episodes"] == CONFIG.collect_episodes + 4
+    assert len(read_json(second / "mdnrnn.json")["history"]) == 3
+    rows = read_json(target / "iterations.json")
+    assert [row["iteration"] for row in rows] == [1, 2]
+    assert rows[0]["mean"] == read_json(os.path.join(run_dir, "eval.json"))["mean"]
+    assert rows[1]["mean"] == read_json(second / "eval.json")["mean"]
+    assert [row["m_trained_on_episodes"] for row in rows] == [CONFIG.collect_episodes, CONFIG.collect_episodes + 4]
+    assert any(line.startswith("iteration 2: collect:") for line in lines)
+    # iteration 2's M starts from iteration 1's and its episodes come from iteration 1's agent (not random)
+    acting = pipeline.real_agent(str(target), config, task)
+    params = pipeline.load_params(str(target / "controller.msgpack"),
+                                  acting.init(jax.random.PRNGKey(0), task.obs_size, task.action_size))
+    expected = pipeline.collect(task, str(tmp_path / "again"), episodes=4, episodes_per_shard=4,
+                                seed=config.seed + 2, policy=acting, params=params, episode_length=EPISODE_LENGTH)
+    np.testing.assert_array_equal(pipeline.read_shard(expected.written[0]).actions,
+                                  pipeline.load_episodes(str(second / "rollouts")).actions)
+    stamps = {name: os.path.getmtime(second / name) for name in os.listdir(second)}
+    again = []
+    pipeline.run(str(target), stages=("iterate",), task=task, log=again.append)
+    assert stamps == {name: os.path.getmtime(second / name) for name in stamps}
+    assert all(line.startswith("iterate: iteration") for line in again)
+    with pytest.raises(ValueError, match="iteration must be >= 2"):
+        iterate.run_iteration(str(target), config, task, 1, print)
+
+
 def test_config_refuses_bad_values_naming_them():
     with pytest.raises(ValueError, match=r"train_in must be one of \('dream', 'real'\), got 'sleep'"):
         pipeline.WorldModelsConfig(train_in="sleep")

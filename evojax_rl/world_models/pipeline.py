@@ -16,6 +16,8 @@ Ha & Schmidhuber (2018), "World Models", arXiv:1803.10122, the procedures of sec
 5. ``eval``: C's centre scored on fresh real episodes through V and M (the paper's 100 trials).
 6. ``dream``: pictures to watch (:mod:`~evojax_rl.world_models.pictures`): C's episode inside the dream
    decoded by V (``dream.gif``) and, for a JAX task, a real episode beside V's reconstruction (``real.gif``).
+7. ``iterate`` (with ``iterations`` > 1): the paper's iterative training, collect with C, retrain M, evolve C
+   again, evaluate, in ``iteration_<k>/`` (:mod:`~evojax_rl.world_models.iterate`); ``iterations.json``.
 
 Each stage writes its outputs into the run directory and is skipped when they exist, so an interrupted
 pipeline resumes at the stage it was in (collect resumes shard by shard). Files (all written atomically):
@@ -55,7 +57,7 @@ from evojax_rl.world_models.dream import dream_task
 from evojax_rl.world_models.mdnrnn import MDNRNN, Sequences, mdnrnn, train_mdnrnn
 from evojax_rl.world_models.vae import FRAME_SHAPE, VAE, encode_frames, train_vae, vae
 
-STAGES = ("collect", "train-vae", "train-mdnrnn", "evolve", "eval", "dream")
+STAGES = ("collect", "train-vae", "train-mdnrnn", "evolve", "eval", "dream", "iterate")
 PIXEL_TASKS = ("pixel_cartpole",)
 TRAIN_IN = ("dream", "real")
 SHARD_KEYS = ("frames", "actions", "dones", "lengths")
@@ -449,6 +451,9 @@ class WorldModelsConfig:
     generations: int = checks.setting(100, "generations of C", _int(1))
     episodes_per_candidate: int = checks.setting(16, "episodes averaged per candidate (the paper: 16)", _int(1))
     eval_episodes: int = checks.setting(100, "fresh real episodes scoring C's centre (the paper: 100)", _int(1))
+    iterations: int = checks.setting(1, "rounds of the paper's iterative training: after the first pass, collect "
+                                     "with C, retrain M on every episode so far, evolve C again, evaluate "
+                                     "(evojax_rl.world_models.iterate); 1: the single pass", _int(1))
 
     def __post_init__(self):
         checks.check_fields(self)
@@ -721,8 +726,15 @@ def stage_dream(run_dir: str, config: WorldModelsConfig, task: Task, log) -> Non
     log(f"dream: dream.gif, a dreamed episode of {steps} steps (dream return {total:.1f}) decoded by V")
 
 
+def stage_iterate(run_dir: str, config: WorldModelsConfig, task: Task, log) -> None:
+    """The iterate stage: iterations 2..``config.iterations`` (:mod:`evojax_rl.world_models.iterate`)."""
+    from evojax_rl.world_models import iterate
+
+    iterate.stage_iterate(run_dir, config, task, log)
+
+
 STAGE_FUNCTIONS = {"collect": stage_collect, "train-vae": stage_vae, "train-mdnrnn": stage_mdnrnn,
-                   "evolve": stage_evolve, "eval": stage_eval, "dream": stage_dream}
+                   "evolve": stage_evolve, "eval": stage_eval, "dream": stage_dream, "iterate": stage_iterate}
 
 
 def run(run_dir: str, config: WorldModelsConfig | None = None, *, stages=STAGES, log: Callable[[str], None] = print,
