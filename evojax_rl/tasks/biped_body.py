@@ -81,7 +81,8 @@ def scale_factors(genome, low: np.ndarray, high: np.ndarray) -> np.ndarray:
 
 
 def initial_genome(low: np.ndarray, high: np.ndarray) -> np.ndarray:
-    """The genome ``[fields]`` of the stock body (scale 1), kept 5 % inside bounds that exclude 1, float32."""
+    """The genome ``[fields]`` of the stock body (scale 1) under ``low + (high - low) * sigmoid(x)``, kept 5 %
+    inside bounds that exclude 1, float32 (the brax bodies' start too)."""
     span = high - low
     inside = np.where(span > 0, (1.0 - low) / np.where(span > 0, span, 1.0), 0.5)
     inside = np.clip(inside, 0.05, 0.95)

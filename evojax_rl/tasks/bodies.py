@@ -77,6 +77,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from evojax_rl.suggest import closest_hint
+from evojax_rl.tasks import biped_body
 
 KINDS = ("length", "radius", "gear", "mass")
 GROUNDS = ("lift", "fixed")
@@ -493,9 +494,7 @@ def make_body(sys, spec: BodySpec, env_name: str = "the model") -> Body:
     default_lowest = np.float32(_host_heights(model, {key: np.asarray(value) for key, value in base.items()})[0])
 
     def initial() -> jax.Array:
-        inside = np.where(span > 0, (1.0 - low) / np.where(span > 0, span, 1.0), 0.5)
-        inside = np.clip(inside, 0.05, 0.95)
-        return jnp.asarray(np.log(inside / (1.0 - inside)), jnp.float32)
+        return jnp.asarray(biped_body.initial_genome(low, high))
 
     def scales(genome: jax.Array) -> jax.Array:
         return jnp.asarray(low) + jnp.asarray(span) * jax.nn.sigmoid(jnp.asarray(genome, jnp.float32))
