@@ -526,6 +526,9 @@ def test_iterative_training_collects_with_c_retrains_m_on_all_episodes_and_resum
     assert all(line.startswith("iterate: iteration") for line in again)
     with pytest.raises(ValueError, match="iteration must be >= 2"):
         iterate.run_iteration(str(target), config, task, 1, print)
+    os.remove(target / "eval.json")      # iterate needs iteration 1's evaluation: the error names the stage
+    with pytest.raises(FileNotFoundError, match=r"eval.json does not exist: run the eval stage first"):
+        pipeline.run(str(target), stages=("iterate",), task=task, log=again.append)
 
 
 def test_config_refuses_bad_values_naming_them():

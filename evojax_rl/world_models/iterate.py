@@ -97,7 +97,7 @@ def stage_iterate(run_dir: str, config, task: Task, log: Callable[[str], None]) 
             evaluation = pipeline._read_json(pipeline._output(run_dir, "eval.json"))
         else:
             evaluation = run_iteration(run_dir, config, task, iteration, log)
-        episodes = pipeline._read_json(os.path.join(iteration_dir(run_dir, iteration), "mdnrnn.json"))["episodes"]
+        episodes = pipeline._read_json(pipeline._output(iteration_dir(run_dir, iteration), "mdnrnn.json"))["episodes"]
         rows.append({"iteration": iteration, "mean": evaluation["mean"], "std": evaluation["std"],
                      "eval_episodes": evaluation["episodes"], "m_trained_on_episodes": episodes})
         log(f"iterate: iteration {iteration}: real {evaluation['mean']:.2f} +- {evaluation['std']:.2f} "

@@ -583,7 +583,7 @@ def _output(run_dir: str, name: str) -> str:
 
 
 OUTPUTS = {"vae.msgpack": "train-vae", "latents.npz": "train-mdnrnn", "mdnrnn.msgpack": "train-mdnrnn",
-           "controller.msgpack": "evolve"}
+           "mdnrnn.json": "train-mdnrnn", "controller.msgpack": "evolve", "eval.json": "eval"}
 
 
 def trained_vae(run_dir: str, config: WorldModelsConfig, task: Task):
