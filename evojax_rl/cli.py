@@ -316,7 +316,7 @@ def run_list() -> int:
     from evojax_rl.tasks.bodies import PRESETS
 
     def envs_of(name):
-        bipeds = [f"gymnasium:{env_id}" for env_id in biped_body.BIPED_IDS] if name in biped_body.PRESETS else []
+        bipeds = list(biped_body.TASK_NAMES) if name in biped_body.PRESETS else []
         return ", ".join([*PRESETS[name], *bipeds])
     print("bodies:   " + "; ".join(f"{name} ({envs_of(name)})" for name in PRESETS)
           + " — --body NAME puts the body in the genome, with --randomize-body (brax) draws one per episode")

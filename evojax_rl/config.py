@@ -498,7 +498,7 @@ def _check_body(checked: dict, names: Names) -> None:
         return
     from evojax_rl.tasks import biped_body
     env = task.split(":", 1)[1] if task.startswith(("brax:", "gymnasium:")) else task
-    bipeds = [f"gymnasium:{env_id}" for env_id in biped_body.BIPED_IDS] if body in biped_body.PRESETS else []
+    bipeds = list(biped_body.TASK_NAMES) if body in biped_body.PRESETS else []
     if task in bipeds:
         for key in ("randomize_body", "smaller_body_bonus"):
             if checked[key]:

@@ -30,6 +30,7 @@ FIELDS = tuple(f"{kind}:{segment}" for segment in SEGMENTS for kind in ("length"
 # The source's design space: every segment's length and width within 25-175 % of the stock walker's.
 PRESETS = {"legs": {field: (0.25, 1.75) for field in FIELDS}}
 BIPED_IDS = {"BipedalWalker-v3": "BipedalWalkerBody-v3", "BipedalWalkerHardcore-v3": "BipedalWalkerHardcoreBody-v3"}
+TASK_NAMES = tuple(f"gymnasium:{env_id}" for env_id in BIPED_IDS)    # the run configs' task names
 # gymnasium.make imports the environment's module first (it registers these ids), in every worker too
 MODULE_ID = "evojax_rl.tasks.biped_body_env:{}"
 
