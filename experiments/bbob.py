@@ -47,41 +47,36 @@ def run_ours(name: str, problem, budget: int, seed: int, max_restarts: int) -> d
     import jax
     import jax.numpy as jnp
 
-    from evojax_rl import solvers
     from evojax_rl.solvers import restarts
 
     n = problem.dimension
     pop_size = 4 + int(math.floor(3 * math.log(n)))
     solver = _solver(name, n, pop_size, max_restarts)
-    ask, tell = _compiled(solver)
+    with_restarts = isinstance(solver, restarts.RestartSolver)
+    ask, tell = _compiled(solver, with_restarts)
     key = jax.random.PRNGKey(seed)
     start = jax.random.uniform(jax.random.fold_in(key, 2**30), (n,), jnp.float64, -4.0, 4.0)
     state = solver.init(key, start)
-    with_restarts = isinstance(solver, restarts.RestartSolver)
     generation = 0
     restarts_used = 0
     while problem.evaluations < budget and not problem.final_target_hit:
-        population, state = ask(jax.random.fold_in(key, generation), state)
-        active = int(solver.active_pop_size(state)) if with_restarts else solver.pop_size
+        population, active, state = ask(key, generation, state)
+        population, active = np.asarray(population), int(active)
         take = min(active, budget - problem.evaluations)
         fitness = np.full(solver.pop_size, -np.inf)
-        for index, x in enumerate(np.asarray(population[:take])):
+        for index, x in enumerate(population[:take]):
             fitness[index] = -problem(x)
             if problem.final_target_hit:
                 break
         if take < active or problem.final_target_hit:
             break          # the budget or the target ends inside this generation
-        state = tell(state, population, jnp.asarray(fitness))
+        state, restarts_used, done = tell(state, population, fitness)
+        restarts_used, done = jax.device_get((restarts_used, done))
         generation += 1
-        if with_restarts:
-            restarts_used = int(state.restarts)
-            if bool(solver.finished(state)):
-                break
-        elif bool(solver.stop(state)):
+        if done:
             break
-    del solvers
     return {"evaluations": int(problem.evaluations), "success": bool(problem.final_target_hit),
-            "restarts": restarts_used, "best": float(problem.best_observed_fvalue1)}
+            "restarts": int(restarts_used), "best": float(problem.best_observed_fvalue1)}
 
 
 _CACHE: dict = {}
@@ -108,11 +103,25 @@ def _solver(name, n, pop_size, max_restarts):
     return _CACHE[key]
 
 
-def _compiled(solver):
+def _compiled(solver, with_restarts):
+    """Jitted ``ask(key, generation, state) -> (population, active, state)`` and ``tell(state, population,
+    fitness) -> (state, restarts, done)``: two compiled calls per generation and no eager JAX operation (the
+    host loop's eager calls, e.g. ``active_pop_size``, had cost more than the solver's own programs)."""
     import jax
 
     if ("jit", solver) not in _CACHE:
-        _CACHE[("jit", solver)] = (jax.jit(solver.ask), jax.jit(solver.tell))
+        def ask(key, generation, state):
+            population, state = solver.ask(jax.random.fold_in(key, generation), state)
+            active = solver.active_pop_size(state) if with_restarts else solver.pop_size
+            return population, active, state
+
+        def tell(state, population, fitness):
+            state = solver.tell(state, population, fitness)
+            if with_restarts:
+                return state, state.restarts, solver.finished(state)
+            return state, 0, solver.stop(state)
+
+        _CACHE[("jit", solver)] = (jax.jit(ask), jax.jit(tell))
     return _CACHE[("jit", solver)]
 
 
@@ -123,19 +132,28 @@ def run_pycma(name: str, problem, budget: int, seed: int, max_restarts: int) -> 
     rng = np.random.default_rng(seed)
     options = {"maxfevals": budget, "verbose": -9, "seed": seed,
                "termination_callback": lambda es: problem.final_target_hit}
+    hit = {}
+
+    def objective(x):
+        # pycma ends its generation after the target is hit; count the evaluations to the hit, as COCO does
+        value = problem(x)
+        if "at" not in hit and problem.final_target_hit:
+            hit["at"] = int(problem.evaluations)
+        return value
+
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         if name == "pycma":
             es = cma.CMAEvolutionStrategy(rng.uniform(-4, 4, n), 2.0, options)
             while not es.stop() and not problem.final_target_hit:
                 candidates = es.ask()
-                es.tell(candidates, [problem(x) for x in candidates])
+                es.tell(candidates, [objective(x) for x in candidates])
             restarts_used = 0
         else:
-            result = cma.fmin(problem, lambda: rng.uniform(-4, 4, n), 2.0, options, restarts=max_restarts,
+            result = cma.fmin(objective, lambda: rng.uniform(-4, 4, n), 2.0, options, restarts=max_restarts,
                               bipop=name == "pycma-bipop")
             restarts_used = len(result[-2].all_stoppings) - 2 if hasattr(result[-2], "all_stoppings") else -1
-    return {"evaluations": int(problem.evaluations), "success": bool(problem.final_target_hit),
+    return {"evaluations": hit.get("at", int(problem.evaluations)), "success": bool(problem.final_target_hit),
             "restarts": restarts_used, "best": float(problem.best_observed_fvalue1)}
 
 
@@ -148,7 +166,10 @@ def main(argv=None) -> int:
     parser.add_argument("--instances", default="1-15", help="instance indices")
     parser.add_argument("--budget-multiplier", type=float, default=1e5, help="evaluations per dimension")
     parser.add_argument("--max-restarts", type=int, default=9)
-    parser.add_argument("--output", default="bbob_output", help="folder for exdata/ and results.jsonl")
+    parser.add_argument("--output", default="bbob_output",
+                        help="folder for exdata/ and results.jsonl; trials already in its results.jsonl are not "
+                             "run again, so an interrupted run resumes")
+    parser.add_argument("--workers", type=int, default=1, help="trials run in this many processes at once")
     parser.add_argument("--summarize", nargs="+", metavar="JSONL",
                         help="print the table of earlier runs' results.jsonl files and exit")
     args = parser.parse_args(argv)
@@ -160,40 +181,88 @@ def main(argv=None) -> int:
         print_table(records, [s for s in args.solvers if any(r["solver"] == s for r in records)])
         return 0
 
+    for dimension in args.dimensions:
+        if dimension not in DIMENSIONS:
+            parser.error(f"--dimensions: cocoex's bbob suite has dimensions {DIMENSIONS}, got {dimension}")
+    if args.workers < 1:
+        parser.error(f"--workers must be >= 1, got {args.workers}")
+    os.makedirs(args.output, exist_ok=True)
+    log_path = os.path.join(args.output, "results.jsonl")
+    done = set()
+    if os.path.exists(log_path):
+        done = {trial_key(json.loads(line)) for line in open(log_path) if line.strip()}
+    # solvers innermost: a run stopped part-way leaves the same trials done for every solver
+    trials = [(solver_name, dimension, function, instance, int(args.budget_multiplier * dimension))
+              for dimension in args.dimensions for function in index_list(args.functions)
+              for instance in index_list(args.instances) for solver_name in args.solvers]
+    todo = [t for t in trials if trial_key(dict(zip(("solver", "dimension", "function", "instance", "budget"),
+                                                      t))) not in done]
+    print(f"{len(trials)} trials, {len(trials) - len(todo)} already in {log_path}, {len(todo)} to run "
+          f"on {args.workers} worker(s)", flush=True)
+    jobs = [(*t, args.max_restarts, os.path.abspath(args.output)) for t in todo]
+    with open(log_path, "a") as log:
+        if args.workers == 1:
+            results = map(run_trial, jobs)
+        else:
+            import multiprocessing
+
+            pool = multiprocessing.get_context("spawn").Pool(args.workers, initializer=_worker_init)
+            results = pool.imap_unordered(run_trial, jobs)
+        for record in results:
+            log.write(json.dumps(record) + "\n")
+            log.flush()
+            print(json.dumps(record), flush=True)
+    records = [json.loads(line) for line in open(log_path) if line.strip()]
+    keys = {trial_key(dict(zip(("solver", "dimension", "function", "instance", "budget"), t))) for t in trials}
+    print_table([r for r in records if trial_key(r) in keys], args.solvers)
+    return 0
+
+
+DIMENSIONS = (2, 3, 5, 10, 20, 40)
+
+
+def trial_key(record: dict) -> tuple:
+    return (record["solver"], record["dimension"], record["function"], record["instance"], record["budget"])
+
+
+def _worker_init():
+    # one trial per process and core: XLA's own thread pool would only contend with the other workers
+    os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1")
+
+
+def run_trial(job) -> dict:
+    """One COCO trial in this process: its observer writes ``OUTPUT/exdata/SOLVER-DD/fFF-iII/`` (a trial that
+    was interrupted is run again from scratch, its folder replaced), so that ``python -m cocopp
+    OUTPUT/exdata/SOLVER-DD`` reads the solver's trials as one data set."""
+    solver_name, dimension, function, instance, budget, max_restarts, output = job
+    import shutil
+
     import jax
 
     jax.config.update("jax_enable_x64", True)
     import cocoex
 
-    os.makedirs(args.output, exist_ok=True)
-    os.chdir(args.output)
-    functions, instances = index_list(args.functions), index_list(args.instances)
-    records = []
-    log = open("results.jsonl", "a")
-    for solver_name in args.solvers:
+    cocoex.log_level("warning")
+    folder = f"{solver_name}-{dimension}D/f{function:02d}-i{instance:02d}"
+    shutil.rmtree(os.path.join(output, "exdata", folder), ignore_errors=True)
+    here = os.getcwd()
+    os.chdir(output)
+    try:
+        suite = cocoex.Suite("bbob", "", f"dimensions:{dimension} function_indices:{function} "
+                                         f"instance_indices:{instance}")
+        observer = cocoex.Observer("bbob", f"result_folder: {folder} algorithm_name: {solver_name}")
+        problem = next(iter(suite))
+        problem.observe_with(observer)
         runner = run_pycma if solver_name.startswith("pycma") else run_ours
-        for dimension in args.dimensions:
-            suite = cocoex.Suite("bbob", "", f"dimensions:{dimension} function_indices:{args.functions} "
-                                             f"instance_indices:{args.instances}")
-            observer = cocoex.Observer("bbob", f"result_folder: {solver_name}-{dimension}D "
-                                               f"algorithm_name: {solver_name}")
-            budget = int(args.budget_multiplier * dimension)
-            for problem in suite:
-                problem.observe_with(observer)
-                began = time.perf_counter()
-                record = runner(solver_name, problem, budget, seed=1000 * problem.id_function + problem.id_instance,
-                                max_restarts=args.max_restarts)
-                record |= {"solver": solver_name, "dimension": dimension, "function": problem.id_function,
-                           "instance": problem.id_instance, "budget": budget,
-                           "seconds": round(time.perf_counter() - began, 2)}
-                records.append(record)
-                log.write(json.dumps(record) + "\n")
-                log.flush()
-                print(json.dumps(record), flush=True)
-                problem.free()
-    print_table(records, args.solvers)
-    del functions, instances
-    return 0
+        began = time.perf_counter()
+        record = runner(solver_name, problem, budget, seed=1000 * function + instance, max_restarts=max_restarts)
+        record |= {"solver": solver_name, "dimension": dimension, "function": function, "instance": instance,
+                   "budget": budget, "seconds": round(time.perf_counter() - began, 2)}
+        problem.free()
+        del observer
+    finally:
+        os.chdir(here)
+    return record
 
 
 def ert(rows) -> float:

@@ -19,7 +19,9 @@ they differ only in C, as in the sources' comparisons.
   reading [z, h] and only z, evolved in the real game.
 
 Budgets (``--budget``): ``smoke`` runs every stage in minutes on a 2-core CPU with tiny sizes (a check that the
-table runs end to end, not a result); ``device`` is sized for the device machine (16 cores for the real
+table runs end to end, not a result); ``cpu`` keeps the sources' model sizes but 200 collected episodes, three
+epochs of V and C evolved with pop 32 x 4 episodes for 30 generations (about an hour per row on a 2-core CPU);
+``device`` is sized for the device machine (16 cores for the real
 rollouts, one GPU for V, M and the dream); ``paper`` is the sources' data and population sizes (the
 generation count is ours: the sources train until their curves flatten). The chosen budget's settings are
 printed and stored beside the numbers in ``--out/<table>.json``.
@@ -37,7 +39,7 @@ import time
 from evojax_rl.world_models import frames, pipeline
 
 TABLES = ("carracing", "doom", "skiing")
-BUDGETS = ("smoke", "device", "paper")
+BUDGETS = ("smoke", "cpu", "device", "paper")
 ENV = {"carracing": "CarRacing-v3", "doom": "VizdoomTakeCover-v1", "skiing": "ALE/Skiing-v5"}
 TEMPERATURES = (0.10, 0.50, 1.00, 1.15, 1.30)
 SKIING_HEADS = ("softmax", "argmax", "svo")
@@ -60,6 +62,8 @@ BUDGET = {
     "smoke": dict(collect_episodes=4, episodes_per_shard=4, episode_length=50, vae_width=0.25, vae_epochs=1,
                   vae_batch_size=32, vae_learning_rate=1e-3, mdnrnn_epochs=5, mdnrnn_batch_size=4, pop_size=8,
                   generations=2, episodes_per_candidate=1, eval_episodes=4, workers=1, sigma=0.5),
+    "cpu": dict(collect_episodes=200, episodes_per_shard=50, vae_epochs=3, mdnrnn_epochs=20, mdnrnn_batch_size=16,
+                pop_size=32, generations=30, episodes_per_candidate=4, eval_episodes=100, workers=2),
     "device": dict(collect_episodes=1000, episodes_per_shard=50, vae_epochs=5, mdnrnn_epochs=20, pop_size=64,
                    generations=50, episodes_per_candidate=16, eval_episodes=100),
     "paper": dict(collect_episodes=10000, episodes_per_shard=100, vae_epochs=10, mdnrnn_epochs=20, pop_size=64,
@@ -121,11 +125,20 @@ def require(table: str) -> None:
                              f"{frames.EXTRA}") from None
 
 
-def run_table(table: str, budget: str, out: str, log=print) -> dict:
+def run_table(table: str, budget: str, out: str, log=print, only: list[str] | None = None) -> dict:
+    """Runs the rows of ``table`` (those labelled in ``only``, when given) and writes ``out/<table>.json``."""
     require(table)
+    selected = rows(table)
+    if only:
+        labels = [label for label, _ in selected]
+        unknown = [label for label in only if label not in labels]
+        if unknown:
+            raise SystemExit(f"world_models.py {table}: --rows {unknown} are not rows of the table; its rows are "
+                             f"{labels}")
+        selected = [(label, overrides) for label, overrides in selected if label in only]
     results = []
     first = None
-    for label, overrides in rows(table):
+    for label, overrides in selected:
         config = config_for(table, budget, overrides)
         run_dir = os.path.join(out, table, label.replace(" ", "_").replace(",", "").replace("+", "plus"))
         if first is not None:
@@ -171,7 +184,11 @@ def main(argv=None) -> int:
     parser.add_argument("--budget", choices=BUDGETS, default="smoke", help="sizes of data, V, M and C (default: "
                                                                            "smoke)")
     parser.add_argument("--out", default="runs/world_models", help="where the run directories and JSON go")
+    parser.add_argument("--rows", nargs="+", metavar="LABEL",
+                        help="run only these rows of one table, e.g. --rows 'tau 1.15' (default: every row)")
     args = parser.parse_args(argv)
+    if args.rows and args.table == "all":
+        parser.error("--rows needs one table, not all")
     tables = TABLES if args.table == "all" else (args.table,)
     print(f"budget {args.budget}: {BUDGET[args.budget]}", flush=True)
     for table in tables:
@@ -181,7 +198,7 @@ def main(argv=None) -> int:
             except SystemExit as skipped:
                 print(f"skipping {table}: {skipped}", flush=True)
                 continue
-        record = run_table(table, args.budget, args.out, log=lambda line: print(line, flush=True))
+        record = run_table(table, args.budget, args.out, log=lambda line: print(line, flush=True), only=args.rows)
         print(markdown(record), flush=True)
     return 0
 
