@@ -127,7 +127,6 @@ def require(table: str) -> None:
 
 def run_table(table: str, budget: str, out: str, log=print, only: list[str] | None = None) -> dict:
     """Runs the rows of ``table`` (those labelled in ``only``, when given) and writes ``out/<table>.json``."""
-    require(table)
     selected = rows(table)
     if only:
         labels = [label for label, _ in selected]
@@ -136,6 +135,7 @@ def run_table(table: str, budget: str, out: str, log=print, only: list[str] | No
             raise SystemExit(f"world_models.py {table}: --rows {unknown} are not rows of the table; its rows are "
                              f"{labels}")
         selected = [(label, overrides) for label, overrides in selected if label in only]
+    require(table)
     results = []
     first = None
     for label, overrides in selected:

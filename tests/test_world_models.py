@@ -574,16 +574,44 @@ def test_carracing_collect_through_the_host_task(tmp_path):
 
 
 @pytest.mark.parametrize("env_id,package", [("VizdoomTakeCover-v1", "vizdoom"), ("ALE/Skiing-v5", "ale_py")])
-def test_doom_and_skiing_name_the_extra(env_id, package):
+def test_doom_and_skiing_collect_through_the_host_task(tmp_path, env_id, package):
+    pytest.importorskip(package, reason=f'{env_id} needs {package}: pip install "evojax_rl[worldmodels]"')
     from evojax_rl.world_models import frame_task
 
-    try:
-        __import__(package)
-    except ImportError:
-        with pytest.raises(ValueError, match=r'pip install "evojax_rl\[worldmodels\]"'):
-            frame_task(env_id, workers=1, num_envs=1)
-    else:
-        pytest.skip(f"{package} is installed: {env_id} makes")
+    task = frame_task(env_id, workers=1, num_envs=2)
+    # both ids have three discrete actions (ViZDoom's wrapper: one button at a time of left / right, or none)
+    assert task.obs_size == 64 * 64 * 3 and task.action_size == 3 and task.discrete
+    report = pipeline.collect(task, str(tmp_path / "run"), episodes=3, episodes_per_shard=3, episode_length=5)
+    shard = pipeline.read_shard(report.written[0])
+    np.testing.assert_array_equal(shard.lengths, [5, 5, 5])     # neither game ends in 5 steps
+    assert shard.frames.shape == (18, 64, 64, 3) and shard.actions.shape == (15,)
+    assert set(np.unique(shard.actions)) <= {0, 1, 2} and len(np.unique(shard.actions)) > 1   # random indices
+    assert shard.frames.std() > 5 and not shard.dones.any()     # a picture, not a blank frame
+    v, m = vae(4, 0.125), mdnrnn(4, 3, discrete=True, hidden_size=8)
+    policy = agent(v, v.init(jax.random.PRNGKey(0)), m, m.init(jax.random.PRNGKey(1)),
+                   controller(4, 8, 3, head="argmax"))
+    params = policy.init(jax.random.PRNGKey(2), task.obs_size, 3)
+    returns = pipeline.evaluate_real(task._replace(episode_length=4), policy, params, episodes=2, seed=0)
+    assert returns.shape == (2,) and np.all(np.isfinite(returns))
+
+
+@pytest.mark.parametrize("env_id,package", [("VizdoomTakeCover-v1", "vizdoom.gymnasium_wrapper"),
+                                            ("ALE/Skiing-v5", "ale_py")])
+def test_doom_and_skiing_name_the_extra(env_id, package, monkeypatch):
+    import importlib
+
+    from evojax_rl.world_models import frame_task
+
+    real_import = importlib.import_module
+
+    def missing(name, *args, **kwargs):
+        if name == package:
+            raise ImportError(f"No module named {package!r}")
+        return real_import(name, *args, **kwargs)
+
+    monkeypatch.setattr(importlib, "import_module", missing)     # as where the extra is not installed
+    with pytest.raises(ValueError, match=rf'{env_id} needs the {package} package .*pip install "evojax_rl\[worldmodels\]"'):
+        frame_task(env_id, workers=1, num_envs=1)
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -652,6 +680,10 @@ def test_table_script_rows_sharing_and_refusals(run, tmp_path):
         except ImportError:
             with pytest.raises(SystemExit, match=r'needs the .* package: pip install "evojax_rl\[worldmodels\]"'):
                 script.main([table, "--out", str(tmp_path)])
+    with pytest.raises(SystemExit, match=r"--rows \['tau 9'\] are not rows of the table; its rows are \['tau 0.10', "):
+        script.run_table("doom", "smoke", str(tmp_path), only=["tau 9"])
+    with pytest.raises(SystemExit):
+        script.main(["all", "--rows", "tau 1.15"])
     record = {"table": "doom", "rows": [{"config": {"temperature": 1.15}, "virtual": [30.0, 2.0],
                                          "actual": [12.5, 1.25], "episodes": 4}]}
     assert "| 1.15 | 30.0 ± 2.0 | 12.5 ± 1.2 | not in the issue | 1092 ± 556 |" in script.markdown(record)
