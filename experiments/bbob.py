@@ -13,7 +13,9 @@ Our solvers run in float64 (``jax_enable_x64``: BBOB's f-values carry offsets of
 ``tell`` per generation; only the run's active candidates are evaluated.
 
 Solvers: ``bipop`` / ``ipop`` (our CMA-ES with restarts, ``constants="pycma"``), ``cma_es`` (one run),
-``pycma-bipop`` / ``pycma-ipop`` (``cma.fmin(..., restarts=9, bipop=...)``), ``pycma`` (one run).
+``pycma-bipop`` / ``pycma-ipop`` (``cma.fmin(..., restarts=9, bipop=...)``), ``pycma`` (one run),
+``evosax-cma_es`` (evosax 0.3.2's ``CMA_ES``, one run in float64: evosax has neither restarts nor stop criteria,
+so a run that misses the target uses the whole budget).
 
     python experiments/bbob.py --solvers bipop pycma-bipop --dimensions 10 20 --functions 1-24 \
         --instances 1-15 --budget-multiplier 1e5 --output /tmp/bbob
@@ -31,7 +33,7 @@ import warnings
 
 import numpy as np
 
-SOLVERS = ("bipop", "ipop", "cma_es", "pycma-bipop", "pycma-ipop", "pycma")
+SOLVERS = ("bipop", "ipop", "cma_es", "pycma-bipop", "pycma-ipop", "pycma", "evosax-cma_es")
 
 
 def index_list(text: str) -> list[int]:
@@ -157,6 +159,54 @@ def run_pycma(name: str, problem, budget: int, seed: int, max_restarts: int) -> 
             "restarts": restarts_used, "best": float(problem.best_observed_fvalue1)}
 
 
+def run_evosax(name: str, problem, budget: int, seed: int, max_restarts: int) -> dict:
+    """evosax's CMA_ES as its users run it: one run from the same start, sigma and population as ours."""
+    import jax
+    import jax.numpy as jnp
+
+    del name, max_restarts
+    n = problem.dimension
+    pop_size = 4 + int(math.floor(3 * math.log(n)))
+    es, init, ask, tell = _evosax_compiled(n, pop_size)
+    key = jax.random.PRNGKey(seed)
+    start = jax.random.uniform(jax.random.fold_in(key, 2**30), (n,), jnp.float64, -4.0, 4.0)
+    params = es.default_params.replace(std_init=jnp.asarray(2.0, jnp.float64))
+    state = init(key, start, params)
+    generation = 0
+    while problem.evaluations < budget and not problem.final_target_hit:
+        population, state = ask(key, generation, state, params)
+        population = np.asarray(population)
+        values = np.full(pop_size, np.inf)
+        for index, x in enumerate(population[:min(pop_size, budget - problem.evaluations)]):
+            values[index] = problem(x)
+            if problem.final_target_hit:
+                break
+        if problem.final_target_hit or problem.evaluations >= budget:
+            break
+        state = tell(key, generation, population, values, state, params)    # evosax minimises
+        generation += 1
+    return {"evaluations": int(problem.evaluations), "success": bool(problem.final_target_hit), "restarts": 0,
+            "best": float(problem.best_observed_fvalue1)}
+
+
+def _evosax_compiled(n, pop_size):
+    import jax
+    import jax.numpy as jnp
+    from evosax.algorithms import CMA_ES
+
+    if ("evosax", n, pop_size) not in _CACHE:
+        es = CMA_ES(pop_size, jnp.zeros(n, jnp.float64))
+
+        def ask(key, generation, state, params):
+            return es.ask(jax.random.fold_in(key, 2 * generation), state, params)
+
+        def tell(key, generation, population, values, state, params):
+            return es.tell(jax.random.fold_in(key, 2 * generation + 1), population, values, state, params)[0]
+
+        _CACHE[("evosax", n, pop_size)] = (es, jax.jit(es.init), jax.jit(ask), jax.jit(tell))
+    return _CACHE[("evosax", n, pop_size)]
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--solvers", nargs="+", default=["bipop", "pycma-bipop"], choices=SOLVERS)
@@ -253,7 +303,8 @@ def run_trial(job) -> dict:
         observer = cocoex.Observer("bbob", f"result_folder: {folder} algorithm_name: {solver_name}")
         problem = next(iter(suite))
         problem.observe_with(observer)
-        runner = run_pycma if solver_name.startswith("pycma") else run_ours
+        runner = (run_pycma if solver_name.startswith("pycma") else
+                  run_evosax if solver_name.startswith("evosax") else run_ours)
         began = time.perf_counter()
         record = runner(solver_name, problem, budget, seed=1000 * function + instance, max_restarts=max_restarts)
         record |= {"solver": solver_name, "dimension": dimension, "function": function, "instance": instance,
