@@ -177,6 +177,36 @@ def markdown(record: dict) -> str:
     return "\n".join(lines)
 
 
+SOURCE_RANDOM = {"doom": "210 ± 108", "skiing": "-99.75 (the thesis' modified rewards)", "carracing": "not given"}
+
+
+def random_policy(table: str, episodes: int) -> dict:
+    """A uniform random policy on the table's real game, each episode to its own end (seeds 0, 1, ...): the
+    sources' random-policy row, and a check that the game is the sources' (its score scale)."""
+    import gymnasium
+    import numpy as np
+
+    require(table)
+    env_id = ENV[table]
+    if frames.package_for(env_id) is not None:
+        frames._import_for(env_id)
+    env = gymnasium.make(env_id)
+    env.action_space.seed(0)
+    returns, lengths = [], []
+    for episode in range(episodes):
+        env.reset(seed=episode)
+        total, steps, over = 0.0, 0, False
+        while not over:
+            _, reward, terminated, truncated, _ = env.step(env.action_space.sample())
+            total, steps, over = total + float(reward), steps + 1, terminated or truncated
+        returns.append(total)
+        lengths.append(steps)
+    env.close()
+    return {"table": table, "env": env_id, "episodes": episodes, "mean": float(np.mean(returns)),
+            "std": float(np.std(returns)), "mean_length": float(np.mean(lengths)),
+            "std_length": float(np.std(lengths)), "source": SOURCE_RANDOM[table]}
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("table", choices=(*TABLES, "all"), help="which table (all: every one whose environment "
@@ -186,9 +216,18 @@ def main(argv=None) -> int:
     parser.add_argument("--out", default="runs/world_models", help="where the run directories and JSON go")
     parser.add_argument("--rows", nargs="+", metavar="LABEL",
                         help="run only these rows of one table, e.g. --rows 'tau 1.15' (default: every row)")
+    parser.add_argument("--random-policy", type=int, metavar="EPISODES",
+                        help="instead of the table: a uniform random policy's score on its game over EPISODES "
+                             "episodes (the sources' random-policy row)")
     args = parser.parse_args(argv)
     if args.rows and args.table == "all":
         parser.error("--rows needs one table, not all")
+    if args.random_policy is not None:
+        if args.random_policy < 1:
+            parser.error(f"--random-policy must be >= 1 episode, got {args.random_policy}")
+        for table in TABLES if args.table == "all" else (args.table,):
+            print(json.dumps(random_policy(table, args.random_policy)), flush=True)
+        return 0
     tables = TABLES if args.table == "all" else (args.table,)
     print(f"budget {args.budget}: {BUDGET[args.budget]}", flush=True)
     for table in tables:

@@ -595,6 +595,18 @@ def test_doom_and_skiing_collect_through_the_host_task(tmp_path, env_id, package
     assert returns.shape == (2,) and np.all(np.isfinite(returns))
 
 
+def test_random_policy_row_on_doom():
+    pytest.importorskip("vizdoom", reason='DoomTakeCover needs vizdoom: pip install "evojax_rl[worldmodels]"')
+    from tests import experiment_scripts
+
+    script = experiment_scripts.load("world_models")
+    record = script.random_policy("doom", 2)
+    # DoomTakeCover pays 1 per step survived, so the score is the episode's length; a random agent dies early
+    assert record["mean"] == record["mean_length"] and 50 < record["mean"] < 2100
+    assert record["episodes"] == 2 and record["source"] == "210 ± 108"
+    assert script.random_policy("doom", 2) == record          # seeded: the same episodes again
+
+
 @pytest.mark.parametrize("env_id,package", [("VizdoomTakeCover-v1", "vizdoom.gymnasium_wrapper"),
                                             ("ALE/Skiing-v5", "ale_py")])
 def test_doom_and_skiing_name_the_extra(env_id, package, monkeypatch):
