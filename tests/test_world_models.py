@@ -459,6 +459,39 @@ def test_evolving_in_the_real_env_through_v_and_m(run, tmp_path):
     assert not (target / "dream.gif").exists() and any(line.startswith("eval: 8 real episodes") for line in lines)
 
 
+class Interrupted(Exception):
+    pass
+
+
+def interrupt_at(text):
+    def log(line):
+        if text in line:
+            raise Interrupted(line)
+    return log
+
+
+def test_interrupted_stages_continue_to_the_uninterrupted_models(run, tmp_path):
+    """V and M checkpoint every epoch, the evolve stage every chunk: a stage stopped part-way and run again
+    ends with the same bytes as the fixture's uninterrupted run, and its checkpoint is gone."""
+    run_dir, task, _ = run
+    target = tmp_path / "again"
+    shutil.copytree(os.path.join(run_dir, "rollouts"), target / "rollouts")
+    for stage, output, where in ((pipeline.stage_vae, "vae.msgpack", "epoch 0:"),
+                                 (pipeline.stage_mdnrnn, "mdnrnn.msgpack", "epoch 10:"),
+                                 (pipeline.stage_evolve, "controller.msgpack", "generation 3:")):
+        with pytest.raises(Interrupted):
+            stage(str(target), CONFIG, task, interrupt_at(where))
+        assert (target / (output + ".partial")).exists() and not (target / output).exists()
+        lines = []
+        stage(str(target), CONFIG, task, lines.append)
+        assert (target / output).read_bytes() == open(os.path.join(run_dir, output), "rb").read(), output
+        assert not (target / (output + ".partial")).exists()
+        assert not any(where in line for line in lines)       # the finished part did not run again
+        assert stage is not pipeline.stage_evolve or "resuming after generation 3" in lines[0]
+    resumed, uninterrupted = read_json(target / "evolve.json"), read_json(os.path.join(run_dir, "evolve.json"))
+    assert resumed["history"] == uninterrupted["history"] and resumed["evaluations"] == uninterrupted["evaluations"]
+
+
 def test_pipeline_outputs_and_resume(run, tmp_path):
     run_dir, task, lines = run
     evolved = read_json(os.path.join(run_dir, "evolve.json"))

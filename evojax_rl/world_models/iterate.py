@@ -70,17 +70,19 @@ def run_iteration(run_dir: str, config, task: Task, iteration: int, log: Callabl
                          policy=acting, params=params, episode_length=config.episode_length,
                          log=lambda line: log(f"iteration {iteration}: {line}"))
         pipeline.save_sequences(latents, _all_sequences(run_dir, iteration, vae_model, vae_params))
-    if not os.path.exists(os.path.join(here, "mdnrnn.msgpack")):
+    m_path = os.path.join(here, "mdnrnn.msgpack")
+    if not os.path.exists(m_path):
         sequences = pipeline.load_sequences(latents)
         key = jax.random.fold_in(pipeline._key(config, "train-mdnrnn"), iteration)
         result = train_mdnrnn(mdnrnn_model, sequences, key, epochs=config.mdnrnn_epochs,
                               batch_size=config.mdnrnn_batch_size, learning_rate=config.mdnrnn_learning_rate,
-                              params=mdnrnn_params,
+                              params=mdnrnn_params, checkpoint=m_path + pipeline.PARTIAL,
                               on_epoch=lambda epoch, values: log(f"iteration {iteration}: train-mdnrnn: epoch "
                                                                  f"{epoch}: " + pipeline._show(values)))
         pipeline._write_json(os.path.join(here, "mdnrnn.json"), {"episodes": int(sequences.mean.shape[0]),
                                                                  "history": result.history})
-        pipeline.save_params(os.path.join(here, "mdnrnn.msgpack"), result.params)
+        pipeline.save_params(m_path, result.params)
+        pipeline.remove_partial(m_path)
     prefixed = lambda line: log(f"iteration {iteration}: {line}")  # noqa: E731
     pipeline.stage_evolve(here, config, task, prefixed)
     pipeline.stage_eval(here, config, task, prefixed)

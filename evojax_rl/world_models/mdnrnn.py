@@ -223,6 +223,7 @@ def train_mdnrnn(
     sample_latents: bool = True,
     params: Any = None,
     on_epoch: Callable[[int, dict[str, float]], None] | None = None,
+    checkpoint: str | None = None,
 ) -> TrainResult:
     """Trains M teacher-forced on episodes with Adam (Ha & Schmidhuber 2018, appendix A.2).
 
@@ -238,6 +239,8 @@ def train_mdnrnn(
       sample_latents: draw ``z ~ N(mean, exp(log_var))`` each epoch (default); False trains on the means.
       params: start from these instead of a fresh initialisation.
       on_epoch: called after each epoch with ``(epoch, {"loss", "z_nll", "done_bce"})``, epoch means.
+      checkpoint: a file for a checkpoint after every epoch; where it exists, training continues after its
+        last epoch with the same end result (:mod:`evojax_rl.world_models.epochs`). Default None: none.
 
     Returns:
       :class:`~evojax_rl.world_models.vae.TrainResult` with per-epoch ``loss``, ``z_nll`` (nats per latent
@@ -272,7 +275,8 @@ def train_mdnrnn(
         update, params, opt_state, count=count, batch_size=batch_size, epochs=epochs, key=key,
         batch_of=lambda rows: tuple(jnp.asarray(array[rows]) for array in sequences),
         names=("loss", "z_nll", "done_bce"), owner="train_mdnrnn", advice="lower learning_rate or grad_clip",
-        on_epoch=on_epoch)
+        on_epoch=on_epoch, checkpoint=checkpoint,
+        settings={"learning_rate": learning_rate, "grad_clip": grad_clip, "sample_latents": sample_latents})
     return TrainResult(params, history)
 
 

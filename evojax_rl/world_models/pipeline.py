@@ -20,7 +20,9 @@ Ha & Schmidhuber (2018), "World Models", arXiv:1803.10122, the procedures of sec
    again, evaluate, in ``iteration_<k>/`` (:mod:`~evojax_rl.world_models.iterate`); ``iterations.json``.
 
 Each stage writes its outputs into the run directory and is skipped when they exist, so an interrupted
-pipeline resumes at the stage it was in (collect resumes shard by shard). Files (all written atomically):
+pipeline resumes at the stage it was in: collect shard by shard, V and M after their last finished epoch
+(``vae.msgpack.partial``, ``mdnrnn.msgpack.partial``), the evolve stage after its last chunk
+(``controller.msgpack.partial``), each ending with the bytes of an uninterrupted run. Files (all written atomically):
 ``config.json``, ``rollouts/shard-NNNNN.npz``, ``vae.msgpack`` + ``vae.json`` (loss history) +
 ``vae_reconstructions.png``, ``latents.npz``, ``mdnrnn.msgpack`` + ``mdnrnn.json``, ``controller.msgpack`` +
 ``evolve.json`` (per-generation returns; in the dream, the virtual score), ``eval.json`` (the real returns),
@@ -40,6 +42,7 @@ import dataclasses
 import io
 import json
 import os
+import time
 import zipfile
 from typing import Any, Callable, NamedTuple
 
@@ -560,7 +563,7 @@ def stage_vae(run_dir: str, config: WorldModelsConfig, task: Task, log) -> None:
     frames = load_episodes(os.path.join(run_dir, "rollouts")).frames
     result = train_vae(model, frames, _key(config, "train-vae"), epochs=config.vae_epochs,
                        batch_size=config.vae_batch_size, learning_rate=config.vae_learning_rate,
-                       kl_tolerance=config.kl_tolerance,
+                       kl_tolerance=config.kl_tolerance, checkpoint=path + PARTIAL,
                        on_epoch=lambda epoch, values: log(f"train-vae: epoch {epoch}: " + _show(values)))
     _write_json(os.path.join(run_dir, "vae.json"), {"frames": int(frames.shape[0]), "history": result.history})
     from evojax_rl.world_models.pictures import reconstruction_png
@@ -568,6 +571,16 @@ def stage_vae(run_dir: str, config: WorldModelsConfig, task: Task, log) -> None:
     shown = np.linspace(0, frames.shape[0] - 1, min(8, frames.shape[0])).astype(int)
     reconstruction_png(model, result.params, frames[shown], os.path.join(run_dir, "vae_reconstructions.png"))
     save_params(path, result.params)
+    remove_partial(path)
+
+
+PARTIAL = ".partial"   # suffix of a stage's epoch (or chunk) checkpoint beside the output it becomes
+
+
+def remove_partial(path: str) -> None:
+    """Deletes ``path``'s checkpoint once ``path`` itself is written (the stage is done)."""
+    if os.path.exists(path + PARTIAL):
+        os.remove(path + PARTIAL)
 
 
 def _show(values: dict) -> str:
@@ -612,10 +625,12 @@ def stage_mdnrnn(run_dir: str, config: WorldModelsConfig, task: Task, log) -> No
     model = models(config, task).mdnrnn
     result = train_mdnrnn(model, sequences, _key(config, "train-mdnrnn"), epochs=config.mdnrnn_epochs,
                           batch_size=config.mdnrnn_batch_size, learning_rate=config.mdnrnn_learning_rate,
+                          checkpoint=path + PARTIAL,
                           on_epoch=lambda epoch, values: log(f"train-mdnrnn: epoch {epoch}: " + _show(values)))
     _write_json(os.path.join(run_dir, "mdnrnn.json"), {"episodes": int(sequences.mean.shape[0]),
                                                        "history": result.history})
     save_params(path, result.params)
+    remove_partial(path)
 
 
 def build_controller(config: WorldModelsConfig, task: Task) -> Policy:
@@ -643,27 +658,50 @@ def make_solver(config: WorldModelsConfig):
 
 
 def stage_evolve(run_dir: str, config: WorldModelsConfig, task: Task, log) -> None:
-    """The evolve stage: C's centre after ``generations`` (``controller.msgpack``, ``evolve.json``)."""
-    from evojax_rl.evolve import evolve
+    """The evolve stage: C's centre after ``generations`` (``controller.msgpack``, ``evolve.json``).
+
+    The generation carry is checkpointed after every chunk (``controller.msgpack.partial``, with the curve
+    so far); an interrupted stage continues from it with the numbers of an uninterrupted run."""
+    from evojax_rl import checkpoint as checkpoint_lib
+    from evojax_rl.evolve import evolve, make_generation, with_solver
+    from evojax_rl.rollout import rollout_config
 
     path = os.path.join(run_dir, "controller.msgpack")
     if os.path.exists(path):
         return
     train_task, policy = training_setup(run_dir, config, task)
-    eval_every = max(1, config.generations // 10)
-    result = evolve(train_task, policy, make_solver(config), generations=config.generations, seed=config.seed,
-                    episodes_per_candidate=config.episodes_per_candidate, normalize_obs=False,
-                    episode_length=train_task.episode_length,   # explicit: see evaluate_real
-                    eval_every=eval_every, eval_episodes=min(config.eval_episodes, 16),
-                    callback=lambda info: log(f"evolve ({config.train_in}): generation {info['generation']}: "
-                                              f"centre {float(info['evaluation']['mean']):.2f}"))
-    history = {name: np.asarray(result.history[name]).tolist() for name in ("max_return", "mean_return")}
-    evaluations = [{"generation": e["generation"], "mean": float(e["mean"]), "std": float(e["std"])}
-                   for e in result.evaluations]
-    _write_json(os.path.join(run_dir, "evolve.json"), {"train_in": config.train_in, "history": history,
-                                                       "evaluations": evaluations,
-                                                       "wall_seconds": result.wall_seconds})
+    solver = make_solver(config)
+    rollout = with_solver(rollout_config(episodes_per_candidate=config.episodes_per_candidate, normalize_obs=False,
+                                         episode_length=train_task.episode_length),   # explicit: see evaluate_real
+                          solver)
+    identity = dataclasses.asdict(config)
+    partial = path + PARTIAL
+    carry, record = None, {"history": {"max_return": [], "mean_return": []}, "evaluations": [], "wall_seconds": 0.0}
+    if os.path.exists(partial):
+        init, _ = make_generation(train_task, policy, solver, rollout)
+        carry, meta = checkpoint_lib.load(partial, jax.eval_shape(init, jax.random.PRNGKey(config.seed)),
+                                          config=identity)
+        record = meta["extra"]
+        log(f"evolve ({config.train_in}): resuming after generation {meta['generation']} from {partial}")
+    began = time.perf_counter() - record["wall_seconds"]
+
+    def on_chunk(info):
+        for name in record["history"]:
+            record["history"][name].extend(np.asarray(getattr(info["metrics"], name)).tolist())
+        evaluation = info["evaluation"]
+        record["evaluations"].append({"generation": int(evaluation["generation"]),
+                                      "mean": float(evaluation["mean"]), "std": float(evaluation["std"])})
+        record["wall_seconds"] = time.perf_counter() - began
+        checkpoint_lib.save(partial, info["carry"], generation=info["generation"], config=identity, extra=record)
+        centre = record["evaluations"][-1]["mean"]
+        log(f"evolve ({config.train_in}): generation {info['generation']}: centre {centre:.2f}")
+
+    result = evolve(train_task, policy, solver, generations=config.generations, seed=config.seed, rollout=rollout,
+                    eval_every=max(1, config.generations // 10), eval_episodes=min(config.eval_episodes, 16),
+                    callback=on_chunk, carry=carry)
+    _write_json(os.path.join(run_dir, "evolve.json"), {"train_in": config.train_in, **record})
     save_params(path, jax.tree_util.tree_map(np.asarray, result.center))
+    remove_partial(path)
 
 
 def real_agent(run_dir: str, config: WorldModelsConfig, task: Task) -> Policy:

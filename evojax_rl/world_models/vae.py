@@ -196,6 +196,7 @@ def train_vae(
     kl_tolerance: float = 0.5,
     params: Any = None,
     on_epoch: Callable[[int, dict[str, float]], None] | None = None,
+    checkpoint: str | None = None,
 ) -> TrainResult:
     """Trains V on frames with Adam (Ha & Schmidhuber 2018, appendix A.1; see the module docstring).
 
@@ -211,6 +212,8 @@ def train_vae(
         ``kl_tolerance * latent_size``. Default 0.5 (the paper's).
       params: start from these instead of a fresh initialisation (continued training).
       on_epoch: called after each epoch with ``(epoch, {"loss", "reconstruction", "kl"})``, epoch means.
+      checkpoint: a file for a checkpoint after every epoch; where it exists, training continues after its
+        last epoch with the same end result (:mod:`evojax_rl.world_models.epochs`). Default None: none.
 
     Returns:
       :class:`TrainResult` with ``history`` keys ``loss``, ``reconstruction``, ``kl`` (one entry per epoch, the
@@ -246,7 +249,8 @@ def train_vae(
     params, history = train_epochs(
         update, params, opt_state, count=count, batch_size=batch_size, epochs=epochs, key=key,
         batch_of=lambda rows: (jnp.asarray(as_float_frames(frames[rows])),),
-        names=("loss", "reconstruction", "kl"), owner="train_vae", advice="lower learning_rate", on_epoch=on_epoch)
+        names=("loss", "reconstruction", "kl"), owner="train_vae", advice="lower learning_rate", on_epoch=on_epoch,
+        checkpoint=checkpoint, settings={"learning_rate": learning_rate, "kl_tolerance": kl_tolerance})
     return TrainResult(params, history)
 
 
