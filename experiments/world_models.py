@@ -19,8 +19,9 @@ they differ only in C, as in the sources' comparisons.
   reading [z, h] and only z, evolved in the real game.
 
 Budgets (``--budget``): ``smoke`` runs every stage in minutes on a 2-core CPU with tiny sizes (a check that the
-table runs end to end, not a result); ``cpu`` keeps the sources' model sizes but 200 collected episodes, three
-epochs of V and C evolved with pop 32 x 4 episodes for 30 generations (about an hour per row on a 2-core CPU);
+table runs end to end, not a result); ``cpu`` keeps the sources' model sizes but 200 collected episodes, one epoch
+of V, ten of M and C evolved with pop 32 x 4 episodes for 20 generations (about an hour for a table's first
+row on a 2-core CPU);
 ``device`` is sized for the device machine (16 cores for the real
 rollouts, one GPU for V, M and the dream); ``paper`` is the sources' data and population sizes (the
 generation count is ours: the sources train until their curves flatten). The chosen budget's settings are
@@ -62,8 +63,8 @@ BUDGET = {
     "smoke": dict(collect_episodes=4, episodes_per_shard=4, episode_length=50, vae_width=0.25, vae_epochs=1,
                   vae_batch_size=32, vae_learning_rate=1e-3, mdnrnn_epochs=5, mdnrnn_batch_size=4, pop_size=8,
                   generations=2, episodes_per_candidate=1, eval_episodes=4, workers=1, sigma=0.5),
-    "cpu": dict(collect_episodes=200, episodes_per_shard=50, vae_epochs=3, mdnrnn_epochs=20, mdnrnn_batch_size=16,
-                pop_size=32, generations=30, episodes_per_candidate=4, eval_episodes=100, workers=2),
+    "cpu": dict(collect_episodes=200, episodes_per_shard=50, vae_epochs=1, mdnrnn_epochs=10, mdnrnn_batch_size=16,
+                pop_size=32, generations=20, episodes_per_candidate=4, eval_episodes=100, workers=2),
     "device": dict(collect_episodes=1000, episodes_per_shard=50, vae_epochs=5, mdnrnn_epochs=20, pop_size=64,
                    generations=50, episodes_per_candidate=16, eval_episodes=100),
     "paper": dict(collect_episodes=10000, episodes_per_shard=100, vae_epochs=10, mdnrnn_epochs=20, pop_size=64,
