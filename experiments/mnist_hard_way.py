@@ -104,32 +104,19 @@ def adam_row(task, policy, seeds, generations, eval_every, learning_rate, scorer
     return curve, time.perf_counter() - began
 
 
-def evolution_row(task, policy, solver, seeds, generations, eval_every, scorers, *, vmapped: bool = True):
-    """The row's seeds vmapped in one program, or (``vmapped=False``) one run per seed after another: under
-    ``vmap`` a solver's ``lax.cond`` becomes a select that runs both branches, so CMA-ES would redo its
-    ``n x n`` eigendecomposition every generation instead of every ``1 / (10 n (c_1 + c_mu))``."""
+def evolution_row(task, policy, solver, seeds, generations, eval_every, scorers):
+    """The row's seeds vmapped in one program (CMA-ES too: its lazy eigendecomposition stays a branch under
+    ``vmap``, see :mod:`evojax_rl.solvers.branch`)."""
     settings = dict(generations=generations, eval_every=eval_every, eval_episodes=1, common_random_numbers=True,
                     normalize_obs=False)
-    if vmapped:
-        curve = []
+    curve = []
 
-        def record(report):
-            center = jax.vmap(solver.center)(report["carry"].solver_state)
-            curve.append((report["generation"], *[np.asarray(score(center)) for score in scorers]))
+    def record(report):
+        center = jax.vmap(solver.center)(report["carry"].solver_state)
+        curve.append((report["generation"], *[np.asarray(score(center)) for score in scorers]))
 
-        result = evolve(task, policy, solver, seeds=list(seeds), callback=record, **settings)
-        return curve, result.wall_seconds
-    curves, wall = [], 0.0
-    for seed in seeds:
-        curves.append([])
-
-        def record(report, curve=curves[-1]):
-            center = jax.tree_util.tree_map(lambda leaf: leaf[None], solver.center(report["carry"].solver_state))
-            curve.append((report["generation"], *[np.asarray(score(center))[0] for score in scorers]))
-
-        wall += evolve(task, policy, solver, seed=seed, callback=record, **settings).wall_seconds
-    return [(points[0][0], *[np.asarray(values) for values in list(zip(*points))[1:]])
-            for points in zip(*curves)], wall
+    result = evolve(task, policy, solver, seeds=list(seeds), callback=record, **settings)
+    return curve, result.wall_seconds
 
 
 def main(argv=None):
@@ -180,14 +167,12 @@ def main(argv=None):
                                    args.adam_learning_rate, scorers)
         else:
             solver = solver_for(name, args.pop_size, args.sigma, dimension)
-            curve, wall = evolution_row(task, policy, solver, args.seeds, args.generations, args.eval_every, scorers,
-                                        vmapped=name != "cma_es")
+            curve, wall = evolution_row(task, policy, solver, args.seeds, args.generations, args.eval_every, scorers)
         train, test = 100 * curve[-1][1], 100 * curve[-1][2]
         rows[name] = {"train": train.tolist(), "test": test.tolist(), "wall_seconds": wall,
                       "curve": [[g, (100 * a).tolist(), (100 * b).tolist()] for g, a, b in curve]}
         print(f"{name:10s} train {train.mean():5.1f} +- {train.std():4.1f}  test {test.mean():5.1f} +- "
-              f"{test.std():4.1f}  wall {wall:7.1f} s ({len(args.seeds)} seeds "
-              f"{'one after another' if name == 'cma_es' else 'vmapped'}, compile included)",
+              f"{test.std():4.1f}  wall {wall:7.1f} s ({len(args.seeds)} seeds vmapped, compile included)",
               flush=True)
         # after every row, so that a run stopped part-way keeps the rows it finished
         (out / "table.json").write_text(json.dumps({"header": header, "rows": rows}, indent=1))

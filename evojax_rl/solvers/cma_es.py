@@ -50,7 +50,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from evojax_rl import shaping as shaping_lib
-from evojax_rl.solvers import base, termination
+from evojax_rl.solvers import base, branch, termination
 
 MAX_CONDITION = 1e14
 MAX_LOG_SIGMA_CHANGE = 1.0
@@ -252,10 +252,12 @@ def cma_es(
                       + c.c_mu * (y.T * weights_circ) @ y)                                    # eq. 47
         covariance = (covariance + covariance.T) / 2
         due = (generation - state.decomposed_at).astype(jnp.float32) >= c.decomposition_gap
-        covariance, eigenvectors, scales, decomposed_at = jax.lax.cond(
+        # branch.cond, not lax.cond: vmapped over seeds, a lax.cond would decompose in every generation
+        covariance, eigenvectors, scales, decomposed_at = branch.cond(
             due,
-            lambda: (*_decompose(covariance), generation),
-            lambda: (covariance, state.eigenvectors, state.scales, state.decomposed_at),
+            lambda ops: (*_decompose(ops[0]), ops[4]),
+            lambda ops: ops[:4],
+            (covariance, state.eigenvectors, state.scales, state.decomposed_at, generation),
         )
 
         new_state = CMAESState(
