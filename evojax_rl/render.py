@@ -45,19 +45,17 @@ class RenderError(RuntimeError):
     """MuJoCo could not render offline on any OpenGL backend tried (the message says which and why)."""
 
 
-def record_episode(task: Task, policy: Policy, params, obs_stats: normalize.RunningStats, key: jax.Array,
-                   rollout: RolloutConfig | None = None, **fields):
-    """Runs one episode and returns ``(states [T+1] stacked TaskStates, episode length, return)``.
-
-    ``rollout`` (and ``fields``, :class:`~evojax_rl.rollout.RolloutConfig` fields) gives the episode length
-    and the observation normalisation, as in training: the policy sees what the rollout would show it."""
+def episode_recorder(task: Task, policy: Policy, obs_stats: normalize.RunningStats,
+                     rollout: RolloutConfig | None = None, **fields):
+    """A jitted ``record(params, key) -> (states [T+1] stacked TaskStates, episode length, return)``: one
+    compiled program for any number of recordings (:func:`record_episode` records one)."""
     rollout = rollout_config(rollout, **fields)
     length = rollout.length(task)
     shift, scale = normalize.standardizer(obs_stats)
-    own = policy_params(task, params)   # the policy's part of a candidate whose task simulates the rest (a body)
 
     @jax.jit
-    def run(key):
+    def run(params, key):
+        own = policy_params(task, params)   # the policy's part of a candidate whose task simulates the rest (a body)
         reset_key, policy_key = jax.random.split(key)
         state = reset_candidate(task, params, reset_key)
 
@@ -75,7 +73,16 @@ def record_episode(task: Task, policy: Policy, params, obs_stats: normalize.Runn
         states = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a, b]), first, states)
         return states, jnp.sum(~was_done), jnp.sum(rewards)
 
-    states, steps, total = run(key)
+    return run
+
+
+def record_episode(task: Task, policy: Policy, params, obs_stats: normalize.RunningStats, key: jax.Array,
+                   rollout: RolloutConfig | None = None, **fields):
+    """Runs one episode and returns ``(states [T+1] stacked TaskStates, episode length, return)``.
+
+    ``rollout`` (and ``fields``, :class:`~evojax_rl.rollout.RolloutConfig` fields) gives the episode length
+    and the observation normalisation, as in training: the policy sees what the rollout would show it."""
+    states, steps, total = episode_recorder(task, policy, obs_stats, rollout, **fields)(params, key)
     return states, int(steps), float(total)
 
 

@@ -328,6 +328,26 @@ def dream(trained):
     return dream_task(m_model, m_params, sequences.mean[:, 0], temperature=1.0, episode_length=EPISODE_LENGTH)
 
 
+def test_dream_gif_shows_the_median_of_eight_dreamed_episodes(dream, trained, tmp_path):
+    from PIL import Image
+
+    from evojax_rl.render import episode_recorder
+    from evojax_rl.world_models import pictures
+
+    v_model, v_params = trained[0], trained[1]
+    c = controller(4, 16, 2, head="argmax")
+    params = c.init(jax.random.PRNGKey(3), 4 + 16, 2)
+    key = jax.random.PRNGKey(5)
+    record = episode_recorder(dream, c, normalize.init((dream.obs_size,)), normalize_obs=False)
+    totals = sorted(float(record(params, jax.random.fold_in(key, i))[2]) for i in range(8))
+    steps, total = pictures.dream_gif(v_model, v_params, dream, c, params, str(tmp_path / "d.gif"), key=key)
+    assert total == totals[4] and steps == total          # the survival reward: 1 per dreamed step
+    with Image.open(tmp_path / "d.gif") as gif:
+        assert gif.n_frames == steps + 1
+    single = pictures.dream_gif(v_model, v_params, dream, c, params, str(tmp_path / "one.gif"), key=key, candidates=1)
+    assert single[1] == float(record(params, key)[2])
+
+
 def test_dream_is_a_vmappable_task(dream, trained):
     m_model, sequences = trained[2], trained[4]
     assert isinstance(dream, Task) and dream.obs_size == 4 + 16 and dream.discrete and dream.action_size == 2

@@ -7,7 +7,7 @@
 - :func:`real_gif`: one episode of the agent in a JAX pixel task, each real frame beside V's reconstruction of
   it (what C's ``z`` retains of the frame).
 
-Episodes are recorded with :func:`evojax_rl.render.record_episode` and written with
+Episodes are recorded with :func:`evojax_rl.render.episode_recorder` and written with
 :func:`evojax_rl.render.write_video` (Pillow's GIF writer), frames scaled up ``scale`` times (nearest
 neighbour) so that a 64x64 frame is visible.
 """
@@ -45,21 +45,31 @@ def reconstruction_png(model: VAE, params, frames, path: str, *, scale: int = 2)
     Image.fromarray(_scaled(_uint8(np.concatenate(rows, axis=0)), scale)).save(path)
 
 
-def _record(task: Task, policy: Policy, params, key: jax.Array):
+def _record(task: Task, policy: Policy, params, key: jax.Array, candidates: int = 1):
+    """The episode of median return among ``candidates`` episodes (keys ``fold_in(key, i)``; one: ``key``
+    itself), as :func:`evojax_rl.render.record_episode` returns it."""
     from evojax_rl import normalize
-    from evojax_rl.render import record_episode
+    from evojax_rl.render import episode_recorder
 
     if task.host_rollout is not None:
         raise ValueError(f"task {task.name!r} runs on the host (Gymnasium): only JAX tasks are recorded here")
-    return record_episode(task, policy, params, normalize.init((task.obs_size,)), key, normalize_obs=False)
+    record = episode_recorder(task, policy, normalize.init((task.obs_size,)), normalize_obs=False)
+    keys = [key] if candidates == 1 else [jax.random.fold_in(key, i) for i in range(candidates)]
+    totals = [float(record(params, k)[2]) for k in keys] if candidates > 1 else [0.0]
+    chosen = keys[int(np.argsort(totals, kind="stable")[len(totals) // 2])]
+    states, steps, total = record(params, chosen)
+    return states, int(steps), float(total)
 
 
 def dream_gif(model: VAE, vae_params, dream: Task, controller: Policy, params, path: str, *, key: jax.Array,
-              scale: int = 4, fps: float = 25.0) -> tuple[int, float]:
+              scale: int = 4, fps: float = 25.0, candidates: int = 8) -> tuple[int, float]:
     """Writes ``path``: C's episode in ``dream`` (a :func:`~evojax_rl.world_models.dream.dream_task`), each
-    dreamed latent decoded by V. Returns ``(steps, dreamed return)``."""
+    dreamed latent decoded by V: of ``candidates`` dreamed episodes (default 8), the one of median return, so
+    that one unlucky draw of M's done (a 4-step dream) does not stand for C. Returns ``(steps, dreamed
+    return)``."""
     scale = checks.positive_int(scale, "scale")
-    states, steps, total = _record(dream, controller, params, key)
+    candidates = checks.positive_int(candidates, "candidates")
+    states, steps, total = _record(dream, controller, params, key, candidates)
     frames = np.asarray(jax.jit(model.decode)(vae_params, states.env.z[:steps + 1]))
     from evojax_rl.render import write_video
 

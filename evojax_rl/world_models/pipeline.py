@@ -761,7 +761,8 @@ def stage_dream(run_dir: str, config: WorldModelsConfig, task: Task, log) -> Non
     length = config.dream_episode_length or config.episode_length or task.episode_length
     dream = dream_task(mdnrnn_model, mdnrnn_params, starts, temperature=config.temperature, episode_length=length)
     steps, total = pictures.dream_gif(vae_model, vae_params, dream, controller_policy, params, path, key=key)
-    log(f"dream: dream.gif, a dreamed episode of {steps} steps (dream return {total:.1f}) decoded by V")
+    log(f"dream: dream.gif, a dreamed episode of {steps} steps (dream return {total:.1f}, the median of 8) "
+        "decoded by V")
 
 
 def stage_iterate(run_dir: str, config: WorldModelsConfig, task: Task, log) -> None:
