@@ -3,6 +3,7 @@ criteria on pycma's own distribution, and our CMA-ES stopping on a sphere when a
 
 from __future__ import annotations
 
+import math
 import warnings
 
 import cma
@@ -158,11 +159,63 @@ def test_cma_es_stops_on_a_sphere_when_pycma_does():
             return jax.lax.scan(step, (state, history), jnp.arange(250))[1]
 
         bits = np.asarray(jax.jit(jax.vmap(run))(jax.random.split(jax.random.PRNGKey(0), seeds)))
-    iterations, reasons = [], set()
+    iterations, reasons = [], []
     for row in bits:
         first = int(np.flatnonzero(row)[0])
         iterations.append(first + 1)
-        reasons |= set(termination.criteria_names(row[first]))
-    assert reasons == pycma_reasons == {"tolfun"}, (reasons, pycma_reasons)
+        reasons.append(set(termination.criteria_names(row[first])))
+    # Every seed stops by tolfun; at float64's resolution of 1e3 the values may also tie in that generation
+    # (tolflatfitness: without the tutorial's widening on ties, as pycma 4.x).
+    assert pycma_reasons == {"tolfun"} and all("tolfun" in r and r <= {"tolfun", "tolflatfitness"}
+                                               for r in reasons), (reasons, pycma_reasons)
     ratio = np.median(iterations) / np.median(pycma_iterations)
     assert 0.85 < ratio < 1.15, (iterations, pycma_iterations)
+
+
+@pytest.mark.parametrize("factory", [solvers.cma_es, solvers.sep_cma_es])
+def test_flat_fitness_widens_with_the_tutorials_rule_and_not_with_pycmas(factory):
+    """A generation of equal fitness: "widen" multiplies sigma by exp(0.2 + c_sigma / d_sigma) on top of the
+    path's change, "keep" (pycma 4.x, the default with constants="pycma") leaves the path's change alone."""
+    from evojax_rl.solvers.cma_es import cma_constants
+    from evojax_rl.solvers.sep_cma_es import sep_cma_constants
+
+    with jax.enable_x64(True):
+        sigmas = {}
+        for constants, rule in (("pycma", None), ("pycma", "widen"), ("pycma", "keep"), ("tutorial", None)):
+            solver = factory(8, sigma=0.5, constants=constants, flat_fitness=rule)
+            state = solver.init(jax.random.PRNGKey(0), jnp.zeros(5))
+            population, state = solver.ask(jax.random.PRNGKey(1), state)
+            sigmas[constants, rule] = float(solver.tell(state, population, jnp.zeros(8)).sigma)
+        c = (cma_constants if factory is solvers.cma_es else sep_cma_constants)(5, 8, constants="pycma")
+        assert sigmas["pycma", None] == sigmas["pycma", "keep"]
+        widening = math.exp(0.2 + c.c_sigma / c.d_sigma)
+        assert sigmas["pycma", "widen"] / sigmas["pycma", "keep"] == pytest.approx(widening, rel=1e-12)
+        assert sigmas["tutorial", None] > sigmas["pycma", "keep"]
+    with pytest.raises(ValueError, match=r"flat_fitness must be one of \('widen', 'keep'\), got 'grow'"):
+        factory(8, flat_fitness="grow")
+
+
+def test_bipop_with_pycmas_rule_ends_a_run_on_flat_fitness_as_pycma_does():
+    """On a plateau (the floor of the sphere), pycma's run ends by tolflatfitness; so does BIPOP's first run of
+    our CMA-ES with constants="pycma" (with the tutorial's widening, flat fitness never lasts two generations)."""
+    from evojax_rl.solvers import restarts
+
+    def plateau(x):
+        return -jnp.floor(jnp.sum(x**2) * 4)
+
+    stops = {}
+    with jax.enable_x64(True):
+        for constants in ("pycma", "tutorial"):
+            solver = restarts.bipop(lambda p: solvers.cma_es(p, sigma=0.5, constants=constants), pop_size=7,
+                                    max_restarts=1)
+            state, metrics = restarts.optimize(solver, plateau, jnp.full(3, 2.0), generations=300,
+                                               key=jax.random.PRNGKey(0))
+            first = int(np.flatnonzero(np.asarray(metrics.stopped))[0]) if np.any(metrics.stopped) else None
+            stops[constants] = first
+            if constants == "pycma":
+                assert first is not None and first < 100
+                flat_bit = 1 << termination.CRITERIA.index("tolflatfitness")
+                state_first, _ = restarts.optimize(solver, plateau, jnp.full(3, 2.0), generations=first + 1,
+                                                   key=jax.random.PRNGKey(0))
+                assert int(state_first.stop_bits) & flat_bit
+    assert stops["tutorial"] is None or stops["tutorial"] > stops["pycma"]

@@ -675,7 +675,8 @@ def test_doom_and_skiing_name_the_extra(env_id, package, monkeypatch):
         return real_import(name, *args, **kwargs)
 
     monkeypatch.setattr(importlib, "import_module", missing)     # as where the extra is not installed
-    with pytest.raises(ValueError, match=rf'{env_id} needs the {package} package .*pip install "evojax_rl\[worldmodels\]"'):
+    refusal = rf'{env_id} needs the {package} package .*pip install "evojax_rl\[worldmodels\]"'
+    with pytest.raises(ValueError, match=refusal):
         frame_task(env_id, workers=1, num_envs=1)
 
 

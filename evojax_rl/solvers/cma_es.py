@@ -28,10 +28,12 @@ Lazy eigendecomposition (section B.2): ``B`` and ``D`` are refreshed only when `
 generations have passed since the last decomposition, as in pycma; in between the stored ``B`` and ``D`` serve
 for sampling and for ``C^{-1/2}``. Numerical safeguards (section B.3): ``C`` is kept exactly symmetric, its
 eigenvalues are floored at a tiny positive value, and the diagonal is raised when the condition number passes
-``1e14``; a generation whose best and ``ceil(0.1 + lambda / 4)``-th best fitness tie increases sigma by
-``exp(0.2 + c_sigma / d_sigma)`` (the flat-fitness rule); sigma changes by at most a factor ``e`` per
-generation (as pycma's ``max_delta_log_sigma``); a generation with no finite fitness leaves the distribution
-unchanged.
+``1e14``; with ``flat_fitness="widen"`` (the tutorial's rule, the default with its constants) a generation whose
+best and ``ceil(0.1 + lambda / 4)``-th best fitness tie increases sigma by ``exp(0.2 + c_sigma / d_sigma)``, while
+``"keep"`` (pycma 4.x, the default with ``constants="pycma"``) leaves sigma to the path and lets the
+``tolflatfitness`` criterion end the run (a restart strategy then restarts it); sigma changes by at most a
+factor ``e`` per generation (as pycma's ``max_delta_log_sigma``); a generation with no finite fitness leaves the
+distribution unchanged.
 
 Reproducibility on the CPU: JAX runs the eigendecomposition there with a LAPACK whose rounding depends on its
 BLAS's thread count (``OPENBLAS_NUM_THREADS``), and while many of ``C``'s eigenvalues are still equal (early
@@ -129,6 +131,28 @@ def check_constants(constants, *, solver: str) -> str:
     return base.check_choice(constants, "constants", CONSTANT_SETS, solver=solver)
 
 
+FLAT_FITNESS_RULES = ("widen", "keep")
+
+
+def check_flat_fitness(flat_fitness, constants: str, *, solver: str) -> str:
+    """The flat-fitness rule: ``flat_fitness`` if it names one, else (None) the constant set's: ``"widen"`` for
+    the tutorial's, ``"keep"`` for pycma's."""
+    if flat_fitness is None:
+        return "keep" if constants == "pycma" else "widen"
+    return base.check_choice(flat_fitness, "flat_fitness", FLAT_FITNESS_RULES, solver=solver)
+
+
+def flat_fitness_step(order_key, order, pop_size: int, c: CMAConstants, rule: str):
+    """The log-sigma increment of the flat-fitness rule (tutorial, section B.3): when the best and the
+    ``ceil(0.1 + lambda / 4)``-th best tie, the ranking carries no information; ``"widen"`` widens the search
+    by ``0.2 + c_sigma / d_sigma``, ``"keep"`` adds nothing."""
+    if rule == "keep":
+        return 0.0
+    tie_index = min(pop_size - 1, math.ceil(0.1 + pop_size / 4) - 1)
+    flat = order_key[order[0]] == order_key[order[tie_index]]
+    return jnp.where(flat, 0.2 + c.c_sigma / c.d_sigma, 0.0)
+
+
 class CMAESState(NamedTuple):
     mean: Any                  # pytree like params: m
     sigma: jax.Array           # scalar step size
@@ -149,6 +173,7 @@ def cma_es(
     sigma: float = 1.0,
     active: bool = True,
     constants: str = "tutorial",
+    flat_fitness: str | None = None,
     shaping: base.Shaping | None = None,
     tolerances: dict | termination.Tolerances | None = None,
 ) -> base.Solver:
@@ -163,6 +188,9 @@ def cma_es(
       active: use the negative (active CMA) weights of eq. 53 in the covariance update. Default True.
       constants: the step-size constants ``c_sigma, d_sigma``: ``"tutorial"`` (eq. 55) or ``"pycma"``
         (pycma 4.x's CSA; see the module docstring). Default ``"tutorial"``.
+      flat_fitness: ``"widen"`` (raise sigma when the fitness is flat) or ``"keep"`` (leave it; pycma 4.x, whose
+        ``tolflatfitness`` criterion then ends the run). Default None: ``"keep"`` with ``constants="pycma"``,
+        else ``"widen"``.
       shaping: fitness transform applied before ranking (monotone transforms change nothing; weight decay
         does). Default :func:`evojax_rl.shaping.identity`.
       tolerances: thresholds of ``stop`` (:class:`~evojax_rl.solvers.termination.Tolerances` or a dict of its
@@ -177,6 +205,7 @@ def cma_es(
     pop_size = resolve_pop_size(pop_size, dimension, solver=name)
     sigma = base.check_positive(sigma, "sigma", solver=name)
     constant_set = check_constants(constants, solver=name)
+    flat_rule = check_flat_fitness(flat_fitness, constant_set, solver=name)
     shaping = base.check_shaping(shaping_lib.identity() if shaping is None else shaping, solver=name)
     tolerances = termination.check_tolerances(tolerances, solver=name)
 
@@ -229,10 +258,7 @@ def cma_es(
             c.c_sigma * (2 - c.c_sigma) * c.mueff) * whitened_mean
         norm_sigma = jnp.linalg.norm(path_sigma)
         log_sigma_change = (c.c_sigma / c.d_sigma) * (norm_sigma / c.chi_n - 1)
-        # Flat fitness (section B.3): the ranking carries no information, so widen the search.
-        tie_index = min(pop_size - 1, math.ceil(0.1 + pop_size / 4) - 1)
-        flat = order_key[order[0]] == order_key[order[tie_index]]
-        log_sigma_change = log_sigma_change + jnp.where(flat, 0.2 + c.c_sigma / c.d_sigma, 0.0)
+        log_sigma_change = log_sigma_change + flat_fitness_step(order_key, order, pop_size, c, flat_rule)
         # At most a factor e per generation (pycma's max_delta_log_sigma): one wild path cannot blow sigma up.
         log_sigma_change = jnp.clip(log_sigma_change, -MAX_LOG_SIGMA_CHANGE, MAX_LOG_SIGMA_CHANGE)
         new_sigma = state.sigma * jnp.exp(log_sigma_change)

@@ -37,7 +37,9 @@ from evojax_rl.solvers.cma_es import (
     CMAConstants,
     CMAESState,
     check_constants,
+    check_flat_fitness,
     cma_constants,
+    flat_fitness_step,
     resolve_pop_size,
 )
 
@@ -60,6 +62,7 @@ def sep_cma_es(
     dimension: int | None = None,
     sigma: float = 1.0,
     constants: str = "tutorial",
+    flat_fitness: str | None = None,
     shaping: base.Shaping | None = None,
     tolerances: dict | termination.Tolerances | None = None,
 ) -> base.Solver:
@@ -71,6 +74,8 @@ def sep_cma_es(
       sigma: initial step size (> 0). Default 1.0.
       constants: the step-size constants ``c_sigma, d_sigma``, ``"tutorial"`` or ``"pycma"`` (see
         :mod:`evojax_rl.solvers.cma_es`). Default ``"tutorial"``.
+      flat_fitness: ``"widen"`` or ``"keep"``, as :func:`~evojax_rl.solvers.cma_es.cma_es`'s (default: the
+        constant set's).
       shaping: fitness transform applied before ranking. Default :func:`evojax_rl.shaping.identity`.
       tolerances: thresholds of ``stop`` (:class:`~evojax_rl.solvers.termination.Tolerances` or a dict).
         Default pycma's.
@@ -84,6 +89,7 @@ def sep_cma_es(
     pop_size = resolve_pop_size(pop_size, dimension, solver=name)
     sigma = base.check_positive(sigma, "sigma", solver=name)
     constant_set = check_constants(constants, solver=name)
+    flat_rule = check_flat_fitness(flat_fitness, constant_set, solver=name)
     shaping = base.check_shaping(shaping_lib.identity() if shaping is None else shaping, solver=name)
     tolerances = termination.check_tolerances(tolerances, solver=name)
 
@@ -134,10 +140,7 @@ def sep_cma_es(
             c.c_sigma * (2 - c.c_sigma) * c.mueff) * (y_mean / state.scales)
         norm_sigma = jnp.linalg.norm(path_sigma)
         log_sigma_change = (c.c_sigma / c.d_sigma) * (norm_sigma / c.chi_n - 1)
-        # Flat fitness (tutorial, section B.3): the ranking carries no information, so widen the search.
-        tie_index = min(pop_size - 1, math.ceil(0.1 + pop_size / 4) - 1)
-        flat = order_key[order[0]] == order_key[order[tie_index]]
-        log_sigma_change = log_sigma_change + jnp.where(flat, 0.2 + c.c_sigma / c.d_sigma, 0.0)
+        log_sigma_change = log_sigma_change + flat_fitness_step(order_key, order, pop_size, c, flat_rule)
         log_sigma_change = jnp.clip(log_sigma_change, -MAX_LOG_SIGMA_CHANGE, MAX_LOG_SIGMA_CHANGE)
         new_sigma = state.sigma * jnp.exp(log_sigma_change)
 
