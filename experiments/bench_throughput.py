@@ -4,7 +4,7 @@ For every (environment, backend, population) it runs, each in its own process so
 is measured per program:
 
 - ``ours``: one full generation of evojax_rl (OpenAI-ES ask, every 1000-step rollout of an MLP 64-64 tanh
-  policy with observation normalisation, tell, statistics), fixed-length scan (``early_exit=False``, the
+  policy, or ``--hidden 32,32`` for evosax's network, with observation normalisation, tell, statistics), fixed-length scan (``early_exit=False``, the
   same work as the baselines); on a CPU with the population sharded over the CPU split into devices
   (``--cpu-devices``, default 1; ``auto``: the most cores dividing the population, :mod:`evojax_rl.cpu`;
   ``--cpu-devices 1,auto`` measures both, side by side), and with the rollout's episodes in blocks
@@ -141,12 +141,13 @@ def generation_keys(gens: int):
 
 
 def worker(env: str, backend: str, pop: int, steps: int, gens: int, early_exit: bool,
-           cpu_devices: str = "1", block_size: int | None = None) -> dict:
+           cpu_devices: str = "1", block_size: int | None = None, hidden: tuple[int, ...] = (64, 64)) -> dict:
     """One configuration of ours, in this process: compile once, time ``gens`` generations.
 
     ``cpu_devices``: ``"auto"`` (the most cores dividing ``pop``) or a count; on a CPU the population is
     sharded over that many devices (:mod:`evojax_rl.cpu`), on a GPU it changes nothing. ``block_size``: the
-    rollout's episodes per block (``make_generation(block_size=...)``), None for the whole population at once."""
+    rollout's episodes per block (``make_generation(block_size=...)``), None for the whole population at once.
+    ``hidden``: the MLP's hidden sizes (64-64 by default; 32-32 is evosax's network in ``evosax_worker``)."""
     from evojax_rl import cpu
     cpu.split(cpu.devices_for(pop) if cpu_devices == "auto" else int(cpu_devices))
 
@@ -156,7 +157,7 @@ def worker(env: str, backend: str, pop: int, steps: int, gens: int, early_exit: 
     from evojax_rl.evolve import make_chunk, make_generation
 
     task = tasks.brax(env, backend=backend, episode_length=steps)
-    policy = policies.mlp(hidden_sizes=(64, 64))
+    policy = policies.mlp(hidden_sizes=tuple(hidden))
     solver = solvers.openai_es(pop, sigma=0.05, learning_rate=0.01)
     init, step = make_generation(task, policy, solver, early_exit=early_exit, block_size=block_size)
     chunk = make_chunk(step, 1)
@@ -167,7 +168,7 @@ def worker(env: str, backend: str, pop: int, steps: int, gens: int, early_exit: 
     steady = steady_state(first_s, times, compiled, "ours")
     return {"mode": "ours", "env": env, "backend": backend, "pop": pop, "steps": steps,
             "device": str(jax.devices()[0].device_kind), "devices": len(jax.devices()), "block_size": block_size,
-            **steady, "env_steps_per_s": round(pop * steps / steady["sec_per_gen"]),
+            "hidden": list(hidden), **steady, "env_steps_per_s": round(pop * steps / steady["sec_per_gen"]),
             "simulated_steps_per_gen": [float(m.steps_simulated) for m in per_generation],
             "alive_steps_per_gen": [int(m.env_steps) for m in per_generation],
             "max_return": [float(m.max_return) for m in per_generation], "peak_gib": peak_gib()}
@@ -556,12 +557,22 @@ def parse_args(argv: list[str] | None = None):
                         help="--host: worker processes (default: the task's, the usable cores)")
     parser.add_argument("--num-envs", type=int, default=None,
                         help="--host: environments stepped together (default: the task's, 8 per worker)")
-    parser.add_argument("--worker", nargs=9,
-                        metavar=("MODE", "ENV", "BACKEND", "POP", "STEPS", "GENS", "EARLY", "CPUS", "BLOCK"),
-                        help=argparse.SUPPRESS)
+    parser.add_argument("--hidden", default="64,64",
+                        help="ours' MLP hidden sizes, comma list (default 64,64; evosax's network is 32,32, so "
+                             "--hidden 32,32 compares the same policy on both sides)")
+    # MODE ENV BACKEND POP STEPS GENS EARLY CPUS BLOCK [HIDDEN]
+    parser.add_argument("--worker", nargs="+", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.worker:
+        if len(args.worker) not in (9, 10):
+            parser.error(f"--worker takes 9 or 10 values, got {len(args.worker)}")
         return args
+    try:
+        args.hidden_sizes = tuple(int(part) for part in args.hidden.split(",") if part.strip())
+    except ValueError:
+        args.hidden_sizes = ()
+    if not args.hidden_sizes or min(args.hidden_sizes) < 1:
+        parser.error(f"--hidden takes a comma list of ints >= 1, e.g. 64,64 or 32,32; got {args.hidden!r}")
     if args.gens < 1:
         parser.error(f"--gens must be >= 1, got {args.gens}")
     args.peers = [part.strip() for part in args.peers.split(",") if part.strip()]
@@ -585,11 +596,12 @@ def parse_args(argv: list[str] | None = None):
 
 
 def run_worker(mode: str, env: str, backend: str, pop: str, steps: str, gens: str, early: str, cpus: str,
-               block: str) -> dict:
+               block: str, hidden: str = "64,64") -> dict:
     """The ``--worker`` entry: one measurement of one side in this process."""
     pop, steps, gens = int(pop), int(steps), int(gens)
     if mode == "ours":
-        return worker(env, backend, pop, steps, gens, early == "1", cpus, None if block == "none" else int(block))
+        return worker(env, backend, pop, steps, gens, early == "1", cpus, None if block == "none" else int(block),
+                      tuple(int(part) for part in hidden.split(",")))
     if mode == "raw":
         return raw_worker(env, backend, pop, steps, gens, int(cpus))
     return evosax_worker(env, backend, pop, steps, gens)
@@ -685,7 +697,8 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     print(f"\nsteps/s: pop x steps over the median timed generation after any retrace ({args.gens} timed); "
           "compile s: the first call plus any timed call that traced or compiled (a retrace); raw shards the "
-          "same batch over ours' devices (plain brax + jax.sharding); evosax runs on one device, as a user runs it")
+          "same batch over ours' devices (plain brax + jax.sharding); evosax runs on one device, as a user runs it; "
+          f"ours: MLP {'-'.join(map(str, args.hidden_sizes))} tanh, evosax: MLP 32-32 tanh")
     print("\n| env | backend | pop | ours devices | ours block | ours steps/s | raw devices | raw steps/s | "
           "evosax steps/s (1 device) | ours/raw | ours/evosax | ours peak GiB | evosax peak GiB | ours compile s | "
           "evosax compile s |")
@@ -709,7 +722,8 @@ def main(argv: list[str] | None = None) -> int:
                 for mode, cpus, block in runs:
                     label = (mode, str(cpus), block)
                     command = [sys.executable, os.path.abspath(__file__), "--worker", mode, env, backend, str(pop),
-                               str(args.steps), str(args.gens), "0", str(cpus), block]
+                               str(args.steps), str(args.gens), "0", str(cpus), block,
+                               ",".join(map(str, args.hidden_sizes))]
                     began, load_before = time.perf_counter(), os.getloadavg()[0]
                     found[label] = run_json(command, args.timeout)
                     found[label].update(mode=mode, env=env, backend=backend, pop=pop, label_devices=str(cpus),

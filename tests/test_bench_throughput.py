@@ -37,6 +37,15 @@ def test_gens_below_three_without_evosax_and_unknown_peers():
         bench_throughput.parse_args(["--gens", "3", "--peers", "ours,evojax"])
 
 
+def test_hidden_sizes_parse_and_bad_values_are_refused_naming_the_flag(capsys):
+    assert bench_throughput.parse_args(["--peers", "ours,raw"]).hidden_sizes == (64, 64)
+    assert bench_throughput.parse_args(["--hidden", "32,32", "--peers", "ours,raw"]).hidden_sizes == (32, 32)
+    for bad in ("32,x", "0", ""):
+        with pytest.raises(SystemExit):
+            bench_throughput.parse_args(["--hidden", bad, "--peers", "ours,raw"])
+        assert f"--hidden takes a comma list of ints >= 1, e.g. 64,64 or 32,32; got {bad!r}" in capsys.readouterr().err
+
+
 def _retracing_step():
     """A jitted step whose carry changes type after the first call (int32 in, float32 out), the way
     evosax's generation's carry goes from weak to strong dtypes: its second call retraces."""
