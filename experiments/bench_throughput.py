@@ -34,6 +34,10 @@ pool sizes and :mod:`evojax_rl.streaming`'s knobs to compare), and reports per g
 against the steps alive, the wall time, and the mean returns of every side (equal: the stream's episodes are
 the batch's).
 
+``--interleave`` runs every side in one process on one device instead, their timed generations interleaved round
+by round (the order rotated each round), so that a CPU whose speed drifts over minutes slows every side alike;
+``--hidden 64,64/32,32`` then measures ours with both networks beside evosax's 32-32.
+
 ``--host`` measures the Gymnasium host rollout instead (:func:`evojax_rl.tasks.gymnasium`, ``--envs`` are
 Gymnasium ids): env steps per second of whole generations of ours (OpenAI-ES ask, every episode of an MLP
 64-64 policy on ``--num-envs`` environments over ``--workers`` processes, one policy call per step, tell),
@@ -49,6 +53,7 @@ Usage (CPU here, GPU through the device tool with ``. .whl/prelude.sh`` first; s
     python experiments/bench_throughput.py --early-exit hopper --pops 1024 --gens 30
     python experiments/bench_throughput.py --stream hopper,walker2d,humanoid --backends spring --pops 64 --gens 10
     python experiments/bench_throughput.py --host --envs CartPole-v1,LunarLander-v3 --pops 64 --gens 3
+    python experiments/bench_throughput.py --interleave --envs ant --backends spring --pops 256 --gens 5 --hidden 64,64/32,32
 """
 
 from __future__ import annotations
@@ -153,16 +158,8 @@ def worker(env: str, backend: str, pop: int, steps: int, gens: int, early_exit: 
 
     import jax
 
-    from evojax_rl import policies, solvers, tasks
-    from evojax_rl.evolve import make_chunk, make_generation
-
-    task = tasks.brax(env, backend=backend, episode_length=steps)
-    policy = policies.mlp(hidden_sizes=tuple(hidden))
-    solver = solvers.openai_es(pop, sigma=0.05, learning_rate=0.01)
-    init, step = make_generation(task, policy, solver, early_exit=early_exit, block_size=block_size)
-    chunk = make_chunk(step, 1)
+    chunk, carry = build_ours(env, backend, pop, steps, early_exit, block_size, hidden)
     keys = generation_keys(gens)
-    carry = jax.block_until_ready(jax.jit(init)(jax.random.PRNGKey(0)))
     first_s, times, compiled, outs = timed_calls(chunk, carry, keys, "ours")
     per_generation = [jax.tree_util.tree_map(lambda leaf: leaf[0], metrics) for metrics in outs]
     steady = steady_state(first_s, times, compiled, "ours")
@@ -172,6 +169,23 @@ def worker(env: str, backend: str, pop: int, steps: int, gens: int, early_exit: 
             "simulated_steps_per_gen": [float(m.steps_simulated) for m in per_generation],
             "alive_steps_per_gen": [int(m.env_steps) for m in per_generation],
             "max_return": [float(m.max_return) for m in per_generation], "peak_gib": peak_gib()}
+
+
+def build_ours(env: str, backend: str, pop: int, steps: int, early_exit: bool = False, block_size: int | None = None,
+               hidden: tuple[int, ...] = (64, 64)):
+    """Ours' generation as ``(call, carry)``, ``call(carry, key) -> (carry, metrics)`` (one jitted chunk of one
+    generation): OpenAI-ES (sigma 0.05, Adam 0.01), MLP ``hidden`` tanh, observation normalisation."""
+    import jax
+
+    from evojax_rl import policies, solvers, tasks
+    from evojax_rl.evolve import make_chunk, make_generation
+
+    task = tasks.brax(env, backend=backend, episode_length=steps)
+    policy = policies.mlp(hidden_sizes=tuple(hidden))
+    solver = solvers.openai_es(pop, sigma=0.05, learning_rate=0.01)
+    init, step = make_generation(task, policy, solver, early_exit=early_exit, block_size=block_size)
+    carry = jax.block_until_ready(jax.jit(init)(jax.random.PRNGKey(0)))
+    return make_chunk(step, 1), carry
 
 
 def raw_worker(env_name: str, backend: str, pop: int, steps: int, gens: int, devices: int = 1) -> dict:
@@ -185,12 +199,30 @@ def raw_worker(env_name: str, backend: str, pop: int, steps: int, gens: int, dev
     """
     split_cpu(devices)
     import jax
+
+    mesh_devices = jax.devices()[:devices] if jax.devices()[0].platform == "cpu" else jax.devices()
+    built = build_raw(env_name, backend, pop, steps, mesh_devices)
+    if isinstance(built, str):
+        return {"mode": "raw", "env": env_name, "backend": backend, "pop": pop, "steps": steps,
+                "devices": len(mesh_devices), "error": built}
+    roll, _ = built
+    keys = generation_keys(gens)
+    first_s, times, compiled, _ = timed_calls(roll, None, keys, "raw")
+    steady = steady_state(first_s, times, compiled, "raw")
+    return {"mode": "raw", "env": env_name, "backend": backend, "pop": pop, "steps": steps,
+            "device": str(mesh_devices[0].device_kind), "devices": len(mesh_devices), **steady,
+            "env_steps_per_s": round(pop * steps / steady["sec_per_gen"]), "peak_gib": peak_gib()}
+
+
+def build_raw(env_name: str, backend: str, pop: int, steps: int, mesh_devices):
+    """The raw stepper of :func:`raw_worker` on ``mesh_devices`` as ``(call, None)``, ``call(None, key) ->
+    (None, returns [pop])``; or, where it cannot run, the reason (a str)."""
+    import jax
     import jax.numpy as jnp
     import numpy as np
     from brax import envs
     from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-    mesh_devices = jax.devices()[:devices] if jax.devices()[0].platform == "cpu" else jax.devices()
     if pop % len(mesh_devices):
         raise SystemExit(f"raw: pop {pop} must be divisible by the {len(mesh_devices)} devices")
     if backend == "mjx" and mesh_devices[0].platform == "cpu" and len(mesh_devices) > 1:
@@ -199,9 +231,8 @@ def raw_worker(env_name: str, backend: str, pop: int, steps: int, gens: int, dev
         # split"). Plain brax has no way around it; evojax_rl routes MJX's Cholesky, which a raw stepper must not.
         import jaxlib
         if tuple(int(part) for part in jaxlib.__version__.split(".")[:2]) < (0, 11):
-            return {"mode": "raw", "env": env_name, "backend": backend, "pop": pop, "steps": steps,
-                    "devices": len(mesh_devices), "error": "not run: MJX on a split CPU deadlocks in jaxlib "
-                    f"{jaxlib.__version__}'s batched LAPACK Cholesky (no raw ceiling on {len(mesh_devices)} devices)"}
+            return ("not run: MJX on a split CPU deadlocks in jaxlib "
+                    f"{jaxlib.__version__}'s batched LAPACK Cholesky (no raw ceiling on {len(mesh_devices)} devices)")
     batch = NamedSharding(Mesh(np.asarray(mesh_devices), ("population",)), PartitionSpec("population"))
     env = envs.create(env_name, backend=backend, episode_length=steps, auto_reset=False)
 
@@ -220,12 +251,7 @@ def raw_worker(env_name: str, backend: str, pop: int, steps: int, gens: int, dev
         (s, r), _ = jax.lax.scan(body, (s, jnp.zeros(pop)), jnp.arange(steps, dtype=jnp.float32))
         return None, jax.lax.with_sharding_constraint(r, batch)
 
-    keys = generation_keys(gens)
-    first_s, times, compiled, _ = timed_calls(roll, None, keys, "raw")
-    steady = steady_state(first_s, times, compiled, "raw")
-    return {"mode": "raw", "env": env_name, "backend": backend, "pop": pop, "steps": steps,
-            "device": str(mesh_devices[0].device_kind), "devices": len(mesh_devices), **steady,
-            "env_steps_per_s": round(pop * steps / steady["sec_per_gen"]), "peak_gib": peak_gib()}
+    return roll, None
 
 
 def evosax_worker(env_name: str, backend: str, pop: int, steps: int, gens: int) -> dict:
@@ -235,6 +261,21 @@ def evosax_worker(env_name: str, backend: str, pop: int, steps: int, gens: int) 
     candidate, observation normalisation), ask-eval-tell in one ``jax.jit``. Its generation retraces on its
     second call (the carry's weak dtypes become strong), which :func:`steady_state` counts as compile.
     """
+    import jax
+
+    gen, carry, keys = build_evosax(env_name, backend, pop, steps, gens)
+    first_s, times, compiled, outs = timed_calls(gen, carry, keys, "evosax")
+    steady = steady_state(first_s, times, compiled, "evosax")
+    best = [float(f) for f in outs]
+    return {"mode": "evosax", "env": env_name, "backend": backend, "pop": pop, "steps": steps,
+            "device": str(jax.devices()[0].device_kind), "devices": 1, **steady,
+            "env_steps_per_s": round(pop * steps / steady["sec_per_gen"]), "best_last": best[-1],
+            "best_max": max(best), "peak_gib": peak_gib()}
+
+
+def build_evosax(env_name: str, backend: str, pop: int, steps: int, gens: int):
+    """:func:`evosax_worker`'s generation as ``(call, carry, keys)``: ``call(carry, key) -> (carry, best)``
+    and ``gens`` of evosax's own (new-style) generation keys."""
     import jax
     import optax
     from brax import envs
@@ -262,14 +303,56 @@ def evosax_worker(env_name: str, backend: str, pop: int, steps: int, gens: int) 
         state, _ = es.tell(k3, population, -fitness, state, params)
         return (state, pstate), fitness.max()
 
-    keys = jax.block_until_ready([jax.random.fold_in(key, g) for g in range(gens)])
-    first_s, times, compiled, outs = timed_calls(gen, carry, keys, "evosax")
-    steady = steady_state(first_s, times, compiled, "evosax")
-    best = [float(f) for f in outs]
-    return {"mode": "evosax", "env": env_name, "backend": backend, "pop": pop, "steps": steps,
-            "device": str(jax.devices()[0].device_kind), "devices": 1, **steady,
-            "env_steps_per_s": round(pop * steps / steady["sec_per_gen"]), "best_last": best[-1],
-            "best_max": max(best), "peak_gib": peak_gib()}
+    return gen, carry, jax.block_until_ready([jax.random.fold_in(key, g) for g in range(gens)])
+
+
+def interleaved_worker(env: str, backend: str, pop: int, steps: int, gens: int, sides: list[str]) -> list[dict]:
+    """Every side of ``sides`` in this one process on one device, their timed generations interleaved.
+
+    ``sides``: ``"raw"``, ``"evosax"`` and ``"ours:H1,H2"`` (ours with MLP hidden sizes H1-H2). Each side is
+    built and called once (its compile), then round ``g`` of ``gens`` times one generation of every side, the
+    order rotated by one side per round, so that a machine whose speed drifts over minutes (a shared or
+    throttled CPU) slows every side alike instead of whichever ran during the slow minutes. Returns one row per
+    side as the one-process workers do (``env_steps_per_s`` from the median of the clean timed calls)."""
+    import jax
+    from compile_watch import watch
+
+    built = {}
+    for side in sides:
+        if side == "raw":
+            made = build_raw(env, backend, pop, steps, jax.devices()[:1])
+            if isinstance(made, str):
+                raise SystemExit(made)
+            built[side] = (*made, generation_keys(gens + 1))
+        elif side == "evosax":
+            built[side] = build_evosax(env, backend, pop, steps, gens + 1)
+        else:
+            hidden = tuple(int(part) for part in side.split(":", 1)[1].split(","))
+            built[side] = (*build_ours(env, backend, pop, steps, hidden=hidden), generation_keys(gens + 1))
+    state, first_s, seconds, compiled = {}, {}, {side: [] for side in sides}, {side: [] for side in sides}
+    for side, (call, carry, keys) in built.items():
+        began = time.perf_counter()
+        carry, out = call(carry, keys[0])
+        jax.block_until_ready(out)
+        first_s[side], state[side] = time.perf_counter() - began, carry
+    for g in range(gens):
+        for i in range(len(sides)):
+            side = sides[(g + i) % len(sides)]
+            call, _, keys = built[side]
+            with watch() as seen:
+                began = time.perf_counter()
+                state[side], out = call(state[side], keys[g + 1])
+                jax.block_until_ready(out)
+                seconds[side].append(time.perf_counter() - began)
+            compiled[side].append(bool(seen))
+    rows = []
+    for side in sides:
+        steady = steady_state(first_s[side], seconds[side], compiled[side], side)
+        mode, _, hidden = side.partition(":")
+        rows.append({"mode": mode, "side": side, "hidden": hidden or None, "env": env, "backend": backend,
+                     "pop": pop, "steps": steps, "device": str(jax.devices()[0].device_kind), "devices": 1,
+                     **steady, "env_steps_per_s": round(pop * steps / steady["sec_per_gen"])})
+    return rows
 
 
 def training_layers(env: str, backend: str, pop: int, steps: int):
@@ -559,20 +642,39 @@ def parse_args(argv: list[str] | None = None):
                         help="--host: environments stepped together (default: the task's, 8 per worker)")
     parser.add_argument("--hidden", default="64,64",
                         help="ours' MLP hidden sizes, comma list (default 64,64; evosax's network is 32,32, so "
-                             "--hidden 32,32 compares the same policy on both sides)")
+                             "--hidden 32,32 compares the same policy on both sides); with --interleave several "
+                             "networks joined by '/', e.g. 64,64/32,32")
+    parser.add_argument("--interleave", action="store_true",
+                        help="instead: every side in one process on one device, their timed generations "
+                             "interleaved round by round (a CPU whose speed drifts then slows every side alike)")
     # MODE ENV BACKEND POP STEPS GENS EARLY CPUS BLOCK [HIDDEN]
     parser.add_argument("--worker", nargs="+", help=argparse.SUPPRESS)
+    parser.add_argument("--interleave-worker", metavar="JSON", default=None, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.worker:
         if len(args.worker) not in (9, 10):
             parser.error(f"--worker takes 9 or 10 values, got {len(args.worker)}")
         return args
-    try:
-        args.hidden_sizes = tuple(int(part) for part in args.hidden.split(",") if part.strip())
-    except ValueError:
-        args.hidden_sizes = ()
-    if not args.hidden_sizes or min(args.hidden_sizes) < 1:
-        parser.error(f"--hidden takes a comma list of ints >= 1, e.g. 64,64 or 32,32; got {args.hidden!r}")
+    if args.interleave_worker:
+        return args
+    args.hidden_variants = []
+    for spec in args.hidden.split("/"):
+        try:
+            sizes = tuple(int(part) for part in spec.split(",") if part.strip())
+        except ValueError:
+            sizes = ()
+        if not sizes or min(sizes) < 1:
+            parser.error(f"--hidden takes a comma list of ints >= 1, e.g. 64,64 or 32,32; got {args.hidden!r}")
+        args.hidden_variants.append(sizes)
+    args.hidden_sizes = args.hidden_variants[0]
+    if len(args.hidden_variants) > 1 and not args.interleave:
+        parser.error(f"--hidden {args.hidden!r} names several networks; that needs --interleave (one network per "
+                     "side otherwise)")
+    if args.interleave and (args.host or args.stream or args.early_exit):
+        parser.error("--interleave measures the brax generation of ours, raw and evosax; it does not combine "
+                     "with --host, --stream or --early-exit")
+    if args.interleave and args.cpu_devices != "1":
+        parser.error(f"--interleave runs every side on one device; --cpu-devices must be 1, got {args.cpu_devices!r}")
     if args.gens < 1:
         parser.error(f"--gens must be >= 1, got {args.gens}")
     args.peers = [part.strip() for part in args.peers.split(",") if part.strip()]
@@ -607,6 +709,48 @@ def run_worker(mode: str, env: str, backend: str, pop: str, steps: str, gens: st
     return evosax_worker(env, backend, pop, steps, gens)
 
 
+def interleaved_main(args) -> int:
+    """``--interleave``: one process per (env, backend, pop) runs every side; prints a table per side with the
+    ratios to raw and to evosax, and every timed generation in the order they ran."""
+    sides = (["raw"] if "raw" in args.peers else []) + (["evosax"] if "evosax" in args.peers else []) + \
+        ([f"ours:{','.join(map(str, h))}" for h in args.hidden_variants] if "ours" in args.peers else [])
+    print(f"\ninterleaved: every side in one process on one device; after each side's first call (its compile), "
+          f"{args.gens} rounds of one timed generation per side, the order rotated each round; steps/s from the "
+          "median of each side's clean timed generations (evosax's retrace counted as its compile)")
+    print("\n| env | backend | pop | side | MLP | steps/s | / raw | / evosax | compile s | timed generations s |")
+    print("| --- | --- | ---: | --- | --- | ---: | ---: | ---: | ---: | --- |", flush=True)
+    every = []
+    for env in args.envs.split(","):
+        for backend in args.backends.split(","):
+            for pop in [int(p) for p in args.pops.split(",")]:
+                spec = {"env": env, "backend": backend, "pop": pop, "steps": args.steps, "gens": args.gens,
+                        "sides": sides}
+                began = time.perf_counter()
+                found = run_json([sys.executable, os.path.abspath(__file__), "--interleave-worker", json.dumps(spec)],
+                                 args.timeout)
+                if "error" in found:
+                    print(f"<!-- {env} {backend} {pop} interleaved failed: {found['error'][-300:]!r} -->", flush=True)
+                    continue
+                rows = found["rows"]
+                for row in rows:
+                    row["wall_s"] = round(time.perf_counter() - began, 1)
+                every += rows
+                if args.json:
+                    with open(args.json, "w") as f:
+                        json.dump(every, f, indent=1)
+                rate = {row["side"]: row["env_steps_per_s"] for row in rows}
+                for row in rows:
+                    mine = row["env_steps_per_s"]
+                    net = f"{row['hidden'].replace(',', '-')}" if row["hidden"] else \
+                        ("32-32" if row["mode"] == "evosax" else "—")
+                    print(f"| {env} | {backend} | {pop} | {row['mode']} | {net} | {mine:,} | "
+                          f"{cell(mine / rate['raw'] if 'raw' in rate else None, '{:.2f}')} | "
+                          f"{cell(mine / rate['evosax'] if 'evosax' in rate else None, '{:.2f}')} | "
+                          f"{row['compile_s']} | {times_cell(row)} |", flush=True)
+    print("\nload: " + " ".join(f"{x:.2f}" for x in os.getloadavg()) + " (1, 5, 15 min) at the end", flush=True)
+    return 0
+
+
 def cell(value, fmt="{:,}"):
     return "—" if value is None else fmt.format(value)
 
@@ -622,6 +766,10 @@ def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     if args.worker:
         print(json.dumps(run_worker(*args.worker)), flush=True)
+        return 0
+    if args.interleave_worker:
+        spec = json.loads(args.interleave_worker)
+        print(json.dumps({"rows": interleaved_worker(**spec)}), flush=True)
         return 0
 
     import jax
@@ -692,6 +840,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"\ntotal wall time: early {early['total_seconds']} s, fixed {fixed['total_seconds']} s "
               f"({fixed['total_seconds'] / early['total_seconds']:.2f}x)")
         return 0
+
+    if args.interleave:
+        return interleaved_main(args)
 
     peers = args.peers
     rows = []

@@ -46,6 +46,20 @@ def test_hidden_sizes_parse_and_bad_values_are_refused_naming_the_flag(capsys):
         assert f"--hidden takes a comma list of ints >= 1, e.g. 64,64 or 32,32; got {bad!r}" in capsys.readouterr().err
 
 
+def test_interleave_refuses_what_it_cannot_measure_naming_the_flags(capsys):
+    args = bench_throughput.parse_args(["--interleave", "--hidden", "64,64/32,32", "--peers", "ours,evosax"])
+    assert args.interleave and args.hidden_variants == [(64, 64), (32, 32)]
+    cases = [(["--hidden", "64,64/32,32"], "--hidden '64,64/32,32' names several networks; that needs --interleave"),
+             (["--interleave", "--cpu-devices", "1,2"], "--interleave runs every side on one device; --cpu-devices "
+                                                          "must be 1, got '1,2'"),
+             (["--interleave", "--host"], "--interleave measures the brax generation of ours, raw and evosax; it "
+                                          "does not combine with --host")]
+    for argv, message in cases:
+        with pytest.raises(SystemExit):
+            bench_throughput.parse_args(argv)
+        assert message in capsys.readouterr().err
+
+
 def _retracing_step():
     """A jitted step whose carry changes type after the first call (int32 in, float32 out), the way
     evosax's generation's carry goes from weak to strong dtypes: its second call retraces."""
