@@ -224,7 +224,7 @@ def main(argv=None) -> int:
                         help="print the table of earlier runs' results.jsonl files and exit")
     args = parser.parse_args(argv)
     if args.summarize:
-        records = [json.loads(line) for path in args.summarize for line in open(path) if line.strip()]
+        records = [record for path in args.summarize for record in read_log(path, repair=False)]
         # A trial run twice (same solver, seed and problem: the same numbers) counts once.
         records = list({(r["solver"], r["dimension"], r["function"], r["instance"]): r
                         for r in reversed(records)}.values())
@@ -238,9 +238,7 @@ def main(argv=None) -> int:
         parser.error(f"--workers must be >= 1, got {args.workers}")
     os.makedirs(args.output, exist_ok=True)
     log_path = os.path.join(args.output, "results.jsonl")
-    done = set()
-    if os.path.exists(log_path):
-        done = {trial_key(json.loads(line)) for line in open(log_path) if line.strip()}
+    done = {trial_key(record) for record in read_log(log_path)} if os.path.exists(log_path) else set()
     # solvers innermost: a run stopped part-way leaves the same trials done for every solver
     trials = [(solver_name, dimension, function, instance, int(args.budget_multiplier * dimension))
               for dimension in args.dimensions for function in index_list(args.functions)
@@ -262,13 +260,43 @@ def main(argv=None) -> int:
             log.write(json.dumps(record) + "\n")
             log.flush()
             print(json.dumps(record), flush=True)
-    records = [json.loads(line) for line in open(log_path) if line.strip()]
+    records = read_log(log_path)
     keys = {trial_key(dict(zip(("solver", "dimension", "function", "instance", "budget"), t))) for t in trials}
     print_table([r for r in records if trial_key(r) in keys], args.solvers)
     return 0
 
 
 DIMENSIONS = (2, 3, 5, 10, 20, 40)
+
+
+def read_log(path: str, repair: bool = True) -> list:
+    """The trial records of ``results.jsonl``, one JSON object a line. A last line cut off mid-write (the
+    run was killed while writing it, or is writing it now: no newline at its end and not valid JSON) is
+    skipped, and with ``repair`` also removed from the file so that its trial runs again; a malformed line
+    anywhere else is an error naming the file and line."""
+    with open(path) as file:
+        text = file.read()
+    lines = text.split("\n")
+    records = []
+    for number, line in enumerate(lines, 1):
+        if not line.strip():
+            continue
+        try:
+            records.append(json.loads(line))
+        except json.JSONDecodeError as error:
+            if number == len(lines):  # the last line, with no newline after it
+                if repair:
+                    with open(path, "r+") as file:
+                        file.truncate(len(text.encode()) - len(line.encode()))
+                    print(f"{path}: dropped its last line, cut off mid-write ({line[:60]!r}...); that trial "
+                          "runs again", flush=True)
+                break
+            raise SystemExit(f"{path}, line {number}: not a JSON trial record ({error}); fix or remove the line")
+    else:
+        if repair and text and not text.endswith("\n"):  # a whole last record: the next one starts a new line
+            with open(path, "a") as file:
+                file.write("\n")
+    return records
 
 
 def trial_key(record: dict) -> tuple:

@@ -59,3 +59,28 @@ def test_bad_dimension_is_refused():
                           capture_output=True, text=True, env=env, timeout=120)
     assert done.returncode == 2
     assert "--dimensions: cocoex's bbob suite has dimensions (2, 3, 5, 10, 20, 40), got 7" in done.stderr
+
+
+def test_a_last_line_cut_off_mid_write_is_dropped_and_its_trial_run_again(first_run, tmp_path):
+    output, _ = first_run
+    lines = (output / "results.jsonl").read_text().splitlines(keepends=True)
+    last = json.loads(lines[-1])
+    assert last["solver"] == "pycma-bipop"  # solvers innermost: the last trial needs no JAX compile
+    (tmp_path / "results.jsonl").write_text("".join(lines[:-1]) + lines[-1][:25])
+    stdout = bbob(tmp_path, "--solvers", "pycma-bipop")
+    assert "dropped its last line, cut off mid-write" in stdout
+    assert "2 trials, 1 already in" in stdout and "1 to run" in stdout
+    rerun = [json.loads(line) for line in (tmp_path / "results.jsonl").read_text().splitlines()]
+    assert [json.loads(line) for line in lines[:-1] if json.loads(line)["solver"] == "pycma-bipop"] + [
+        {**last, "seconds": rerun[-1]["seconds"]}] == [r for r in rerun if r["solver"] == "pycma-bipop"]
+
+
+def test_a_malformed_line_before_the_last_is_refused_naming_file_and_line(first_run, tmp_path):
+    output, _ = first_run
+    lines = (output / "results.jsonl").read_text().splitlines(keepends=True)
+    (tmp_path / "results.jsonl").write_text(lines[0] + "{not json\n" + "".join(lines[1:]))
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    done = subprocess.run([sys.executable, str(ROOT / "experiments" / "bbob.py"), *ARGS, "--output", str(tmp_path)],
+                          capture_output=True, text=True, env=env, timeout=120)
+    assert done.returncode == 1
+    assert f"{tmp_path / 'results.jsonl'}, line 2: not a JSON trial record" in done.stderr
