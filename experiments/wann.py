@@ -18,7 +18,9 @@ Per seed (all seeds' searches run vmapped in one compiled program):
    (classification: fitness the minibatch's mean log-likelihood, softmax over the outputs)) through
    :func:`evojax_rl.evolve`, raw observations (the source normalises nothing), policy
    :func:`evojax_rl.policies.wann_network` (bias pin; ``tanh`` head for control, the source's output
-   activation; identity logits for classification).
+   activation; identity logits for classification); hidden activations ``--activations wann`` (default: the
+   authors' definitions, ``sin(pi z)``, ``exp(-z^2 / 2)``, ``tanh(z)``, ...) or ``neat-python`` (its steeper
+   ``sin(5 z)``, ``exp(-5 z^2)``, ``tanh(2.5 z)``, ...).
 2. Champion: the ``--finalists`` genomes of the last generation with the highest mean fitness, each scored
    again at the six shared weights (control: on ``--select-episodes`` episodes; classification: training
    accuracy, a full pass); the best mean wins (the source re-evaluates its elite over ``bestReps`` episodes).
@@ -37,7 +39,8 @@ Per seed (all seeds' searches run vmapped in one compiled program):
 Prints the table beside the source's; with ``--out`` writes ``result.json``, ``champion_seed<s>.png`` (the
 champion's network with its activations, :mod:`evojax_rl.neat_draw`) and ``weight_sweep.png`` (the champions'
 score against the shared weight, the six search weights marked). The fixed-topology baseline (``--no-fixed``
-skips it) is the swing-up row's ``layers=[5, 5]``; it runs for ``cartpole_swingup`` only.
+skips it) is the swing-up row's ``layers=[5, 5]`` of tanh nodes (the set's tanh); it runs for ``cartpole_swingup``
+only.
 """
 
 from __future__ import annotations
@@ -87,20 +90,30 @@ class Problem(NamedTuple):
     episode_length: int        # control: steps per episode; classification: 1
     data: Any = None           # classification: the Dataset
     source: dict | None = None
+    activations: tuple = genes.WANN_ACTIVATIONS   # the hidden activation set (ACTIVATION_SETS)
+
+
+# --activations: the authors' definitions (their code's ann.py) or neat-python's steeper ones.
+ACTIVATION_SETS = {"wann": genes.WANN_ACTIVATIONS, "neat-python": genes.WANN_ACTIVATIONS_NEAT_PYTHON}
 
 
 def build(pop: int, *, max_hidden: int = 24, task_name: str = "cartpole_swingup", batch_size: int = 128,
-          data_dir: str | None = None, workers: int | None = None, episode_length: int | None = None):
+          data_dir: str | None = None, workers: int | None = None, episode_length: int | None = None,
+          activations: str = "wann"):
     """``(task, policy, solver)`` of the swing-up with room for ``max_hidden`` hidden nodes, three connections
     each; :func:`build_problem` for any ``--task``."""
     problem = build_problem(pop, max_hidden=max_hidden, task_name=task_name, batch_size=batch_size,
-                            data_dir=data_dir, workers=workers, episode_length=episode_length)
+                            data_dir=data_dir, workers=workers, episode_length=episode_length,
+                            activations=activations)
     return problem.task, problem.policy, problem.solver
 
 
 def build_problem(pop: int, *, max_hidden: int = 24, task_name: str = "cartpole_swingup", batch_size: int = 128,
                   data_dir: str | None = None, workers: int | None = None,
-                  episode_length: int | None = None) -> Problem:
+                  episode_length: int | None = None, activations: str = "wann") -> Problem:
+    if activations not in ACTIVATION_SETS:
+        raise ValueError(f"activations must be one of {', '.join(map(repr, ACTIVATION_SETS))}, got {activations!r}")
+    activation_set = ACTIVATION_SETS[activations]
     if task_name.startswith("classification:"):
         data = datasets.load(task_name.split(":", 1)[1], data_dir=data_dir)
         task = classification(data, batch_size=batch_size)
@@ -115,16 +128,17 @@ def build_problem(pop: int, *, max_hidden: int = 24, task_name: str = "cartpole_
         inputs, outputs, head, data = task.obs_size, task.action_size, "continuous", None
     pins = inputs + 1
     max_nodes, max_conns = pins + outputs + max_hidden, pins * outputs + 3 * max_hidden
-    inner = policies.wann_network(inputs, outputs, max_nodes, max_conns, head=head)
+    inner = policies.wann_network(inputs, outputs, max_nodes, max_conns, head=head, activations=activation_set)
     policy = policies.batched(inner, batch_size) if data is not None else inner
-    solver = solvers.wann(pop, inputs, outputs, max_nodes=max_nodes, max_conns=max_conns)
+    solver = solvers.wann(pop, inputs, outputs, max_nodes=max_nodes, max_conns=max_conns,
+                          activation_options=activation_set)
     source = {"cartpole_swingup": SOURCE, "gymnasium:BipedalWalker-v3": BIPED_SOURCE}.get(task_name)
     if data is not None:
         source = MNIST_SOURCE
         length = 1
     else:
         length = int(episode_length or (EPISODE_LENGTH if task_name == "cartpole_swingup" else task.episode_length))
-    return Problem(task_name, task, policy, solver, inner, outputs, length, data, source)
+    return Problem(task_name, task, policy, solver, inner, outputs, length, data, source, activation_set)
 
 
 def make_returns(task, policy, episode_length: int = EPISODE_LENGTH):
@@ -199,9 +213,9 @@ def one_genome(tree, index):
     return jax.tree_util.tree_map(lambda leaf: leaf[index], tree)
 
 
-def fixed_topology(num_inputs: int, max_nodes: int, max_conns: int, hidden=(5, 5), activation: str = "tanh"):
+def fixed_topology(num_inputs: int, max_nodes: int, max_conns: int, hidden=(5, 5), activation: str = "wann_tanh"):
     """The baseline's genome: inputs (and the bias pin) fully connected to ``hidden`` layers of ``activation``
-    nodes, fully connected to the output (the source's ``layers=[5, 5]`` for swing-up)."""
+    nodes, fully connected to the output (the source's ``layers=[5, 5]`` of tanh for swing-up)."""
     pins = [-(i + 1) for i in range(num_inputs)]
     layers, key = [], 1
     for size in hidden:
@@ -317,7 +331,9 @@ def evaluate_seed(seed: int, state, problem: Problem, scorer, args) -> dict:
         entry.update(classification_columns(champion, *scorer, champion_key, args))
     if args.fixed and problem.name == "cartpole_swingup":
         rows = champion["nodes"].shape[0], champion["conns"].shape[0]
-        entry["fixed"] = columns(fixed_topology(problem.task.obs_size + 1, *rows), scorer, fixed_key, args)
+        tanh = "wann_tanh" if "wann_tanh" in problem.activations else "tanh"
+        entry["fixed"] = columns(fixed_topology(problem.task.obs_size + 1, *rows, activation=tanh), scorer, fixed_key,
+                                 args)
     return entry
 
 
@@ -387,6 +403,10 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--no-fixed", dest="fixed", action="store_false",
                         help="skip the swing-up's fixed-topology baseline (default: run it)")
     parser.add_argument("--max-hidden", type=int, default=24, help="hidden node rows per genome (default 24)")
+    parser.add_argument("--activations", choices=tuple(ACTIVATION_SETS), default="wann",
+                        help="the hidden activation set: the authors' definitions (sin(pi z), exp(-z^2/2), tanh(z), "
+                             "...) or neat-python's steeper ones (sin(5 z), exp(-5 z^2), tanh(2.5 z), ...) "
+                             "(default wann)")
     parser.add_argument("--out", help="output folder for result.json and the PNGs (default: none)")
     args = parser.parse_args(argv)
 
@@ -396,7 +416,8 @@ def main(argv: list[str] | None = None) -> dict:
         raise SystemExit(f"--max-hidden {args.max_hidden} leaves no room for the fixed topology's 10 hidden nodes "
                          "and 60 connections: pass --max-hidden 18 or more, or --no-fixed")
     problem = build_problem(args.pop, max_hidden=args.max_hidden, task_name=args.task, batch_size=args.batch_size,
-                            data_dir=args.data_dir, workers=args.workers, episode_length=args.episode_length)
+                            data_dir=args.data_dir, workers=args.workers, episode_length=args.episode_length,
+                            activations=args.activations)
     settings = dict(generations=args.generations, normalize_obs=False, episode_length=problem.episode_length)
     if problem.data is not None:
         # One minibatch per generation for the whole population (common random numbers), the centre scored once.

@@ -64,19 +64,27 @@ REFERENCE = {
     "negate": lambda z: -z,
     "abs": abs,
     "relu": lambda z: max(z, 0.0),
+    # the authors' definitions (WANNRelease ann.py, applyAct), the default set
+    "wann_sin": lambda z: math.sin(math.pi * z),
+    "wann_cos": lambda z: math.cos(math.pi * z),
+    "wann_gauss": lambda z: math.exp(-z * z / 2.0),
+    "wann_tanh": math.tanh,
+    "wann_sigmoid": lambda z: (math.tanh(z / 2.0) + 1.0) / 2.0,
 }
 
 # Two inputs and the bias pin (key -3), one output; hidden 1 (step), 2 (cos), 3 (negate) and 4 (gauss); a
-# disabled connection that must not count.
-HAND_NODES = [(0, 0.0, 1.0, "identity", "sum"), (1, 0.0, 1.0, "step", "sum"), (2, 0.0, 1.0, "cos", "sum"),
-              (3, 0.0, 1.0, "negate", "sum"), (4, 0.0, 1.0, "gauss", "sum")]
+# disabled connection that must not count. HAND_NODES_NEAT_PYTHON: the same with neat-python's cos and gauss.
+HAND_NODES = [(0, 0.0, 1.0, "identity", "sum"), (1, 0.0, 1.0, "step", "sum"), (2, 0.0, 1.0, "wann_cos", "sum"),
+              (3, 0.0, 1.0, "negate", "sum"), (4, 0.0, 1.0, "wann_gauss", "sum")]
+HAND_NODES_NEAT_PYTHON = [(k, b, r, {"wann_cos": "cos", "wann_gauss": "gauss"}.get(a, a), g)
+                          for k, b, r, a, g in HAND_NODES]
 HAND_CONNS = [(0, -1, 0, 0.3, True), (1, -2, 0, 0.3, False), (2, -3, 1, 0.3, True), (3, -1, 1, 0.3, True),
               (4, 1, 2, 0.3, True), (5, -2, 2, 0.3, True), (6, 2, 3, 0.3, True), (7, 3, 0, 0.3, True),
               (8, -2, 4, 0.3, True), (9, 4, 0, 0.3, True), (10, 1, 0, 0.3, True)]
 
 
-def reference_output(obs, weight):
-    act = {key: name for key, _, _, name, _ in HAND_NODES}
+def reference_output(obs, weight, nodes=HAND_NODES):
+    act = {key: name for key, _, _, name, _ in nodes}
     values = {-1: float(obs[0]), -2: float(obs[1]), -3: 1.0}
 
     def value(key):
@@ -88,9 +96,20 @@ def reference_output(obs, weight):
     return math.tanh(value(0))
 
 
-def test_shared_weight_network_matches_numpy():
-    genome = genes.from_genes(3, HAND_NODES, HAND_CONNS, max_nodes=10, max_conns=14)
-    policy = policies.wann_network(2, 1, 10, 14)
+def test_the_default_activations_are_the_authors_definitions():
+    assert wann_lib.ACTIVATIONS == genes.WANN_ACTIVATIONS
+    z = np.linspace(-3.0, 3.0, 61).astype(np.float32)
+    for name in (*genes.WANN_ACTIVATIONS, *genes.WANN_ACTIVATIONS_NEAT_PYTHON):
+        np.testing.assert_allclose(np.asarray(genes.ACTIVATIONS[name](jnp.asarray(z))),
+                                   [REFERENCE[name](float(v)) for v in z], rtol=1e-5, atol=1e-6, err_msg=name)
+
+
+@pytest.mark.parametrize("activation_set", ["wann", "neat-python"])
+def test_shared_weight_network_matches_numpy(activation_set):
+    nodes, activations = ((HAND_NODES, genes.WANN_ACTIVATIONS) if activation_set == "wann"
+                          else (HAND_NODES_NEAT_PYTHON, genes.WANN_ACTIVATIONS_NEAT_PYTHON))
+    genome = genes.from_genes(3, nodes, HAND_CONNS, max_nodes=10, max_conns=14)
+    policy = policies.wann_network(2, 1, 10, 14, **({} if activation_set == "wann" else {"activations": activations}))
     observations = np.random.default_rng(0).uniform(-1.5, 1.5, size=(12, 2)).astype(np.float32)
     members = wann_lib.expand(jax.tree_util.tree_map(lambda leaf: jnp.asarray(leaf)[None], genome),
                               wann_lib.WEIGHTS)
@@ -101,7 +120,7 @@ def test_shared_weight_network_matches_numpy():
 
     actions = np.asarray(jax.jit(jax.vmap(jax.vmap(act, (None, 0)), (0, None)))(members, observations))
     for k, weight in enumerate(wann_lib.WEIGHTS):
-        expected = [reference_output(obs, weight) for obs in observations]
+        expected = [reference_output(obs, weight, nodes) for obs in observations]
         np.testing.assert_allclose(actions[k], expected, rtol=1e-5, atol=1e-6)
 
 

@@ -134,3 +134,22 @@ def test_a_discrete_task_is_refused_naming_what_works():
     with pytest.raises(ValueError, match=r"--task 'cartpole' has discrete actions; WANN's control rows take a "
                                          r"continuous task \(cartpole_swingup"):
         wann_script.build_problem(8, task_name="cartpole")
+
+
+def test_the_activation_set_reaches_solver_and_policy_and_a_bad_name_is_refused():
+    problem = wann_script.build_problem(8, max_hidden=4, activations="neat-python")
+    assert problem.activations == genes.WANN_ACTIVATIONS_NEAT_PYTHON
+    solver, key = problem.solver, jax.random.PRNGKey(0)
+    state = solver.init(key, problem.inner.init(key, problem.task.obs_size, problem.task.action_size))
+    wann_lib = importlib.import_module("evojax_rl.solvers.wann")
+    for generation in range(8):   # fitness = connections, so that networks grow and their nodes change activation
+        members, state = solver.ask(jax.random.fold_in(key, generation), state)
+        state = solver.tell(state, members, jax.vmap(wann_lib.enabled_connections)(members).astype(jnp.float32))
+    nodes = np.asarray(state.population["nodes"])
+    hidden = nodes[(nodes[:, :, genes.KEY] >= problem.num_outputs) & ~np.isnan(nodes[:, :, genes.KEY])]
+    assert len(hidden) > 0
+    assert {genes.ACTIVATION_NAMES[int(a)] for a in hidden[:, genes.ACTIVATION]} <= set(
+        genes.WANN_ACTIVATIONS_NEAT_PYTHON)
+    assert wann_script.build_problem(8, max_hidden=2).activations == genes.WANN_ACTIVATIONS
+    with pytest.raises(ValueError, match=r"activations must be one of 'wann', 'neat-python', got 'steep'"):
+        wann_script.build_problem(8, activations="steep")

@@ -82,10 +82,21 @@ ACTIVATIONS: dict[str, Callable[[jax.Array], jax.Array]] = {
     "step": lambda z: jnp.where(z > 0, 1.0, 0.0).astype(z.dtype),
     "cos": lambda z: jnp.cos(_clip(5.0 * z, -60.0, 60.0)),
     "negate": lambda z: -z,
+    # The weight agnostic networks' own definitions (the authors' code, WANNRelease ``ann.py``, ``applyAct``),
+    # gentler than neat-python's: with shared weights of |w| <= 2 neat-python's saturate where these do not.
+    "wann_sin": lambda z: jnp.sin(jnp.pi * z),
+    "wann_cos": lambda z: jnp.cos(jnp.pi * z),
+    "wann_gauss": lambda z: jnp.exp(-0.5 * _clip(z, -40.0, 40.0) ** 2),
+    "wann_tanh": jnp.tanh,
+    "wann_sigmoid": lambda z: (jnp.tanh(0.5 * z) + 1.0) / 2.0,
 }
 ACTIVATION_NAMES = tuple(ACTIVATIONS)
-# The hidden-node activations of weight agnostic networks (Gaier & Ha 2019, sec. 3), by this table's names.
-WANN_ACTIVATIONS = ("identity", "step", "sin", "cos", "gauss", "tanh", "sigmoid", "negate", "abs", "relu")
+# The hidden-node activations of weight agnostic networks (Gaier & Ha 2019, sec. 3: linear, step, sin, cosine,
+# gaussian, tanh, sigmoid, inverse, absolute value, relu) as the authors' code defines them, by this table's
+# names; WANN_ACTIVATIONS_NEAT_PYTHON is the same set with neat-python's steeper sin, cos, gauss, tanh, sigmoid.
+WANN_ACTIVATIONS = ("identity", "step", "wann_sin", "wann_cos", "wann_gauss", "wann_tanh", "wann_sigmoid", "negate",
+                    "abs", "relu")
+WANN_ACTIVATIONS_NEAT_PYTHON = ("identity", "step", "sin", "cos", "gauss", "tanh", "sigmoid", "negate", "abs", "relu")
 AGGREGATION_NAMES = ("sum", "product", "max", "min", "maxabs", "median", "mean")
 
 

@@ -41,12 +41,15 @@ outputs never change activation (the code's rule); ``output_activation`` default
 ``tanh`` head (``policies.continuous``) gives the code's tanh output for cart-pole swing-up. The code's bias
 input is :func:`evojax_rl.policies.wann_network`'s constant pin.
 
+Activations: the default :data:`ACTIVATIONS` are the code's definitions (``ann.py``): ``wann_sin`` is
+``sin(pi z)``, ``wann_cos`` ``cos(pi z)``, ``wann_gauss`` ``exp(-z^2 / 2)``, ``wann_tanh`` ``tanh(z)``,
+``wann_sigmoid`` ``(tanh(z / 2) + 1) / 2``, ``step`` the unsigned step, and the paper's "inverse" is ``negate``
+(-z), as the code computes it. :data:`~evojax_rl.solvers.neat_genome.WANN_ACTIVATIONS_NEAT_PYTHON` is the same
+set with neat-python's steeper ``sin(5 z)``, ``cos(5 z)``, ``exp(-5 z^2)``, ``tanh(2.5 z)``, ``sigmoid(5 z)``.
+
 Where this differs from the authors' code: the new connection is uniform over all acyclic pairs (the code
-draws a source, then a destination in a later layer); the activation functions are neat-python's
-(:data:`~evojax_rl.solvers.neat_genome.ACTIVATIONS`: ``sigmoid(5 z)``, ``tanh(2.5 z)``, ``sin(5 z)``,
-``exp(-5 z^2)``), steeper than the code's (``(tanh(z / 2) + 1) / 2``, ``tanh(z)``, ``sin(pi z)``,
-``exp(-z^2 / 2)``); the paper's "inverse" is ``negate`` (-z), as the code computes it. Fixed rows: a change that
-needs a node or connection row where there is none leaves the child unchanged.
+draws a source, then a destination in a later layer). Fixed rows: a change that needs a node or connection row
+where there is none leaves the child unchanged.
 
 ``center`` is the champion of the last evaluated generation (highest mean fitness over the weights) with its
 best weight of ``weights``; ``best`` the best member ever evaluated (a genome at one weight) with its raw
@@ -73,7 +76,7 @@ from evojax_rl.suggest import closest_hint
 
 # The source's shared weights ("alg_wDist": "standard": double, same and half signal of either sign).
 WEIGHTS = (-2.0, -1.0, -0.5, 0.5, 1.0, 2.0)
-# The source's hidden activation set (sec. 3; cart-pole swing-up's h_act), by our table's names.
+# The source's hidden activation set (sec. 3; cart-pole swing-up's h_act), as its code defines them.
 ACTIVATIONS = genes.WANN_ACTIVATIONS
 # The four changes of the variation step, in the order of their probabilities.
 MUTATIONS = ("add_conn", "add_node", "enable", "mutate_activation")
@@ -165,7 +168,8 @@ def wann(pop_size: int, num_inputs: int, num_outputs: int, *, max_nodes: int, ma
         ``bias`` (the source's bias node; it too carries the shared weight). Must match the policy's. Default
         True.
       activation_options: the activations of new and mutated hidden nodes, names of
-        :data:`~evojax_rl.solvers.neat_genome.ACTIVATIONS`. Default :data:`ACTIVATIONS` (the paper's ten).
+        :data:`~evojax_rl.solvers.neat_genome.ACTIVATIONS`. Default :data:`ACTIVATIONS` (the paper's ten, as its
+        code defines them; :data:`~evojax_rl.solvers.neat_genome.WANN_ACTIVATIONS_NEAT_PYTHON` for neat-python's).
       output_activation: the outputs' activation (never mutated). Default ``"identity"``.
       initial_enable_prob: probability that an initial input-to-output connection is enabled. Default 0.5.
       add_conn_prob, add_node_prob, enable_prob, mutate_activation_prob: the weights of the four changes of
