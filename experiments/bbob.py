@@ -45,14 +45,19 @@ def index_list(text: str) -> list[int]:
     return out
 
 
-def run_ours(name: str, problem, budget: int, seed: int, max_restarts: int) -> dict:
+def default_pop_size(n: int) -> int:
+    """CMA-ES's default population 4 + floor(3 ln n), the first run's of every solver here."""
+    return 4 + int(math.floor(3 * math.log(n)))
+
+
+def run_ours(name: str, problem, budget: int, seed: int, max_restarts: int, pop_size: int | None = None) -> dict:
     import jax
     import jax.numpy as jnp
 
     from evojax_rl.solvers import restarts
 
     n = problem.dimension
-    pop_size = 4 + int(math.floor(3 * math.log(n)))
+    pop_size = pop_size or default_pop_size(n)
     solver = _solver(name, n, pop_size, max_restarts)
     with_restarts = isinstance(solver, restarts.RestartSolver)
     ask, tell = _compiled(solver, with_restarts)
@@ -127,13 +132,15 @@ def _compiled(solver, with_restarts):
     return _CACHE[("jit", solver)]
 
 
-def run_pycma(name: str, problem, budget: int, seed: int, max_restarts: int) -> dict:
+def run_pycma(name: str, problem, budget: int, seed: int, max_restarts: int, pop_size: int | None = None) -> dict:
     import cma
 
     n = problem.dimension
     rng = np.random.default_rng(seed)
     options = {"maxfevals": budget, "verbose": -9, "seed": seed,
                "termination_callback": lambda es: problem.final_target_hit}
+    if pop_size is not None:       # else pycma's own default, 4 + int(3 ln n), the same number
+        options["popsize"] = pop_size
     hit = {}
 
     def objective(x):
@@ -159,14 +166,14 @@ def run_pycma(name: str, problem, budget: int, seed: int, max_restarts: int) -> 
             "restarts": restarts_used, "best": float(problem.best_observed_fvalue1)}
 
 
-def run_evosax(name: str, problem, budget: int, seed: int, max_restarts: int) -> dict:
+def run_evosax(name: str, problem, budget: int, seed: int, max_restarts: int, pop_size: int | None = None) -> dict:
     """evosax's CMA_ES as its users run it: one run from the same start, sigma and population as ours."""
     import jax
     import jax.numpy as jnp
 
     del name, max_restarts
     n = problem.dimension
-    pop_size = 4 + int(math.floor(3 * math.log(n)))
+    pop_size = pop_size or default_pop_size(n)
     es, init, ask, tell = _evosax_compiled(n, pop_size)
     key = jax.random.PRNGKey(seed)
     start = jax.random.uniform(jax.random.fold_in(key, 2**30), (n,), jnp.float64, -4.0, 4.0)
