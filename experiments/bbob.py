@@ -368,20 +368,47 @@ def print_table(records, solver_names):
     keys = sorted({(r["dimension"], r["function"]) for r in records})
     header = "| D | f | " + " | ".join(f"{s} hits | {s} ERT" for s in solver_names)
     if len(solver_names) > 1:
-        header += f" | ERT {solver_names[0]} / {solver_names[-1]}"
+        header += f" | ERT {solver_names[0]} / {solver_names[-1]} | 90% bootstrap interval"
     print(header + " |")
-    print("|" + "---|" * (2 + 2 * len(solver_names) + (len(solver_names) > 1)))
+    print("|" + "---|" * (2 + 2 * len(solver_names) + 2 * (len(solver_names) > 1)))
     for dimension, function in keys:
         cells = [str(dimension), str(function)]
-        erts = []
+        erts, groups = [], []
         for s in solver_names:
             rows = [r for r in records if (r["dimension"], r["function"], r["solver"]) == (dimension, function, s)]
             erts.append(ert(rows))
+            groups.append(rows)
             cells += [f"{sum(r['success'] for r in rows)}/{len(rows)}", f"{erts[-1]:.4g}"]
         if len(solver_names) > 1:
-            ratio = erts[0] / erts[-1] if math.isfinite(erts[-1]) and math.isfinite(erts[0]) else math.nan
-            cells.append(f"{ratio:.2f}")
+            if math.isfinite(erts[-1]) and math.isfinite(erts[0]):
+                ratio, low, high = bootstrap_ratio(groups[0], groups[-1])
+                cells += [f"{ratio:.2f}", f"{low:.2f}-{high:.2f}"]
+            else:
+                cells += ["nan", ""]
         print("| " + " | ".join(cells) + " |")
+
+
+def bootstrap_ratio(first: list[dict], second: list[dict], *, draws: int = 2000, level: float = 0.9,
+                    seed: int = 0) -> tuple[float, float, float]:
+    """``(ERT(first) / ERT(second), low, high)``: the ratio and its ``level`` bootstrap percentile interval,
+    resampling each side's trials with replacement (a draw without a success on a side gives ERT inf)."""
+    rng = np.random.default_rng(seed)
+
+    def draw_erts(rows):
+        evaluations = np.asarray([r["evaluations"] for r in rows], float)
+        successes = np.asarray([r["success"] for r in rows], float)
+        picks = rng.integers(0, len(rows), size=(draws, len(rows)))
+        hits = successes[picks].sum(axis=1)
+        with np.errstate(divide="ignore"):
+            return np.where(hits > 0, evaluations[picks].sum(axis=1) / np.maximum(hits, 1), np.inf)
+
+    with np.errstate(invalid="ignore"):
+        ratios = draw_erts(first) / draw_erts(second)
+    ratios = np.where(np.isnan(ratios), np.inf, ratios)   # inf / inf: neither side succeeded in the draw
+    tail = (1 - level) / 2
+    # percentiles without interpolation: between two infinite draws it would give nan
+    low, high = (float(np.quantile(ratios, q, method="inverted_cdf")) for q in (tail, 1 - tail))
+    return ert(first) / ert(second), low, high
 
 
 if __name__ == "__main__":

@@ -32,27 +32,8 @@ import bbob  # noqa: E402  (the trial runners and the log reader of experiments/
 SEED_OFFSET = 10**6
 
 
-def bootstrap_ratio(first: list[dict], second: list[dict], *, draws: int = 2000, level: float = 0.9,
-                    seed: int = 0) -> tuple[float, float, float]:
-    """``(ERT(first) / ERT(second), low, high)``: the ratio and its ``level`` bootstrap percentile interval,
-    resampling each side's trials with replacement (a draw without a success on a side gives ERT inf)."""
-    rng = np.random.default_rng(seed)
-
-    def draw_erts(rows):
-        evaluations = np.asarray([r["evaluations"] for r in rows], float)
-        successes = np.asarray([r["success"] for r in rows], float)
-        picks = rng.integers(0, len(rows), size=(draws, len(rows)))
-        hits = successes[picks].sum(axis=1)
-        with np.errstate(divide="ignore"):
-            return np.where(hits > 0, evaluations[picks].sum(axis=1) / np.maximum(hits, 1), np.inf)
-
-    with np.errstate(invalid="ignore"):
-        ratios = draw_erts(first) / draw_erts(second)
-    ratios = np.where(np.isnan(ratios), np.inf, ratios)   # inf / inf: neither side succeeded in the draw
-    tail = (1 - level) / 2
-    # percentiles without interpolation: between two infinite draws it would give nan
-    low, high = (float(np.quantile(ratios, q, method="inverted_cdf")) for q in (tail, 1 - tail))
-    return bbob.ert(first) / bbob.ert(second), low, high
+# The ratio and its interval, as bbob.py's table prints them.
+bootstrap_ratio = bbob.bootstrap_ratio
 
 
 def describe(label: str, rows_by_solver: dict[str, list[dict]], solvers: list[str]) -> str:

@@ -43,6 +43,12 @@ def test_trials_hit_the_sphere_and_write_cocos_folders(first_run):
     for solver in ("bipop", "pycma-bipop"):
         assert list((output / "exdata" / f"{solver}-2D" / "f01-i01").glob("**/*.info"))
     assert "2 trials; final targets hit: bipop 2, pycma-bipop 2" in stdout and "| 2 | 1 | 1/1 |" in stdout
+    assert "| ERT bipop / pycma-bipop | 90% bootstrap interval |" in stdout
+    row = next(line for line in stdout.splitlines() if line.startswith("| 2 | 1 |")).strip("| ").split(" | ")
+    ratio = sphere[0]["evaluations"] / sphere[1]["evaluations"] if sphere[0]["solver"] == "bipop" else \
+        sphere[1]["evaluations"] / sphere[0]["evaluations"]
+    # one trial a side: the ratio is the evaluations', and every resampled draw is that same ratio
+    assert row[-2:] == [f"{ratio:.2f}", f"{ratio:.2f}-{ratio:.2f}"]
 
 
 def test_a_second_run_skips_the_trials_already_done(first_run):
