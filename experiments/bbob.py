@@ -306,6 +306,12 @@ def read_log(path: str, repair: bool = True) -> list:
     return records
 
 
+def runner_for(solver_name: str):
+    """The trial function of a solver of SOLVERS: pycma's, evosax's or ours."""
+    return (run_pycma if solver_name.startswith("pycma") else
+            run_evosax if solver_name.startswith("evosax") else run_ours)
+
+
 def trial_key(record: dict) -> tuple:
     return (record["solver"], record["dimension"], record["function"], record["instance"], record["budget"])
 
@@ -338,8 +344,7 @@ def run_trial(job) -> dict:
         observer = cocoex.Observer("bbob", f"result_folder: {folder} algorithm_name: {solver_name}")
         problem = next(iter(suite))
         problem.observe_with(observer)
-        runner = (run_pycma if solver_name.startswith("pycma") else
-                  run_evosax if solver_name.startswith("evosax") else run_ours)
+        runner = runner_for(solver_name)
         began = time.perf_counter()
         record = runner(solver_name, problem, budget, seed=1000 * function + instance, max_restarts=max_restarts)
         record |= {"solver": solver_name, "dimension": dimension, "function": function, "instance": instance,

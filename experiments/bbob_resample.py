@@ -23,8 +23,6 @@ import json
 import os
 import sys
 
-import numpy as np
-
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import bbob  # noqa: E402  (the trial runners and the log reader of experiments/bbob.py)
 
@@ -84,8 +82,7 @@ def main(argv=None) -> int:
     for instance in bbob.index_list(args.instances):
         for k in range(args.seeds):
             for name in args.solvers:
-                runner = (bbob.run_pycma if name.startswith("pycma") else
-                          bbob.run_evosax if name.startswith("evosax") else bbob.run_ours)
+                runner = bbob.runner_for(name)
                 problem = next(iter(cocoex.Suite("bbob", "", f"dimensions:{args.dimension} function_indices:"
                                                              f"{args.function} instance_indices:{instance}")))
                 record = runner(name, problem, budget, seed=SEED_OFFSET + 1000 * k + instance,
