@@ -396,10 +396,13 @@ def print_table(records, solver_names):
 def bootstrap_ratio(first: list[dict], second: list[dict], *, draws: int = 2000, level: float = 0.9,
                     seed: int = 0) -> tuple[float, float, float]:
     """``(ERT(first) / ERT(second), low, high)``: the ratio and its ``level`` bootstrap percentile interval,
-    resampling each side's trials with replacement (a draw without a success on a side gives ERT inf)."""
+    resampling each side's trials with replacement (a draw without a success on a side gives ERT inf). The
+    trials are put in a fixed order first, so the interval does not depend on the order a log holds them in."""
     rng = np.random.default_rng(seed)
 
     def draw_erts(rows):
+        rows = sorted(rows, key=lambda r: (r.get("instance", 0), r.get("seed_index", -1), r["evaluations"],
+                                           bool(r["success"])))
         evaluations = np.asarray([r["evaluations"] for r in rows], float)
         successes = np.asarray([r["success"] for r in rows], float)
         picks = rng.integers(0, len(rows), size=(draws, len(rows)))

@@ -36,6 +36,15 @@ def test_the_ratio_is_the_erts_and_the_interval_spans_the_resampled_ratios():
     assert ratio == 2.0 and high == float("inf") and low <= 2.0
 
 
+def test_the_interval_does_not_depend_on_the_order_of_the_trials_in_the_log():
+    resample = load("bbob_resample")
+    ours = [{**t, "instance": i} for i, t in enumerate(trials([900, 150, 4000, 300, 2200], [True] * 5), 1)]
+    theirs = [{**t, "instance": i} for i, t in enumerate(trials([500, 700, 450, 3100, 800], [True] * 5), 1)]
+    in_order = resample.bootstrap_ratio(ours, theirs)
+    assert resample.bootstrap_ratio(ours[::-1], theirs[2:] + theirs[:2]) == in_order
+    assert in_order[1] < in_order[0] < in_order[2]
+
+
 def script(*args):
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     return subprocess.run([sys.executable, str(ROOT / "experiments" / "bbob_resample.py"), *args],
