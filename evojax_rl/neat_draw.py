@@ -149,6 +149,18 @@ def draw(genome, path: str, *, num_outputs: int, title: str | None = None, input
     return shape
 
 
+def describe_activations(genome, num_outputs: int) -> str:
+    """``"hidden 3 sin, 4 gauss; out 0 tanh"``: each hidden node's (by key, in the layout's order) and each
+    output's activation, the part of a weight agnostic network that its shared weight does not say."""
+    shape = layout(genome, num_outputs)
+    rows = np.asarray(genome["nodes"], np.float64)
+    name = {int(row[genes.KEY]): genes.ACTIVATION_NAMES[int(row[genes.ACTIVATION])]
+            for row in rows if not np.isnan(row[genes.KEY])}
+    hidden = ", ".join(f"{key} {name[key]}" for key in shape.hidden)
+    outputs = ", ".join(f"{key} {name[key]}" for key in shape.outputs)
+    return f"hidden {hidden}; out {outputs}" if hidden else f"out {outputs}"
+
+
 def describe(genome, num_outputs: int) -> str:
     """``"2 hidden nodes, 9 enabled connections of 11"``: a genome's size in words."""
     conns = np.asarray(genome["conns"])

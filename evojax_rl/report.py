@@ -144,7 +144,8 @@ def champion(run_dir: str):
 
 
 def _networks(key: tuple, members: list[dict], out_dir: str, plots: bool) -> list[str]:
-    """Per NEAT run of a row: its champion's size in words and, with ``plots``, its network as a PNG."""
+    """Per NEAT run of a row: its champion's size in words and, with ``plots``, its network as a PNG. A WANN
+    champion's words and drawing also name every node's activation (its weights are one shared value)."""
     from evojax_rl import neat_draw
     from evojax_rl.checkpoint import CheckpointError
 
@@ -159,11 +160,15 @@ def _networks(key: tuple, members: list[dict], out_dir: str, plots: bool) -> lis
             lines.append(f"{where}: no network drawn ({error})")
             continue
         words = f"{where}: champion after generation {generation}, {neat_draw.describe(genome, num_outputs)}"
+        weight_agnostic = solver == "wann"
+        if weight_agnostic:
+            words += f"; activations: {neat_draw.describe_activations(genome, num_outputs)}"
         if not plots:
             lines.append(f"{words} (its drawing needs matplotlib: pip install matplotlib)")
             continue
         name = f"{task}_{backend}_{solver}_network_seed{seed}.png".replace("/", "_").replace(":", "_")
-        neat_draw.draw(genome, os.path.join(out_dir, name), num_outputs=num_outputs, title=words)
+        neat_draw.draw(genome, os.path.join(out_dir, name), num_outputs=num_outputs, title=words,
+                       activations=weight_agnostic)
         lines.append(f"{words}\n\n![{where}: champion network]({name})")
     return lines
 

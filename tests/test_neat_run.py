@@ -232,3 +232,25 @@ def test_draw_writes_a_png(tmp_path):
     assert shape.depth == 3
     with open(path, "rb") as file:
         assert file.read(8) == b"\x89PNG\r\n\x1a\n"
+
+
+def test_a_wann_champion_is_reported_with_every_nodes_activation(monkeypatch, tmp_path):
+    from evojax_rl import report
+    mixed = genes.from_genes(2, [(0, 0.0, 1.0, "tanh", "sum"), (3, 0.0, 1.0, "sin", "sum"),
+                                 (4, 0.0, 1.0, "gauss", "sum"), (5, 0.0, 1.0, "abs", "sum")],
+                             [(0, -1, 0, 1.0, True), (2, -1, 3, 1.0, True), (3, 3, 4, 1.0, True), (4, 4, 0, 1.0, True),
+                              (5, -2, 4, 1.0, True), (6, 5, 0, 1.0, True)], max_nodes=8, max_conns=10)
+    assert neat_draw.describe_activations(mixed, 1) == "hidden 3 sin, 4 gauss, 5 abs; out 0 tanh"
+    monkeypatch.setattr(report, "champion", lambda run_dir: (mixed, 1, 7))
+    run = [{"config": {"seed": 2}, "dir": str(tmp_path)}]
+    (wann,) = report._networks(("cartpole_swingup", "jax", "wann"), run, str(tmp_path), plots=False)
+    assert wann.startswith("cartpole_swingup (jax), wann, seed 2: champion after generation 7, 3 hidden nodes, "
+                           "6 enabled connections of 6; activations: hidden 3 sin, 4 gauss, 5 abs; out 0 tanh")
+    (neat,) = report._networks(("cartpole_swingup", "jax", "neat"), run, str(tmp_path), plots=False)
+    assert "activations" not in neat
+    pytest.importorskip("matplotlib")
+    drawn = []
+    monkeypatch.setattr(neat_draw, "draw", lambda *args, **kwargs: drawn.append(kwargs["activations"]))
+    report._networks(("cartpole_swingup", "jax", "wann"), run, str(tmp_path), plots=True)
+    report._networks(("cartpole_swingup", "jax", "neat"), run, str(tmp_path), plots=True)
+    assert drawn == [True, False]
