@@ -7,10 +7,15 @@ default): the *final* policy (``solver.center``: the GA's elite, NEAT's best gen
 ES's mean) and the *best* one (``solver.best``: the best candidate evaluated during training, on its training
 episodes). The same script runs ``--env BipedalWalkerHardcore-v3`` and ``--env LunarLander-v3`` (solved at 200).
 
+``--solve-every N`` also scores the centre on ``--solve-episodes`` fresh episodes (100 by default) every N
+generations and records the first generation whose mean reaches the environment's "solved" threshold (300 over
+100 trials for the bipeds: issue #32's "generations to solve"); the table then gives, per row, how many seeds
+solved and their median generation. The run still goes on to ``--generations``.
+
     python experiments/biped.py --out runs/biped                                       # 5 seeds, the full budget
     python experiments/biped.py --seeds 2 --generations 30 --pop-size 32 --out runs/biped_cpu
     python experiments/biped.py --env LunarLander-v3 --solvers cma_es,openai_es --out runs/lunar
-    python experiments/biped.py --solvers cma_es --bodies fixed,legs --out runs/biped_design   # issue #32
+    python experiments/biped.py --solvers cma_es --bodies fixed,legs --solve-every 25 --out runs/biped_design  # #32
 
 Rows (``--solvers``), each in the source's configuration where it names one:
 
@@ -93,9 +98,20 @@ def build(args, solver_name: str, body: str = "fixed"):
 
 def budget(args) -> dict:
     """What makes two cells comparable: a kept cell must have been run with exactly this."""
-    return {"env": args.env, "generations": args.generations, "pop_size": args.pop_size,
-            "episode_length": args.episode_length, "episodes_per_candidate": args.episodes_per_candidate,
-            "eval_episodes": args.eval_episodes, "hidden": list(args.hidden)}
+    settings = {"env": args.env, "generations": args.generations, "pop_size": args.pop_size,
+                "episode_length": args.episode_length, "episodes_per_candidate": args.episodes_per_candidate,
+                "eval_episodes": args.eval_episodes, "hidden": list(args.hidden)}
+    if args.solve_every:    # absent when off, so that the cells of earlier studies stay comparable
+        settings.update(solve_every=args.solve_every, solve_episodes=args.solve_episodes)
+    return settings
+
+
+def generations_to_solve(evaluations: list[dict], threshold: float) -> int | None:
+    """The first evaluated generation whose mean return reaches ``threshold``; None if none did."""
+    for evaluation in evaluations:
+        if float(np.asarray(evaluation["mean"])) >= threshold:
+            return int(evaluation["generation"])
+    return None
 
 
 def row_name(cell: dict) -> str:
@@ -127,10 +143,12 @@ def run_cell(args, solver_name: str, seed: int, body: str = "fixed") -> dict:
     if args.episode_length is not None:
         fields["episode_length"] = args.episode_length
     try:
-        # One evaluation episode inside evolve (it always scores the centre once at the end); the study's
-        # evaluation below scores the final and the best policy on the same episodes instead.
-        result = evolve(task, policy, solver, generations=args.generations, seed=seed,
-                                   eval_episodes=1, on_generation=record, **fields)
+        # Without --solve-every, one evaluation episode inside evolve (it always scores the centre once at the
+        # end); the study's evaluation below scores the final and the best policy on the same episodes instead.
+        centre_checks = ({"eval_every": args.solve_every, "eval_episodes": args.solve_episodes} if args.solve_every
+                  else {"eval_episodes": 1})
+        result = evolve(task, policy, solver, generations=args.generations, seed=seed, on_generation=record,
+                        **centre_checks, **fields)
         train_s = time.perf_counter() - began
         evaluate = compiled(make_evaluation(
             task, policy, episodes=args.eval_episodes, **{k: v for k, v in fields.items()
@@ -141,8 +159,13 @@ def run_cell(args, solver_name: str, seed: int, body: str = "fixed") -> dict:
         learnt = None if task.genome is None else task.genome.describe(np.asarray(result.center["body"]))
     finally:
         close(task)
+    solved = {}
+    if args.solve_every:
+        solved = {"solve_checks": [{"generation": int(e["generation"]), "mean": float(np.asarray(e["mean"]))}
+                                   for e in result.evaluations],
+                  "generations_to_solve": generations_to_solve(result.evaluations, TARGETS[args.env])}
     return {"solver": solver_name, "body": body, "learnt_body": learnt, "seed": seed, "budget": budget(args),
-            "curve": curve,
+            "curve": curve, **solved,
             "final": {"mean": scores["final"].mean(), "std": scores["final"].std()},
             "best": {"mean": scores["best"].mean(), "std": scores["best"].std(),
                      "training_fitness": float(np.asarray(result.best_fitness))},
@@ -162,6 +185,15 @@ def _source(env: str, name: str) -> str:
     return f"{final:.0f}" if best is None else f"{final:.0f} / {best:.0f}"
 
 
+def _solved(cells: list[dict]) -> str:
+    """``"2 of 3, median 1375"``: how many of a row's seeds reached the threshold at a check, and when."""
+    if not all("generations_to_solve" in cell for cell in cells):
+        return "-"
+    reached = [cell["generations_to_solve"] for cell in cells if cell["generations_to_solve"] is not None]
+    median = f", median {np.median(reached):.0f}" if reached else ""
+    return f"{len(reached)} of {len(cells)}{median}"
+
+
 def table(env: str, cells: list[dict], solver_names: list[str], td3_command: str | None,
           bodies: tuple[str, ...] = ("fixed",)) -> str:
     """The markdown table: one row per solver (and body variant), mean ± std over its seeds, the source's numbers
@@ -171,6 +203,10 @@ def table(env: str, cells: list[dict], solver_names: list[str], td3_command: str
              "source final / best | env steps per run | wall s per run |",
              "| --- | ---: | ---: | ---: | ---: | ---: | ---: |"]
     episodes = "-"
+    solving = any("generations_to_solve" in cell for cell in cells)
+    if solving:
+        lines[0] += f" generations to solve ({TARGETS[env]:.0f} over the checks' episodes): seeds solved, median |"
+        lines[1] += " ---: |"
     rows = [name if body == "fixed" else f"{name} + {body}" for name in solver_names for body in bodies
             if not (name == "neat" and body != "fixed")]
     for name in [*rows, "td3"]:
@@ -179,7 +215,7 @@ def table(env: str, cells: list[dict], solver_names: list[str], td3_command: str
             why = (("not measured: run `" + td3_command + "`" if td3_command else
                     f"not a row: TD3 takes continuous actions and {env}'s are discrete") if name == "td3"
                    else "not run")
-            lines.append(f"| {name} | 0 | {why} | | {_source(env, name)} | | |")
+            lines.append(f"| {name} | 0 | {why} | | {_source(env, name)} | | |" + (" |" if solving else ""))
             continue
         episodes = str(mine[0]["budget"]["eval_episodes"])
         best = (_mean_std([cell["best"]["mean"] for cell in mine]) if all("best" in cell for cell in mine)
@@ -187,7 +223,7 @@ def table(env: str, cells: list[dict], solver_names: list[str], td3_command: str
         lines.append(f"| {name} | {len(mine)} | {_mean_std([cell['final']['mean'] for cell in mine])} | {best} | "
                      f"{_source(env, name)} | "
                      f"{np.mean([cell['env_steps'] for cell in mine]):,.0f} | "
-                     f"{np.mean([cell['wall_s'] for cell in mine]):.0f} |")
+                     f"{np.mean([cell['wall_s'] for cell in mine]):.0f} |" + (f" {_solved(mine)} |" if solving else ""))
     lines[0] = lines[0].replace("{E}", episodes)
     learnt = [cell for cell in cells if cell.get("learnt_body")]
     if learnt:
@@ -256,6 +292,11 @@ def parse(argv: list[str] | None):
     parser.add_argument("--eval-episodes", type=int, default=100, help="fresh episodes of the final and best "
                         "policy (default 100)")
     parser.add_argument("--hidden", type=int, nargs="+", default=[40, 40], help="MLP hidden sizes (default 40 40)")
+    parser.add_argument("--solve-every", type=int, default=0, help="every this many generations score the centre "
+                        "on --solve-episodes fresh episodes and record the first generation that reaches the env's "
+                        "solved threshold (300 for the bipeds, 200 for LunarLander); 0: off (default)")
+    parser.add_argument("--solve-episodes", type=int, default=100, help="episodes of each --solve-every check "
+                        "(default 100, the solved criterion's trials)")
     parser.add_argument("--workers", type=int, default=None, help="Gymnasium worker processes (default: the "
                         "usable cores)")
     args = parser.parse_args(argv)
@@ -271,7 +312,8 @@ def parse(argv: list[str] | None):
                              ("--pop-size", args.pop_size, 4),
                              ("--episode-length", 1 if args.episode_length is None else args.episode_length, 1),
                              ("--episodes-per-candidate", args.episodes_per_candidate, 1),
-                             ("--eval-episodes", args.eval_episodes, 1),
+                             ("--eval-episodes", args.eval_episodes, 1), ("--solve-every", args.solve_every, 0),
+                             ("--solve-episodes", args.solve_episodes, 1),
                              ("--workers", 1 if args.workers is None else args.workers, 1)):
         if value < low:
             parser.error(f"{flag} must be an int >= {low}, got {value}")

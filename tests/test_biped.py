@@ -98,8 +98,43 @@ def test_the_table_marks_missing_rows_and_shows_the_source():
     assert "100 fresh episodes" in text
 
 
+def test_generations_to_solve_is_the_first_check_at_the_threshold_and_the_table_counts_the_seeds():
+    biped = experiment_scripts.load("biped")
+    checks = [{"generation": 25, "mean": 120.0}, {"generation": 50, "mean": 300.0}, {"generation": 75, "mean": 290.0}]
+    assert biped.generations_to_solve(checks, 300.0) == 50
+    assert biped.generations_to_solve(checks, 300.5) is None
+    cell = {"solver": "cma_es", "seed": 0, "budget": {"eval_episodes": 100}, "final": {"mean": 10.0, "std": 1.0},
+            "best": {"mean": 20.0, "std": 2.0}, "env_steps": 1000, "wall_s": 5.0, "generations_to_solve": 1400}
+    cells = [cell, {**cell, "seed": 1, "generations_to_solve": 1300}, {**cell, "seed": 2, "generations_to_solve": None}]
+    text = biped.table("BipedalWalker-v3", cells, ["simple_ga", "cma_es"], None)
+    assert "generations to solve (300 over the checks' episodes): seeds solved, median |" in text.splitlines()[0]
+    assert "| cma_es | 3 | 10.0 ± 0.0 | 20.0 ± 0.0 | 259 / 244 | 1,000 | 5 | 2 of 3, median 1350 |" in text
+    assert "| simple_ga | 0 | not run | | 163 / 245 | | | |" in text
+    # Without the checks the table keeps its columns.
+    unchecked = {key: value for key, value in cell.items() if key != "generations_to_solve"}
+    assert "generations to solve" not in biped.table("BipedalWalker-v3", [unchecked], ["cma_es"], None)
+
+
+def test_solve_checks_score_the_centre_every_n_generations_and_enter_the_budget(tmp_path, capsys):
+    _needs_box2d()
+    biped = experiment_scripts.load("biped")
+    out = str(tmp_path / "solve")
+    argv = [*TINY, "--solvers", "pepg", "--solve-every", "1", "--solve-episodes", "2", "--out", out]
+    (cell,) = biped.main(argv)
+    assert [check["generation"] for check in cell["solve_checks"]] == [1, 2]
+    # 50-step LunarLander episodes cannot land, let alone reach 200.
+    assert all(check["mean"] < 200 for check in cell["solve_checks"]) and cell["generations_to_solve"] is None
+    assert cell["budget"]["solve_every"] == 1 and cell["budget"]["solve_episodes"] == 2
+    assert "seeds solved, median |" in open(os.path.join(out, "table.md")).read()
+    capsys.readouterr()
+    biped.main([*TINY, "--solvers", "pepg", "--out", out])       # without the checks: another budget
+    assert "kept" not in capsys.readouterr().out
+
+
 @pytest.mark.parametrize("argv, names", [
     (["--env", "Walker-v9"], ["--env", "BipedalWalker-v3", "LunarLander-v3"]),
+    (["--solve-every", "-1"], ["--solve-every", ">= 0"]),
+    (["--solve-episodes", "0"], ["--solve-episodes", ">= 1"]),
     (["--solvers", "simple_ga,td4"], ["--solvers", "td4", "neat", "pepg"]),
     (["--seeds", "0"], ["--seeds", ">= 1"]),
     (["--pop-size", "2"], ["--pop-size", ">= 4"]),
