@@ -54,9 +54,12 @@ SOURCE = {
                ("argmax", False): "5.75", ("svo", True): "356.75", ("svo", False): "-280.50"},
 }
 
-# The model sizes of the sources (V's latent, M's LSTM), per table.
+# The model sizes of the sources (V's latent, M's LSTM), per table. Doom's C is the authors' (doomrnn/config.py
+# of hardmaru/WorldModelsExperiments): [z, h, c] -> one tanh output, no bias, 1,088 parameters; left below -1/3,
+# none between, right above 1/3 (ViZDoom's wrapper numbers its actions none, right, left: svo_order [2, 0, 1]).
 MODEL = {"carracing": dict(latent_size=32, hidden_size=256),
-         "doom": dict(latent_size=64, hidden_size=512, predict_done=True, train_in="dream", head="svo"),
+         "doom": dict(latent_size=64, hidden_size=512, predict_done=True, train_in="dream", head="svo",
+                     use_cell=True, controller_bias=False, svo_order=[2, 0, 1]),
          "skiing": dict(latent_size=32, hidden_size=256)}
 
 BUDGET = {

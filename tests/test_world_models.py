@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 
 from evojax_rl import normalize, solvers
+from evojax_rl.policies import heads
 from evojax_rl.evolve import ROLE_RESET, evolve, make_evaluation
 from evojax_rl.tasks import classic
 from evojax_rl.tasks.base import Task, TaskState
@@ -457,6 +458,49 @@ def test_agent_in_the_real_env_is_the_step_by_step_loop(run, trained):
             if bool(state.done):
                 break
         assert returns[episode] == total
+
+
+def test_the_authors_doom_controller_reads_z_h_and_c_without_bias(trained):
+    """doomrnn/config.py of the authors' code: [z, h, c] -> one tanh unit, no bias (1,088 parameters for z 64 and
+    an LSTM of 512); left below -1/3, none between, right above 1/3."""
+    assert parameter_count(64, 512, 3, head="svo", use_cell=True, bias=False) == 1088
+    assert count(controller(64, 512, 3, head="svo", use_cell=True, bias=False).init(
+        jax.random.PRNGKey(0), 64 + 2 * 512, 3)) == 1088
+    # The svo head's order: ViZDoom's wrapper numbers its actions none (0), right (1), left (2).
+    doom_head = heads.single_value(3, (2, 0, 1))
+    assert [int(doom_head.act(jnp.array([np.arctanh(v)]), None)) for v in (-0.9, -0.34, -0.3, 0.3, 0.34, 0.9)] \
+        == [2, 2, 0, 0, 1, 1]
+    vae_model, vae_params, m_model, m_params, sequences = trained
+    dream = dream_task(m_model, m_params, sequences.mean[:, 0], use_cell=True, episode_length=5)
+    assert dream.obs_size == 4 + 16 + 16
+    state = dream.reset(jax.random.PRNGKey(3))
+    after = dream.step(state, jnp.int32(1))
+    (c, h) = after.env.carry
+    np.testing.assert_array_equal(np.asarray(after.obs), np.concatenate([after.env.z, h, c]))
+    assert float(np.abs(np.asarray(c)).max()) > 0 and not np.allclose(np.asarray(c), np.asarray(h))
+    # The agent hands C the same [z, h, c]: one step against the hand-computed action.
+    c_policy = controller(4, 16, 2, head="svo", use_cell=True, bias=False, svo_order=(1, 0))
+    params = {"w": jax.random.normal(jax.random.PRNGKey(5), (36, 1))}
+    policy = agent(vae_model, vae_params, m_model, m_params, c_policy, use_cell=True)
+    assert set(policy.init(jax.random.PRNGKey(0), 64 * 64 * 3, 2)) == {"w"}
+    frame = jnp.asarray(np.random.default_rng(0).random(64 * 64 * 3), jnp.float32)
+    carry = m_model.step(m_params, m_model.initial_carry(), jnp.ones(4), jnp.int32(0))[0]
+    action, _ = policy.apply(params, frame, carry, None)
+    z = vae_model.encode(vae_params, frame.reshape(64, 64, 3))[0]
+    value = np.tanh(float(np.concatenate([z, carry[1], carry[0]]) @ np.asarray(params["w"])[:, 0]))
+    assert int(action) == (1 if value < 0 else 0)
+    with pytest.raises(ValueError, match=r"use_cell=True reads \[z, h, c\] and needs use_hidden=True"):
+        controller(4, 16, 2, use_cell=True, use_hidden=False)
+    with pytest.raises(ValueError, match=r"observation must be \[z, h, c\] of latent_size \+ 2 x hidden_size = 36"):
+        c_policy.init(jax.random.PRNGKey(0), 20, 2)
+    with pytest.raises(ValueError, match=r"svo_order orders the svo head's intervals; head 'argmax' has none"):
+        controller(4, 16, 2, head="argmax", svo_order=(1, 0))
+    with pytest.raises(ValueError, match=r"order must be a permutation of 0..2 .*got \[2, 2, 1\]"):
+        heads.single_value(3, (2, 2, 1))
+    with pytest.raises(ValueError, match=r"use_cell = true reads \[z, h, c\] and needs use_hidden = true"):
+        pipeline.WorldModelsConfig(use_cell=True, use_hidden=False)
+    with pytest.raises(ValueError, match=r"svo_order must be a list of action numbers"):
+        pipeline.WorldModelsConfig(svo_order="left")
 
 
 def test_evolving_in_the_real_env_through_v_and_m(run, tmp_path):

@@ -18,7 +18,7 @@ Each factory returns a new immutable :class:`Head`; :func:`get` also resolves th
 from __future__ import annotations
 
 import numbers
-from typing import Callable, NamedTuple
+from typing import Callable, NamedTuple, Sequence
 
 import jax
 import jax.numpy as jnp
@@ -143,7 +143,7 @@ def interval_index(value: jax.Array, num_actions: int) -> jax.Array:
     return jnp.clip(index, 0, num_actions - 1).astype(jnp.int32)
 
 
-def single_value(num_actions: int) -> Head:
+def single_value(num_actions: int, order: Sequence[int] | None = None) -> Head:
     """Single-value output (SVO): one tanh unit, its range split into ``num_actions`` equal intervals.
 
     The single-value output of Ha's World Models thesis: a discrete policy whose network has a single output
@@ -154,10 +154,21 @@ def single_value(num_actions: int) -> Head:
       num_actions: the task's number of actions, int >= 2. It is part of the head (not inferred at ``init``)
         because the network has one output unit, so nothing in the parameters records the action count and
         ``apply`` could not otherwise know how to cut [-1, 1]. ``init`` checks it equals ``action_size``.
+      order: the action of each interval, lowest first: a permutation of ``range(num_actions)``. Default
+        None: interval i is action i. (World Models' DoomTakeCover controller turns left below -1/3, does
+        nothing between and turns right above 1/3; ViZDoom's wrapper numbers its actions none, right, left,
+        so its order is ``(2, 0, 1)``.)
     """
     num_actions = _common.positive_int(num_actions, "num_actions", owner="single_value head")
     if num_actions < 2:
         raise ValueError(f"single_value head: num_actions must be >= 2, got {num_actions}")
+    if order is not None:
+        order = tuple(order)
+        if (not all(isinstance(a, numbers.Integral) and not isinstance(a, bool) for a in order)
+                or sorted(int(a) for a in order) != list(range(num_actions))):
+            raise ValueError(f"single_value head: order must be a permutation of 0..{num_actions - 1} (the action "
+                             f"of each interval, lowest first), got {list(order)}")
+    table = None if order is None else jnp.asarray([int(a) for a in order], jnp.int32)
 
     def units(action_size: int) -> int:
         action_size = _common.positive_int(action_size, "action_size", owner="single_value head")
@@ -170,7 +181,8 @@ def single_value(num_actions: int) -> Head:
 
     def act(raw: jax.Array, key: jax.Array | None) -> jax.Array:
         del key  # deterministic
-        return interval_index(jnp.tanh(raw[0]), num_actions)
+        interval = interval_index(jnp.tanh(raw[0]), num_actions)
+        return interval if table is None else table[interval]
 
     return Head("single_value", True, False, units, act)
 

@@ -9,7 +9,8 @@ host rollout for a Gymnasium one (:func:`evojax_rl.world_models.frames.frame_tas
 
 Only C's parameters are the policy's (what a solver evolves; the paper's CarRacing controller is evolved in the
 real environment this way); V's and M's are fixed, closed over. ``z_t`` is V's mean (deterministic), and the
-observation ``[z_t, h_t]`` is exactly the dream's, so a controller evolved in the dream deploys here as it is.
+observation ``[z_t, h_t]`` (``[z_t, h_t, c_t]`` with ``use_cell``) is exactly the dream's, so a controller
+evolved in the dream deploys here as it is.
 """
 
 from __future__ import annotations
@@ -19,12 +20,15 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 
+from evojax_rl import checks
 from evojax_rl.policies.base import Policy
+from evojax_rl.world_models.controller import observation, observation_size
 from evojax_rl.world_models.mdnrnn import MDNRNN
 from evojax_rl.world_models.vae import FRAME_PIXELS, FRAME_SHAPE, VAE
 
 
-def agent(vae_model: VAE, vae_params: Any, mdnrnn_model: MDNRNN, mdnrnn_params: Any, controller: Policy) -> Policy:
+def agent(vae_model: VAE, vae_params: Any, mdnrnn_model: MDNRNN, mdnrnn_params: Any, controller: Policy, *,
+          use_cell: bool = False) -> Policy:
     """V + M + C as a Policy over flattened frames (see the module docstring).
 
     Args:
@@ -34,6 +38,8 @@ def agent(vae_model: VAE, vae_params: Any, mdnrnn_model: MDNRNN, mdnrnn_params: 
       mdnrnn_params: M's trained parameters.
       controller: C (:func:`~evojax_rl.world_models.controller.controller`), built for
         ``(latent_size, hidden_size, action_size)``.
+      use_cell: hand C ``[z, h, c]`` instead of ``[z, h]`` (C built with ``use_cell=True``; as the dream's
+        ``use_cell``, so that C's parameters run unchanged in both). Default False.
 
     Returns:
       ``Policy("world_models_agent", ...)``: ``init(key, obs_size, action_size)`` (``obs_size`` must be
@@ -47,7 +53,9 @@ def agent(vae_model: VAE, vae_params: Any, mdnrnn_model: MDNRNN, mdnrnn_params: 
         raise TypeError(f"controller must be a Policy (world_models.controller(...)), got {controller!r}")
     if vae_model.latent_size != mdnrnn_model.latent_size:
         raise ValueError(f"V's latent_size {vae_model.latent_size} and M's {mdnrnn_model.latent_size} must agree")
-    inner_obs = mdnrnn_model.latent_size + mdnrnn_model.hidden_size
+    use_cell = checks.boolean(use_cell, "use_cell")
+    inner_obs = observation_size(mdnrnn_model.latent_size, mdnrnn_model.hidden_size,
+                                                use_cell=use_cell)
     owner = "world_models agent"
 
     def init(key: jax.Array, obs_size: int, action_size: int):
@@ -65,7 +73,7 @@ def agent(vae_model: VAE, vae_params: Any, mdnrnn_model: MDNRNN, mdnrnn_params: 
 
     def apply(params, obs, carry, key):
         z = vae_model.encode(vae_params, jnp.reshape(obs, FRAME_SHAPE))[0]
-        action, _ = controller.apply(params, jnp.concatenate([z, carry[1]]), (), key)
+        action, _ = controller.apply(params, observation(z, carry, use_cell=use_cell), (), key)
         carry, _ = mdnrnn_model.step(mdnrnn_params, carry, z, action)
         return action, carry
 

@@ -7,10 +7,12 @@ other, so ``evolve(dream_task(...), controller(...), cma_es(...))`` compiles a w
 episodes, vmapped over the population, like every other task.
 
 - ``reset(key)``: a start latent drawn uniformly from ``initial_latents`` (the V encodings of real first
-  frames, held as an array), M's LSTM state at zero; the observation is ``[z_0, h_0]``.
+  frames, held as an array), M's LSTM state at zero; the observation is ``[z_0, h_0]`` (``[z_0, h_0, c_0]``
+  with ``use_cell``, M's cell state too: the authors' Doom controller).
 - ``step(state, action)``: M reads ``[z_t, a_t]`` and its new state ``h_{t+1}``; ``z_{t+1}`` is drawn from its
   mixture at the dream's ``temperature`` (section 4: logits / tau, sigma * sqrt(tau)); if M predicts done,
-  done is drawn with its probability. The observation is ``[z_{t+1}, h_{t+1}]``.
+  done is drawn with its probability. The observation is ``[z_{t+1}, h_{t+1}]`` (``c_{t+1}`` appended with
+  ``use_cell``).
 - Reward: by default +1 per step survived (the paper's DoomTakeCover dream, whose score is the time alive;
   the terminating step counts, as Gymnasium's CartPole); ``reward_fn(z, action, z_next, done)`` replaces it.
 
@@ -29,6 +31,7 @@ import numpy as np
 
 from evojax_rl import checks
 from evojax_rl.tasks.base import Task, TaskState
+from evojax_rl.world_models.controller import observation, observation_size
 from evojax_rl.world_models.mdnrnn import MDNRNN
 
 
@@ -53,6 +56,7 @@ def dream_task(
     episode_length: int = 1000,
     reward_fn: Callable | None = None,
     name: str = "dream",
+    use_cell: bool = False,
 ) -> Task:
     """M as a Task (see the module docstring).
 
@@ -68,9 +72,12 @@ def dream_task(
       reward_fn: ``reward_fn(z, action, z_next, done) -> float32 scalar``, pure JAX. Default
         :func:`survival_reward`.
       name: the task's name. Default ``"dream"``.
+      use_cell: hand C ``[z, h, c]`` (M's LSTM cell state too; the authors' Doom controller) instead of
+        ``[z, h]``. Default False.
 
     Returns:
-      A :class:`~evojax_rl.tasks.base.Task` with ``obs_size = latent_size + hidden_size``.
+      A :class:`~evojax_rl.tasks.base.Task` with ``obs_size = latent_size + hidden_size`` (``+ hidden_size``
+      with ``use_cell``).
     """
     if not isinstance(model, MDNRNN):
         raise TypeError(f"model must be a world_models.mdnrnn(...), got {model!r}")
@@ -89,8 +96,10 @@ def dream_task(
     starts = jnp.asarray(initial_latents)
     count = starts.shape[0]
 
+    use_cell = checks.boolean(use_cell, "use_cell")
+
     def observe(z, carry):
-        return jnp.concatenate([z, carry[1]])
+        return observation(z, carry, use_cell=use_cell)
 
     def reset(key: jax.Array) -> TaskState:
         pick_key, episode_key = jax.random.split(key)
@@ -110,7 +119,8 @@ def dream_task(
         return TaskState(env=env, obs=observe(env.z, env.carry), reward=jnp.where(was_done, 0.0, reward),
                          done=jnp.logical_or(was_done, died))
 
-    return Task(name, reset, step, obs_size=model.latent_size + model.hidden_size, action_size=model.action_size,
+    obs_size = observation_size(model.latent_size, model.hidden_size, use_cell=use_cell)
+    return Task(name, reset, step, obs_size=obs_size, action_size=model.action_size,
                 discrete=model.discrete, episode_length=episode_length)
 
 

@@ -62,7 +62,8 @@ def run_iteration(run_dir: str, config, task: Task, iteration: int, log: Callabl
     latents = os.path.join(here, "latents.npz")
     if not os.path.exists(latents):
         controller_policy = pipeline.build_controller(config, task)
-        acting = agent(vae_model, vae_params, mdnrnn_model, mdnrnn_params, controller_policy)
+        acting = agent(vae_model, vae_params, mdnrnn_model, mdnrnn_params, controller_policy,
+                       use_cell=config.use_cell)
         template = acting.init(jax.random.PRNGKey(0), task.obs_size, task.action_size)
         params = pipeline.load_params(pipeline._output(before, "controller.msgpack"), template)
         pipeline.collect(task, os.path.join(here, "rollouts"), episodes=config.collect_episodes,

@@ -54,7 +54,7 @@ from evojax_rl import checks
 from evojax_rl.checkpoint import write_atomically
 from evojax_rl.policies.base import Policy
 from evojax_rl.tasks.base import Task
-from evojax_rl.world_models.controller import HEADS, controller
+from evojax_rl.world_models.controller import HEADS, controller, observation_size
 from evojax_rl.world_models.agent import agent
 from evojax_rl.world_models.dream import dream_task
 from evojax_rl.world_models.mdnrnn import MDNRNN, Sequences, mdnrnn, train_mdnrnn
@@ -403,6 +403,15 @@ def _dict(value, name):
     return dict(value)
 
 
+def _optional_int_list(value, name):
+    if value is None:
+        return None
+    if (not isinstance(value, (list, tuple)) or not value
+            or not all(isinstance(v, int) and not isinstance(v, bool) for v in value)):
+        raise ValueError(f"{name} must be a list of action numbers, e.g. [2, 0, 1], got {value!r}")
+    return [int(v) for v in value]
+
+
 def _solver_name(value, name):
     from evojax_rl import solvers
     return checks.choice(value, name, solvers.NAMES)
@@ -443,6 +452,13 @@ class WorldModelsConfig:
     head: str = checks.setting("continuous", "C's head: continuous, softmax, argmax or svo",
                                lambda v, n: checks.choice(v, n, HEADS))
     use_hidden: bool = checks.setting(True, "C reads [z, h] (false: only z, the paper's V-only row)", checks.boolean)
+    use_cell: bool = checks.setting(False, "C also reads M's LSTM cell state, [z, h, c] (the authors' Doom "
+                                    "controller)", checks.boolean)
+    svo_order: list | None = checks.setting(None, "the svo head's action per interval, lowest first (ViZDoom's "
+                                            "take_cover: [2, 0, 1], left / none / right as the authors' Doom "
+                                            "controller); default: interval i is action i", _optional_int_list)
+    controller_bias: bool = checks.setting(True, "C adds a bias (the authors' Doom controller has none: 1,088 "
+                                           "parameters with use_cell)", checks.boolean)
     train_in: str = checks.setting("real", "where C is evolved: real (CarRacing's recipe) or dream (Doom's)",
                                    lambda v, n: checks.choice(v, n, TRAIN_IN))
     temperature: float = checks.setting(1.0, "the dream's temperature tau", _positive)
@@ -460,6 +476,8 @@ class WorldModelsConfig:
 
     def __post_init__(self):
         checks.check_fields(self)
+        if self.use_cell and not self.use_hidden:
+            raise ValueError("use_cell = true reads [z, h, c] and needs use_hidden = true (got use_hidden = false)")
 
     @classmethod
     def from_dict(cls, values: dict) -> "WorldModelsConfig":
@@ -636,7 +654,8 @@ def stage_mdnrnn(run_dir: str, config: WorldModelsConfig, task: Task, log) -> No
 def build_controller(config: WorldModelsConfig, task: Task) -> Policy:
     """C for ``config`` and the real task's actions."""
     return controller(config.latent_size, config.hidden_size, task.action_size, head=config.head,
-                      use_hidden=config.use_hidden)
+                      use_hidden=config.use_hidden, use_cell=config.use_cell, bias=config.controller_bias,
+                      svo_order=config.svo_order)
 
 
 def training_setup(run_dir: str, config: WorldModelsConfig, task: Task) -> tuple[Task, Policy]:
@@ -647,9 +666,10 @@ def training_setup(run_dir: str, config: WorldModelsConfig, task: Task) -> tuple
         starts = load_sequences(_output(run_dir, "latents.npz")).mean[:, 0]
         length = config.dream_episode_length or config.episode_length or task.episode_length
         return dream_task(mdnrnn_model, mdnrnn_params, starts, temperature=config.temperature,
-                          episode_length=length), controller_policy
+                          episode_length=length, use_cell=config.use_cell), controller_policy
     vae_model, vae_params = trained_vae(run_dir, config, task)
-    return task, agent(vae_model, vae_params, mdnrnn_model, mdnrnn_params, controller_policy)
+    return task, agent(vae_model, vae_params, mdnrnn_model, mdnrnn_params, controller_policy,
+                       use_cell=config.use_cell)
 
 
 def make_solver(config: WorldModelsConfig):
@@ -707,7 +727,8 @@ def stage_evolve(run_dir: str, config: WorldModelsConfig, task: Task, log) -> No
 def real_agent(run_dir: str, config: WorldModelsConfig, task: Task) -> Policy:
     vae_model, vae_params = trained_vae(run_dir, config, task)
     mdnrnn_model, mdnrnn_params = trained_mdnrnn(run_dir, config, task)
-    return agent(vae_model, vae_params, mdnrnn_model, mdnrnn_params, build_controller(config, task))
+    return agent(vae_model, vae_params, mdnrnn_model, mdnrnn_params, build_controller(config, task),
+                 use_cell=config.use_cell)
 
 
 def evaluate_real(task: Task, policy: Policy, params, *, episodes: int, seed: int) -> np.ndarray:
@@ -748,18 +769,20 @@ def stage_dream(run_dir: str, config: WorldModelsConfig, task: Task, log) -> Non
     vae_model, vae_params = trained_vae(run_dir, config, task)
     mdnrnn_model, mdnrnn_params = trained_mdnrnn(run_dir, config, task)
     controller_policy = build_controller(config, task)
-    template = controller_policy.init(jax.random.PRNGKey(0), config.latent_size + config.hidden_size,
-                                      task.action_size)
+    template = controller_policy.init(jax.random.PRNGKey(0), observation_size(config.latent_size,
+                                      config.hidden_size, use_cell=config.use_cell), task.action_size)
     params = load_params(_output(run_dir, "controller.msgpack"), template)
     key = _key(config, "dream")
     if task.host_rollout is None:
-        policy = agent(vae_model, vae_params, mdnrnn_model, mdnrnn_params, controller_policy)
+        policy = agent(vae_model, vae_params, mdnrnn_model, mdnrnn_params, controller_policy,
+                       use_cell=config.use_cell)
         steps, total = pictures.real_gif(vae_model, vae_params, task, policy, params,
                                          os.path.join(run_dir, "real.gif"), key=key)
         log(f"dream: real.gif, a real episode of {steps} steps (return {total:.1f}) beside V's reconstruction")
     starts = load_sequences(_output(run_dir, "latents.npz")).mean[:, 0]
     length = config.dream_episode_length or config.episode_length or task.episode_length
-    dream = dream_task(mdnrnn_model, mdnrnn_params, starts, temperature=config.temperature, episode_length=length)
+    dream = dream_task(mdnrnn_model, mdnrnn_params, starts, temperature=config.temperature, episode_length=length,
+                       use_cell=config.use_cell)
     steps, total = pictures.dream_gif(vae_model, vae_params, dream, controller_policy, params, path, key=key)
     log(f"dream: dream.gif, a dreamed episode of {steps} steps (dream return {total:.1f}, the median of 8) "
         "decoded by V")
