@@ -232,8 +232,9 @@ def fixed_topology(num_inputs: int, max_nodes: int, max_conns: int, hidden=(5, 5
     return jax.tree_util.tree_map(jnp.asarray, genome)
 
 
-def columns(genome, returns, key, args) -> dict:
-    """The table's three columns for one genome: random shared weight, tuned shared weight, tuned weights."""
+def columns(genome, returns, key, args, host: bool = False) -> dict:
+    """The table's three columns for one genome: random shared weight, tuned shared weight, tuned weights
+    (``host``: ``returns`` runs host episodes, so the weight tuning loops on the host instead of one scan)."""
     random_key, grid_key, tune_key, eval_key, eval_key2 = jax.random.split(key, 5)
     # Random shared weight: one weight from U(-2, 2) per fresh episode.
     weights = jax.random.uniform(random_key, (args.eval_episodes,), minval=-2.0, maxval=2.0)
@@ -252,7 +253,8 @@ def columns(genome, returns, key, args) -> dict:
     began = time.perf_counter()
     tuned, _, tune_history = wann_lib.tune_weights(
         common_score(returns, args.tune_episodes), tuned_shared,
-        solvers.cma_es(args.tune_pop, sigma=args.tune_sigma), tune_key, generations=args.tune_generations)
+        solvers.cma_es(args.tune_pop, sigma=args.tune_sigma), tune_key, generations=args.tune_generations,
+        compiled=not host)
     tune_seconds = time.perf_counter() - began
     tuned_returns = np.asarray(returns(repeat(tuned), fresh))
     return {
@@ -326,7 +328,7 @@ def evaluate_seed(seed: int, state, problem: Problem, scorer, args) -> dict:
         "champion_search_weights": rescored[champion_index].tolist(),
     }
     if problem.data is None:
-        entry.update(columns(champion, scorer, champion_key, args))
+        entry.update(columns(champion, scorer, champion_key, args, host=problem.task.host_rollout is not None))
     else:
         entry.update(classification_columns(champion, *scorer, champion_key, args))
     if args.fixed and problem.name == "cartpole_swingup":

@@ -235,6 +235,16 @@ def test_tuning_the_shared_weight_then_every_weight(tiny):
     moved = tuned_conns[valid, genes.WEIGHT] != conns[valid, genes.WEIGHT]
     enabled = conns[valid, genes.ENABLED] > 0.5
     assert moved.any() and not np.any(moved & ~enabled)
+    # On the host (a score that is not traceable JAX: a host Gymnasium task's episodes) the same keys give the
+    # same search, ask and tell jitted one generation at a time.
+    def host_score(members, key):
+        return jnp.asarray(np.asarray(mse(members)))      # np.asarray fails on a tracer: host only
+    looped, looped_best, looped_history = wann_lib.tune_weights(host_score, start, solvers.cma_es(8, sigma=0.3),
+                                                                jax.random.PRNGKey(3), generations=15, compiled=False)
+    np.testing.assert_allclose(looped_history, history, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(np.asarray(looped["conns"][valid]), tuned_conns[valid], rtol=1e-5, atol=1e-6)
+    with pytest.raises(Exception, match="TracerArrayConversionError|__array__"):
+        wann_lib.tune_weights(host_score, start, solvers.cma_es(8, sigma=0.3), jax.random.PRNGKey(3), generations=2)
 
 
 def test_wann_runs_through_evolve_on_cartpole_swingup():

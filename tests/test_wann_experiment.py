@@ -130,6 +130,22 @@ def test_the_script_on_digits_and_on_a_short_swing_up(tmp_path):
     assert max(max(entry["search_max_return"]) for entry in summary["seeds"]) <= 20.0
 
 
+def test_the_script_on_the_biped_through_the_host_gymnasium_task(tmp_path):
+    """The biped row's path (issue #28): WANN candidates at every shared weight as host Gymnasium episodes."""
+    pytest.importorskip("gymnasium")
+    pytest.importorskip("Box2D", reason='the biped needs the box2d extra: pip install ".[box2d]"')
+    summary = wann_script.main(["--task", "gymnasium:BipedalWalker-v3", "--workers", "1", "--pop", "4",
+                                "--generations", "1", "--grid", "3", "--tune-generations", "1", "--tune-pop", "4",
+                                "--eval-episodes", "2", "--finalists", "1", "--seeds", "0", "--episode-length", "10",
+                                "--select-episodes", "1", "--tune-episodes", "1", "--max-hidden", "24",
+                                "--out", str(tmp_path / "biped")])
+    assert summary["task"] == "gymnasium:BipedalWalker-v3"
+    assert set(summary["columns"]) == set(wann_script.CONTROL_COLUMNS)    # the source's biped row: WANN alone
+    # 10-step episodes: the walker's shaping reward is a few points at most, a fall costs 100.
+    assert all(-110.0 <= value[0] <= 10.0 for value in summary["columns"].values())
+    assert (tmp_path / "biped" / "champion_seed0.png").stat().st_size > 0
+
+
 def test_a_discrete_task_is_refused_naming_what_works():
     with pytest.raises(ValueError, match=r"--task 'cartpole' has discrete actions; WANN's control rows take a "
                                          r"continuous task \(cartpole_swingup"):

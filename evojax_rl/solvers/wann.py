@@ -458,18 +458,22 @@ def weight_vector(genome: dict) -> tuple[jax.Array, Callable[[jax.Array], dict]]
 
 
 def tune_weights(score: Callable[[dict, jax.Array], jax.Array], genome: dict, solver: base.Solver, key: jax.Array,
-                 *, generations: int) -> tuple[dict, jax.Array, np.ndarray]:
+                 *, generations: int, compiled: bool = True) -> tuple[dict, jax.Array, np.ndarray]:
     """Every enabled connection's weight tuned with an ES ``solver`` (e.g. ``solvers.cma_es(16, sigma=0.5)``),
     starting from ``genome``'s own weights (the tuned shared weight: :func:`with_shared_weight`).
 
     ``score(members, key) -> [solver.pop_size]`` scores a batch of genomes (leading axis), higher is better;
-    ``key`` is the generation's (fresh episodes each generation). The search runs ``generations`` ask/tell
-    steps compiled into one ``lax.scan``.
+    ``key`` is the generation's (fresh episodes each generation). With ``compiled`` (default True) the search
+    runs ``generations`` ask/tell steps compiled into one ``lax.scan``, so ``score`` must be traceable JAX;
+    ``compiled=False`` loops on the host around jitted ask and tell, for a ``score`` that is not (a host
+    Gymnasium task's episodes), with the same keys and so the same search.
 
     Returns ``(the tuned genome (the solver's centre), the best fitness seen, the best fitness per generation
     [generations])``.
     """
     generations = _integer(generations, "generations", 1)
+    if not isinstance(compiled, bool):
+        _fail("compiled", "a bool", compiled)
     start, rebuild = weight_vector(genome)
     state = solver.init(key, start)
 
@@ -479,7 +483,17 @@ def tune_weights(score: Callable[[dict, jax.Array], jax.Array], genome: dict, so
         fitness = score(jax.vmap(rebuild)(vectors), score_key).astype(start.dtype)
         return solver.tell(state, vectors, fitness), jnp.max(rankable(fitness))
 
-    state, history = jax.jit(lambda s, k: jax.lax.scan(step, s, jax.random.split(k, generations)))(
-        state, jax.random.fold_in(key, 1))
+    keys = jax.random.split(jax.random.fold_in(key, 1), generations)
+    if compiled:
+        state, history = jax.jit(lambda s, k: jax.lax.scan(step, s, k))(state, keys)
+    else:
+        ask, tell, build = jax.jit(solver.ask), jax.jit(solver.tell), jax.jit(jax.vmap(rebuild))
+        history = []
+        for generation_key in keys:
+            ask_key, score_key = jax.random.split(generation_key)
+            vectors, state = ask(ask_key, state)
+            fitness = jnp.asarray(score(build(vectors), score_key)).astype(start.dtype)
+            state = tell(state, vectors, fitness)
+            history.append(float(jnp.max(rankable(fitness))))
     _, best_fitness = solver.best(state)
     return rebuild(solver.center(state)), best_fitness, np.asarray(history)
