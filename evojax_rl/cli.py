@@ -247,7 +247,9 @@ def run_worldmodels(args) -> int:
     try:
         config = pipeline.WorldModelsConfig.from_dict(given) if given else None
         stages = pipeline.STAGES if args.stage == "run" else (args.stage,)
-        config = pipeline.run(args.run_dir, config, stages=stages, log=lambda line: print(line, flush=True))
+        from evojax_rl.progress import StageBars
+        with StageBars() as bars:
+            config = pipeline.run(args.run_dir, config, stages=stages, log=bars.print, progress=bars.update)
     except (ValueError, FileNotFoundError, ImportError) as error:
         _fail(str(error))
     outputs = {"eval": "eval.json", "evolve": "evolve.json"}

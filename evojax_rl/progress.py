@@ -21,7 +21,8 @@ import math
 import sys
 
 from rich.console import Console
-from rich.progress import BarColumn, Progress, ProgressColumn, SpinnerColumn, Task
+from rich.progress import (BarColumn, MofNCompleteColumn, Progress, ProgressColumn, SpinnerColumn, Task,
+                           TimeRemainingColumn)
 from rich.text import Text
 
 from evojax_rl import runner
@@ -131,3 +132,46 @@ class Display:
         self._draw(status)
         if status["generation"] >= status["generations"]:
             self.stop()
+
+
+class StageBars:
+    """``with StageBars() as bars: pipeline.run(..., log=bars.print, progress=bars.update)``: one bar per
+    training stage of ``evojax-rl worldmodels`` (V's and M's Adam steps, with the ETA), drawn with rich on a
+    terminal; elsewhere nothing is drawn and the stages' epoch lines are the log.
+
+    ``console``: as :class:`Display`'s (default stdout; a given console is drawn when it is a terminal)."""
+
+    def __init__(self, console: Console | None = None):
+        self.plain = not sys.stdout.isatty() if console is None else not console.is_terminal
+        self.console = console
+        self.progress: Progress | None = None
+        self.tasks: dict[str, object] = {}
+
+    def __enter__(self) -> "StageBars":
+        if not self.plain:
+            self.progress = Progress("{task.description}", BarColumn(bar_width=30), MofNCompleteColumn(),
+                                     "Adam steps", TimeRemainingColumn(), console=self.console or Console(),
+                                     refresh_per_second=4)
+            self.progress.start()
+        return self
+
+    def __exit__(self, *exc) -> bool:
+        if self.progress is not None:
+            self.progress.stop()
+            self.progress = None
+        return False
+
+    def update(self, stage: str, done: int, total: int) -> None:
+        """``stage`` has taken ``done`` of its ``total`` steps."""
+        if self.progress is None:
+            return
+        if stage not in self.tasks:
+            self.tasks[stage] = self.progress.add_task(stage, total=total)
+        self.progress.update(self.tasks[stage], completed=done, total=total)
+
+    def print(self, line: str) -> None:
+        """A log line, above the bars while they are drawn."""
+        if self.progress is not None:
+            self.progress.console.print(line, markup=False, highlight=False, soft_wrap=True)
+        else:
+            print(line, flush=True)

@@ -24,7 +24,7 @@ from evojax_rl.evolve import ROLE_RESET, evolve, make_evaluation
 from evojax_rl.tasks import classic
 from evojax_rl.tasks.base import Task, TaskState
 from evojax_rl.world_models import (agent, controller, dream_task, mdnrnn, mixture_nll, parameter_count,
-                                    pixel_cartpole, sample_mixture, vae)
+                                    pixel_cartpole, sample_mixture, train_vae, vae)
 from evojax_rl.world_models import pipeline
 from evojax_rl.world_models.mdnrnn import Mixture, Sequences
 from evojax_rl.world_models.pixel_cartpole import render
@@ -85,6 +85,35 @@ def test_parameter_counts_are_the_papers():
     assert count(c.init(key, 32 + 256, 3)) == 867
     assert parameter_count(32, 256, 3, use_hidden=False) == 32 * 3 + 3
     assert parameter_count(32, 256, 3, head="svo") == 288 + 1
+
+
+def test_training_reports_every_adam_step_and_the_cli_draws_a_bar_per_stage():
+    import io
+
+    from rich.console import Console
+
+    from evojax_rl.progress import StageBars
+    frames = np.random.default_rng(0).integers(0, 255, size=(8, 64, 64, 3), dtype=np.uint8)
+    steps = []
+    train_vae(vae(4, width=0.125), frames, jax.random.PRNGKey(0), epochs=2, batch_size=4,
+              on_batch=lambda epoch, done, batches: steps.append((epoch, done, batches)))
+    assert steps == [(0, 1, 2), (0, 2, 2), (1, 1, 2), (1, 2, 2)]
+    on_batch = pipeline._batches(lambda *report: reported.append(report), "train-vae", 2)
+    reported = []
+    for step in steps:
+        on_batch(*step)
+    assert reported == [("train-vae", 1, 4), ("train-vae", 2, 4), ("train-vae", 3, 4), ("train-vae", 4, 4)]
+    assert pipeline._batches(None, "train-vae", 2) is None
+    screen = io.StringIO()
+    with StageBars(Console(file=screen, force_terminal=True, width=100)) as bars:
+        bars.update("train-vae", 3, 4)
+        bars.print("train-vae: epoch 0: loss 1.0")
+    drawn = screen.getvalue()
+    assert "train-vae" in drawn and "3/4" in drawn and "Adam steps" in drawn and "epoch 0: loss 1.0" in drawn
+    plain = StageBars(Console(file=io.StringIO(), force_terminal=False))
+    with plain as bars:
+        bars.update("train-vae", 3, 4)      # nothing to draw off a terminal
+    assert plain.progress is None and not plain.tasks
 
 
 def test_vae_shapes_and_width():

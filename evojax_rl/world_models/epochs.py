@@ -22,14 +22,16 @@ import numpy as np
 def train_epochs(update: Callable, params: Any, opt_state: Any, *, count: int, batch_size: int, epochs: int,
                  key: jax.Array, batch_of: Callable[[np.ndarray], tuple], names: Sequence[str], owner: str,
                  advice: str, on_epoch: Callable | None = None, checkpoint: str | None = None,
-                 settings: dict | None = None) -> tuple[Any, dict[str, list[float]]]:
+                 settings: dict | None = None, on_batch: Callable[[int, int, int], None] | None = None
+                 ) -> tuple[Any, dict[str, list[float]]]:
     """Runs ``epochs`` passes of ``count // batch_size`` minibatches.
 
     ``update(params, opt_state, *batch_of(rows), noise_key) -> (params, opt_state, values [len(names)])``;
     ``batch_of(rows [batch_size] int)`` returns the update's data arguments. Returns the final parameters and
     the epoch means of each named value (``{name: [epochs]}``). Raises FloatingPointError naming ``owner`` and
     ``advice`` when an epoch's mean loss (the first value) is not finite; ``on_epoch(epoch, {name: mean})`` is
-    called after every epoch. ``checkpoint``: the file of the epoch checkpoints (module docstring), valid for
+    called after every epoch, ``on_batch(epoch, batches done in it, batches per epoch)`` after every Adam step
+    (a progress bar's feed). ``checkpoint``: the file of the epoch checkpoints (module docstring), valid for
     the same data size, batch size, key and ``settings`` (a resumed run with others raises
     :class:`~evojax_rl.checkpoint.CheckpointError` naming the file); its epochs may be fewer than ``epochs``.
     """
@@ -53,6 +55,8 @@ def train_epochs(update: Callable, params: Any, opt_state: Any, *, count: int, b
             params, opt_state, values = update(params, opt_state, *batch_of(rows),
                                                jax.random.fold_in(epoch_key, index + 1))
             totals += np.asarray(values)
+            if on_batch is not None:
+                on_batch(epoch, index + 1, batches)
         means = totals / batches
         for name, value in zip(history, means):
             history[name].append(float(value))

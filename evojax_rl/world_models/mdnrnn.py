@@ -224,6 +224,7 @@ def train_mdnrnn(
     params: Any = None,
     on_epoch: Callable[[int, dict[str, float]], None] | None = None,
     checkpoint: str | None = None,
+    on_batch: Callable[[int, int, int], None] | None = None,
 ) -> TrainResult:
     """Trains M teacher-forced on episodes with Adam (Ha & Schmidhuber 2018, appendix A.2).
 
@@ -239,6 +240,7 @@ def train_mdnrnn(
       sample_latents: draw ``z ~ N(mean, exp(log_var))`` each epoch (default); False trains on the means.
       params: start from these instead of a fresh initialisation.
       on_epoch: called after each epoch with ``(epoch, {"loss", "z_nll", "done_bce"})``, epoch means.
+      on_batch: called after each Adam step with ``(epoch, batches done in the epoch, batches per epoch)``.
       checkpoint: a file for a checkpoint after every epoch; where it exists, training continues after its
         last epoch with the same end result (:mod:`evojax_rl.world_models.epochs`). Default None: none.
 
@@ -275,7 +277,7 @@ def train_mdnrnn(
         update, params, opt_state, count=count, batch_size=batch_size, epochs=epochs, key=key,
         batch_of=lambda rows: tuple(jnp.asarray(array[rows]) for array in sequences),
         names=("loss", "z_nll", "done_bce"), owner="train_mdnrnn", advice="lower learning_rate or grad_clip",
-        on_epoch=on_epoch, checkpoint=checkpoint,
+        on_epoch=on_epoch, on_batch=on_batch, checkpoint=checkpoint,
         settings={"learning_rate": learning_rate, "grad_clip": grad_clip, "sample_latents": sample_latents})
     return TrainResult(params, history)
 

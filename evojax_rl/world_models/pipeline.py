@@ -572,7 +572,14 @@ def stage_collect(run_dir: str, config: WorldModelsConfig, task: Task, log) -> N
             log=log)
 
 
-def stage_vae(run_dir: str, config: WorldModelsConfig, task: Task, log) -> None:
+def _batches(progress, stage: str, epochs: int):
+    """``on_batch`` for a training stage: ``progress(stage, steps done, steps in all)`` (None: no display)."""
+    if progress is None:
+        return None
+    return lambda epoch, done, batches: progress(stage, epoch * batches + done, epochs * batches)
+
+
+def stage_vae(run_dir: str, config: WorldModelsConfig, task: Task, log, progress=None) -> None:
     """The train-vae stage: V on every collected frame; ``vae.msgpack``, ``vae.json``, the PNG."""
     path = os.path.join(run_dir, "vae.msgpack")
     if os.path.exists(path):
@@ -582,7 +589,8 @@ def stage_vae(run_dir: str, config: WorldModelsConfig, task: Task, log) -> None:
     result = train_vae(model, frames, _key(config, "train-vae"), epochs=config.vae_epochs,
                        batch_size=config.vae_batch_size, learning_rate=config.vae_learning_rate,
                        kl_tolerance=config.kl_tolerance, checkpoint=path + PARTIAL,
-                       on_epoch=lambda epoch, values: log(f"train-vae: epoch {epoch}: " + _show(values)))
+                       on_epoch=lambda epoch, values: log(f"train-vae: epoch {epoch}: " + _show(values)),
+                       on_batch=_batches(progress, "train-vae", config.vae_epochs))
     _write_json(os.path.join(run_dir, "vae.json"), {"frames": int(frames.shape[0]), "history": result.history})
     from evojax_rl.world_models.pictures import reconstruction_png
 
@@ -629,7 +637,7 @@ def trained_mdnrnn(run_dir: str, config: WorldModelsConfig, task: Task):
     return model, load_params(_output(run_dir, "mdnrnn.msgpack"), model.init(jax.random.PRNGKey(0)))
 
 
-def stage_mdnrnn(run_dir: str, config: WorldModelsConfig, task: Task, log) -> None:
+def stage_mdnrnn(run_dir: str, config: WorldModelsConfig, task: Task, log, progress=None) -> None:
     """The train-mdnrnn stage: the frames encoded (``latents.npz``), then M on those sequences."""
     path = os.path.join(run_dir, "mdnrnn.msgpack")
     if os.path.exists(path):
@@ -644,7 +652,8 @@ def stage_mdnrnn(run_dir: str, config: WorldModelsConfig, task: Task, log) -> No
     result = train_mdnrnn(model, sequences, _key(config, "train-mdnrnn"), epochs=config.mdnrnn_epochs,
                           batch_size=config.mdnrnn_batch_size, learning_rate=config.mdnrnn_learning_rate,
                           checkpoint=path + PARTIAL,
-                          on_epoch=lambda epoch, values: log(f"train-mdnrnn: epoch {epoch}: " + _show(values)))
+                          on_epoch=lambda epoch, values: log(f"train-mdnrnn: epoch {epoch}: " + _show(values)),
+                          on_batch=_batches(progress, "train-mdnrnn", config.mdnrnn_epochs))
     _write_json(os.path.join(run_dir, "mdnrnn.json"), {"episodes": int(sequences.mean.shape[0]),
                                                        "history": result.history})
     save_params(path, result.params)
@@ -800,17 +809,19 @@ STAGE_FUNCTIONS = {"collect": stage_collect, "train-vae": stage_vae, "train-mdnr
 
 
 def run(run_dir: str, config: WorldModelsConfig | None = None, *, stages=STAGES, log: Callable[[str], None] = print,
-        task: Task | None = None) -> WorldModelsConfig:
+        task: Task | None = None, progress: Callable[[str, int, int], None] | None = None) -> WorldModelsConfig:
     """Runs ``stages`` (default all, in order) of the pipeline in ``run_dir``, each skipped where its outputs
     exist (see the module docstring). ``config``: required for a new run directory; ``task``: the real task
-    already built (default: :func:`real_task` of the config). Returns the run's config."""
+    already built (default: :func:`real_task` of the config); ``progress(stage, steps done, steps in all)``:
+    called after every Adam step of V's and M's training (the CLI's progress bar). Returns the run's config."""
     for stage in stages:
         checks.choice(stage, "stage", STAGES)
     config = open_run(run_dir, config)
     task = real_task(config) if task is None else task
     for stage in STAGES:
         if stage in stages:
-            STAGE_FUNCTIONS[stage](run_dir, config, task, log)
+            trains = stage in ("train-vae", "train-mdnrnn")
+            STAGE_FUNCTIONS[stage](run_dir, config, task, log, **({"progress": progress} if trains else {}))
     return config
 
 

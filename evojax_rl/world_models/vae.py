@@ -197,6 +197,7 @@ def train_vae(
     params: Any = None,
     on_epoch: Callable[[int, dict[str, float]], None] | None = None,
     checkpoint: str | None = None,
+    on_batch: Callable[[int, int, int], None] | None = None,
 ) -> TrainResult:
     """Trains V on frames with Adam (Ha & Schmidhuber 2018, appendix A.1; see the module docstring).
 
@@ -212,6 +213,7 @@ def train_vae(
         ``kl_tolerance * latent_size``. Default 0.5 (the paper's).
       params: start from these instead of a fresh initialisation (continued training).
       on_epoch: called after each epoch with ``(epoch, {"loss", "reconstruction", "kl"})``, epoch means.
+      on_batch: called after each Adam step with ``(epoch, batches done in the epoch, batches per epoch)``.
       checkpoint: a file for a checkpoint after every epoch; where it exists, training continues after its
         last epoch with the same end result (:mod:`evojax_rl.world_models.epochs`). Default None: none.
 
@@ -250,7 +252,8 @@ def train_vae(
         update, params, opt_state, count=count, batch_size=batch_size, epochs=epochs, key=key,
         batch_of=lambda rows: (jnp.asarray(as_float_frames(frames[rows])),),
         names=("loss", "reconstruction", "kl"), owner="train_vae", advice="lower learning_rate", on_epoch=on_epoch,
-        checkpoint=checkpoint, settings={"learning_rate": learning_rate, "kl_tolerance": kl_tolerance})
+        on_batch=on_batch, checkpoint=checkpoint,
+        settings={"learning_rate": learning_rate, "kl_tolerance": kl_tolerance})
     return TrainResult(params, history)
 
 
