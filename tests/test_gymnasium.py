@@ -196,13 +196,13 @@ def test_discrete_observations_are_one_hot_and_actions_offset_by_start():
 
 
 def test_box_actions_map_from_minus_one_one_onto_the_bounds():
-    from evojax_rl.tasks.gymnasium import _action, spaces_of
+    from evojax_rl.tasks.gymnasium import env_action, spaces_of
 
     box = gym.spaces.Box(np.array([-2.0, 0.0, -np.inf]), np.array([2.0, 10.0, np.inf]), dtype=np.float32)
     space = spaces_of("test", gym.spaces.Box(-1, 1, (2,)), box)
     assert (space.action_size, space.discrete) == (3, False)
-    np.testing.assert_allclose(_action(space, np.array([-1.0, 0.5, 3.0])), [-2.0, 7.5, 3.0])
-    np.testing.assert_allclose(_action(space, np.array([1.5, -4.0, -3.0])), [2.0, 0.0, -3.0])   # clipped, not inf
+    np.testing.assert_allclose(env_action(space, np.array([-1.0, 0.5, 3.0])), [-2.0, 7.5, 3.0])
+    np.testing.assert_allclose(env_action(space, np.array([1.5, -4.0, -3.0])), [2.0, 0.0, -3.0])   # clipped, not inf
 
 
 # ---------------------------------------------------------------------------------------------------------

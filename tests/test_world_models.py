@@ -697,6 +697,16 @@ def test_carracing_collect_through_the_host_task(tmp_path):
     params = policy.init(jax.random.PRNGKey(2), task.obs_size, 3)
     returns = pipeline.evaluate_real(task._replace(episode_length=5), policy, params, episodes=2, seed=0)
     assert returns.shape == (2,) and np.all(np.isfinite(returns))
+    # A real episode to watch, stepped here: 6 frames (reset and 5 steps), each beside V's reconstruction.
+    from PIL import Image
+
+    from evojax_rl.world_models import pictures
+    gif = str(tmp_path / "real.gif")
+    steps, total = pictures.host_real_gif(v, v.init(jax.random.PRNGKey(0)), "CarRacing-v3", {}, policy, params, gif,
+                                          seed=0, episode_length=5)
+    assert steps == 5 and np.isfinite(total)
+    with Image.open(gif) as image:
+        assert image.size == (512, 256) and image.n_frames == 6
 
 
 @pytest.mark.parametrize("env_id,package", [("VizdoomTakeCover-v1", "vizdoom"), ("ALE/Skiing-v5", "ale_py")])

@@ -146,7 +146,9 @@ def _observation(space: Spaces, obs) -> np.ndarray:
     return np.asarray(obs, np.float64).reshape(space.obs_size)
 
 
-def _action(space: Spaces, row: np.ndarray):
+def env_action(space: Spaces, row: np.ndarray):
+    """The environment's action for a policy's action ``row``: a Discrete's index (plus its start), or a Box's
+    [-1, 1] mapped onto its finite bounds (clipped first; an unbounded coordinate passes as it is)."""
     if space.discrete:
         return int(row[0]) + space.action_start
     action = np.clip(row, -1.0, 1.0)
@@ -203,14 +205,14 @@ class EnvGroup:
             if mode == IDLE:
                 continue
             if mode == RESET:
-                obs, _ = _reset(env, seed, options)
+                obs, _ = reset_env(env, seed, options)
                 row[:width] = _observation(space, obs)
                 row[width + STARTED] = 1.0
                 continue
-            obs, reward, terminated, truncated, _ = env.step(_action(space, command[:act]))
+            obs, reward, terminated, truncated, _ = env.step(env_action(space, command[:act]))
             row[width + REWARD], row[width + TERMINATED], row[width + TRUNCATED] = reward, terminated, truncated
             if (terminated or truncated or mode == LAST) and seed >= 0:
-                obs, _ = _reset(env, seed, options)
+                obs, _ = reset_env(env, seed, options)
                 row[width + STARTED] = 1.0
             row[:width] = _observation(space, obs)
         return rows.copy()
@@ -220,7 +222,7 @@ class EnvGroup:
             env.close()
 
 
-def _reset(env, seed: int, options: dict | None):
+def reset_env(env, seed: int, options: dict | None):
     """``env.reset(seed=seed, options=options)`` in a fresh Box2D world where the environment has one (Gymnasium's
     Box2D environments keep theirs across resets, and Box2D's world keeps state across the bodies destroyed and
     made again: an episode of BipedalWalker-v3 depended on the episodes its environment ran before). The world's

@@ -5,7 +5,8 @@
 - :func:`dream_gif`: one episode of C inside the dream, every latent decoded by V into the frame M imagines
   (the paper's dream videos, sections 3 and 4).
 - :func:`real_gif`: one episode of the agent in a JAX pixel task, each real frame beside V's reconstruction of
-  it (what C's ``z`` retains of the frame).
+  it (what C's ``z`` retains of the frame); :func:`host_real_gif` the same for a Gymnasium game (CarRacing,
+  DoomTakeCover, Skiing), stepped in this process.
 
 Episodes are recorded with :func:`evojax_rl.render.episode_recorder` and written with
 :func:`evojax_rl.render.write_video` (Pillow's GIF writer), frames scaled up ``scale`` times (nearest
@@ -84,12 +85,54 @@ def real_gif(model: VAE, vae_params, task: Task, agent_policy: Policy, params, p
     scale = checks.positive_int(scale, "scale")
     states, steps, total = _record(task, agent_policy, params, key)
     frames = np.asarray(states.obs[:steps + 1]).reshape(-1, *FRAME_SHAPE)
+    _beside_reconstruction(model, vae_params, frames, path, scale, fps)
+    return steps, total
+
+
+def _beside_reconstruction(model: VAE, vae_params, frames: np.ndarray, path: str, scale: int, fps: float) -> None:
     mean, _ = jax.jit(model.encode)(vae_params, jnp.asarray(frames))
     seen = np.asarray(jax.jit(model.decode)(vae_params, mean))
     from evojax_rl.render import write_video
 
     write_video(_scaled(_uint8(np.concatenate([frames, seen], axis=2)), scale), path, fps=fps)
+
+
+def host_real_gif(model: VAE, vae_params, env_id: str, make_kwargs: dict, agent_policy: Policy, params, path: str, *,
+                  seed: int = 0, episode_length: int | None = None, scale: int = 4,
+                  fps: float = 25.0) -> tuple[int, float]:
+    """Writes ``path``: the agent's episode in the Gymnasium game ``env_id`` (its 64x64 frames, as
+    :func:`~evojax_rl.world_models.frames.frame_task` observes them), each frame beside V's reconstruction.
+
+    The episode runs in this process, one environment stepped with the jitted ``agent_policy`` (the same
+    actions as the host task's workers give it: :func:`evojax_rl.tasks.gymnasium.env_action`), from
+    ``reset(seed=seed)``, up to ``episode_length`` steps (default: the environment's time limit, else 1000).
+    Returns ``(steps, return)``."""
+    from evojax_rl.tasks.gymnasium import env_action, reset_env, spaces_of
+    from evojax_rl.world_models.frames import FRAMES_ID, _frames_env
+
+    scale = checks.positive_int(scale, "scale")
+    env = _frames_env(env_id, **make_kwargs)
+    try:
+        space = spaces_of(FRAMES_ID, env.observation_space, env.action_space)
+        limit = episode_length or getattr(env.spec, "max_episode_steps", None) or 1000
+        apply = jax.jit(agent_policy.apply)
+        carry = agent_policy.initial_carry(params)
+        key = jax.random.PRNGKey(seed)
+        obs, _ = reset_env(env, seed, None)
+        frames, total, steps = [np.asarray(obs, np.float32)], 0.0, 0
+        while steps < limit:
+            key, act_key = jax.random.split(key)
+            action, carry = apply(params, jnp.asarray(obs, jnp.float32), carry, act_key)
+            obs, reward, terminated, truncated, _ = env.step(
+                env_action(space, np.atleast_1d(np.asarray(action, np.float64))))
+            frames.append(np.asarray(obs, np.float32))
+            total, steps = total + float(reward), steps + 1
+            if terminated or truncated:
+                break
+    finally:
+        env.close()
+    _beside_reconstruction(model, vae_params, np.stack(frames).reshape(-1, *FRAME_SHAPE), path, scale, fps)
     return steps, total
 
 
-__all__ = ["reconstruction_png", "dream_gif", "real_gif"]
+__all__ = ["reconstruction_png", "dream_gif", "real_gif", "host_real_gif"]

@@ -15,7 +15,7 @@ Ha & Schmidhuber (2018), "World Models", arXiv:1803.10122, the procedures of sec
    :func:`~evojax_rl.world_models.agent.agent`).
 5. ``eval``: C's centre scored on fresh real episodes through V and M (the paper's 100 trials).
 6. ``dream``: pictures to watch (:mod:`~evojax_rl.world_models.pictures`): C's episode inside the dream
-   decoded by V (``dream.gif``) and, for a JAX task, a real episode beside V's reconstruction (``real.gif``).
+   decoded by V (``dream.gif``) and a real episode beside V's reconstruction (``real.gif``).
 7. ``iterate`` (with ``iterations`` > 1): the paper's iterative training, collect with C, retrain M, evolve C
    again, evaluate, in ``iteration_<k>/`` (:mod:`~evojax_rl.world_models.iterate`); ``iterations.json``.
 
@@ -769,7 +769,8 @@ def stage_eval(run_dir: str, config: WorldModelsConfig, task: Task, log) -> None
 
 
 def stage_dream(run_dir: str, config: WorldModelsConfig, task: Task, log) -> None:
-    """The dream stage: ``dream.gif`` (C in the dream) and, for a JAX task, ``real.gif``."""
+    """The dream stage: ``dream.gif`` (C in the dream) and ``real.gif`` (C in the real environment, each frame
+    beside V's reconstruction; a Gymnasium game's episode is stepped in this process)."""
     from evojax_rl.world_models import pictures
 
     path = os.path.join(run_dir, "dream.gif")
@@ -782,12 +783,14 @@ def stage_dream(run_dir: str, config: WorldModelsConfig, task: Task, log) -> Non
                                       config.hidden_size, use_cell=config.use_cell), task.action_size)
     params = load_params(_output(run_dir, "controller.msgpack"), template)
     key = _key(config, "dream")
+    policy = agent(vae_model, vae_params, mdnrnn_model, mdnrnn_params, controller_policy, use_cell=config.use_cell)
+    real = os.path.join(run_dir, "real.gif")
     if task.host_rollout is None:
-        policy = agent(vae_model, vae_params, mdnrnn_model, mdnrnn_params, controller_policy,
-                       use_cell=config.use_cell)
-        steps, total = pictures.real_gif(vae_model, vae_params, task, policy, params,
-                                         os.path.join(run_dir, "real.gif"), key=key)
-        log(f"dream: real.gif, a real episode of {steps} steps (return {total:.1f}) beside V's reconstruction")
+        steps, total = pictures.real_gif(vae_model, vae_params, task, policy, params, real, key=key)
+    else:
+        steps, total = pictures.host_real_gif(vae_model, vae_params, config.env, config.env_options, policy, params,
+                                              real, seed=config.seed, episode_length=config.episode_length)
+    log(f"dream: real.gif, a real episode of {steps} steps (return {total:.1f}) beside V's reconstruction")
     starts = load_sequences(_output(run_dir, "latents.npz")).mean[:, 0]
     length = config.dream_episode_length or config.episode_length or task.episode_length
     dream = dream_task(mdnrnn_model, mdnrnn_params, starts, temperature=config.temperature, episode_length=length,
