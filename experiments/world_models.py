@@ -160,7 +160,31 @@ def run_table(table: str, budget: str, out: str, log=print, only: list[str] | No
     record = {"table": table, "budget": budget, "settings": BUDGET[budget], "rows": results}
     with open(os.path.join(out, f"{table}.json"), "w") as file:
         json.dump(record, file, indent=1)
+    report(record, out)
     return record
+
+
+PICTURES = (("vae_reconstructions.png", "V: frames (top) and their reconstructions"),
+            ("dream.gif", "C inside the dream, decoded by V"),
+            ("real.gif", "C in the real game, each frame beside V's reconstruction"))
+
+
+def report(record: dict, out: str) -> str:
+    """Writes ``out/<table>.md``: the table beside the source's and, per row, its pictures (V's reconstructions,
+    the dreamed and the real episode as GIFs) linked from the row's run directory; returns the text."""
+    table = record["table"]
+    lines = [f"# {table}: {ENV[table]}, budget {record.get('budget', '?')}", "", markdown(record), ""]
+    for row in record["rows"]:
+        lines += [f"## {row['row']}", ""]
+        for name, caption in PICTURES:
+            path = os.path.join(row["run_dir"], name)
+            if os.path.exists(path):
+                lines.append(f"![{caption}]({os.path.relpath(path, out)})")
+        lines.append("")
+    text = "\n".join(lines)
+    with open(os.path.join(out, f"{table}.md"), "w") as file:
+        file.write(text)
+    return text
 
 
 def markdown(record: dict) -> str:
@@ -243,6 +267,7 @@ def main(argv=None) -> int:
                 continue
         record = run_table(table, args.budget, args.out, log=lambda line: print(line, flush=True), only=args.rows)
         print(markdown(record), flush=True)
+        print(f"report: {os.path.join(args.out, table + '.md')}", flush=True)
     return 0
 
 

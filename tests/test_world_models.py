@@ -836,3 +836,10 @@ def test_table_script_rows_sharing_and_refusals(run, tmp_path):
     record = {"table": "doom", "rows": [{"config": {"temperature": 1.15}, "virtual": [30.0, 2.0],
                                          "actual": [12.5, 1.25], "episodes": 4}]}
     assert "| 1.15 | 30.0 ± 2.0 | 12.5 ± 1.2 | not in the issue | 1092 ± 556 |" in script.markdown(record)
+    # The report: the table, then each row's pictures linked from its run directory (the pixel run's here).
+    text = script.report({**record, "budget": "smoke", "rows": [{**record["rows"][0], "row": "tau 1.15",
+                                                                 "run_dir": run[0]}]}, str(tmp_path))
+    assert text == (tmp_path / "doom.md").read_text() and "| 1.15 | 30.0 ± 2.0 |" in text
+    links = [line.split("](")[1][:-1] for line in text.splitlines() if line.startswith("![")]
+    assert [os.path.basename(link) for link in links] == ["vae_reconstructions.png", "dream.gif", "real.gif"]
+    assert all(os.path.exists(os.path.join(tmp_path, link)) for link in links)
