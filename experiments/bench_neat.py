@@ -14,6 +14,13 @@ generations 1 .. G and G + 1 .. 2G. neat-python: ``neat.Population.run`` with ea
 
     python experiments/bench_neat.py --pops 150,1000,10000 --generations 10 --neat-python-pops 150,1000
 
+``--task swimmer`` times ours on brax's swimmer instead (8 observations, 2 continuous actions through a tanh
+head, 1000-step episodes on brax's ``generalized`` pipeline, the only one brax's swimmer runs on and
+TensorNEAT's) with
+``experiments/configs/swimmer_neat.ini`` (TensorNEAT's brax examples' settings): the issue's TensorNEAT anchor,
+brax Swimmer at pop 10,000 (its paper: 215.7 s on an RTX 4090 for its run), set beside ours' seconds per
+generation. neat-python has no brax, so that task has no neat-python row.
+
 Per row: seconds per generation, alive env steps per generation and per second, and (where both sides ran at
 that population) neat-python's seconds per generation over ours. Ours' JSON rows also give the steps it
 simulated (the batch runs in lockstep until its last episode ends, dead episodes included) and
@@ -44,18 +51,29 @@ from evojax_rl.evolve import make_chunk, make_generation  # noqa: E402
 from evojax_rl.solvers.neat_config import from_neat_python_config  # noqa: E402
 
 CONFIG = os.path.join(HERE, "configs", "cartpole_neat.ini")
+SWIMMER_CONFIG = os.path.join(HERE, "configs", "swimmer_neat.ini")
 MAX_NODES, MAX_CONNS = 16, 40
+# Per task: the padded genome's rows (inputs + outputs + room for hidden nodes; connections), the head, the
+# episode length.
+TASKS = {"cartpole": dict(max_nodes=MAX_NODES, max_conns=MAX_CONNS, head="argmax", episode_length=500),
+         "swimmer": dict(max_nodes=8 + 2 + 20, max_conns=80, head="continuous", episode_length=1000)}
+
+
+def make_task(name: str, backend: str):
+    return tasks.make("cartpole") if name == "cartpole" else tasks.brax(name, backend=backend,
+                                                                          episode_length=TASKS[name]["episode_length"])
 
 
 def ours(config_path: str, pop_size: int, generations: int, block_size: int | None = None,
-         rollout_mode: str = "batch", slots: int | None = None) -> dict:
+         rollout_mode: str = "batch", slots: int | None = None, task_name: str = "cartpole",
+         backend: str = "generalized") -> dict:
     config = from_neat_python_config(config_path)
-    task = tasks.make("cartpole")
-    policy = policies.neat_network(**config.policy_kwargs(), max_nodes=MAX_NODES, max_conns=MAX_CONNS,
-                                   head="argmax")
-    solver = config._replace(pop_size=pop_size).solver(max_nodes=MAX_NODES, max_conns=MAX_CONNS)
-    init, step = make_generation(task, policy, solver, normalize_obs=False, episode_length=500, block_size=block_size,
-                                 rollout_mode=rollout_mode, slots=slots)
+    task, sizes = make_task(task_name, backend), TASKS[task_name]
+    rows_of = {"max_nodes": sizes["max_nodes"], "max_conns": sizes["max_conns"]}
+    policy = policies.neat_network(**config.policy_kwargs(), **rows_of, head=sizes["head"])
+    solver = config._replace(pop_size=pop_size).solver(**rows_of)
+    init, step = make_generation(task, policy, solver, normalize_obs=False, episode_length=sizes["episode_length"],
+                                 block_size=block_size, rollout_mode=rollout_mode, slots=slots)
     chunk = make_chunk(step, generations)
     key = jax.random.PRNGKey(0)
     began = time.perf_counter()
@@ -76,7 +94,8 @@ def ours(config_path: str, pop_size: int, generations: int, block_size: int | No
                      "simulated_steps_per_generation": simulated / generations,
                      "steps_per_second": steps / seconds,
                      "max_return_last": float(np.asarray(metrics.max_return)[-1])})
-    return {"impl": "evojax_rl", "pop_size": pop_size, "block_size": block_size, "rollout_mode": rollout_mode,
+    return {"impl": "evojax_rl", "task": task_name, "backend": backend if task_name != "cartpole" else "jax",
+            "pop_size": pop_size, "block_size": block_size, "rollout_mode": rollout_mode,
             "slots": slots, "compile_s": round(compile_s, 1), "solver_seconds_per_generation":
             solver_seconds(solver, policy.init(key, task.obs_size, task.action_size), generations),
             "chunks": rows, "device": str(jax.devices()[0])}
@@ -171,8 +190,10 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--neat-python-pops", default="", help="neat-python: comma list of population sizes "
                         "(default none; e.g. 150,1000)")
     parser.add_argument("--generations", type=int, default=10, help="generations per timed chunk (default 10)")
-    parser.add_argument("--config", default=CONFIG, help="neat-python config file both sides read (default "
-                        "experiments/configs/cartpole_neat.ini)")
+    parser.add_argument("--config", default=None, help="neat-python config file both sides read (default "
+                        "experiments/configs/cartpole_neat.ini; with --task swimmer, swimmer_neat.ini)")
+    parser.add_argument("--task", default="cartpole", choices=tuple(TASKS), help="cartpole (default; against "
+                        "neat-python) or swimmer (brax; ours only, the TensorNEAT anchor)")
     parser.add_argument("--block-size", type=int, default=None, help="ours: simulate the population in blocks of "
                         "this many episodes, each ending when its own episodes have (default: all at once)")
     parser.add_argument("--rollout-mode", default="batch", choices=("batch", "stream"),
@@ -184,12 +205,16 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
     if args.generations < 1:
         parser.error(f"--generations must be >= 1, got {args.generations}")
+    if args.task != "cartpole" and args.neat_python_pops:
+        parser.error(f"--neat-python-pops: neat-python has no brax, so --task {args.task} has no neat-python row")
+    config = args.config or (CONFIG if args.task == "cartpole" else SWIMMER_CONFIG)
     rows = []
     for pop_size in _pops(args.pops, "--pops", parser):
-        rows.append(ours(args.config, pop_size, args.generations, args.block_size, args.rollout_mode, args.slots))
+        rows.append(ours(config, pop_size, args.generations, args.block_size, args.rollout_mode, args.slots,
+                         args.task))
         print(json.dumps(rows[-1]), flush=True)
     for pop_size in _pops(args.neat_python_pops, "--neat-python-pops", parser):
-        rows.append(neat_python(args.config, pop_size, args.generations))
+        rows.append(neat_python(config, pop_size, args.generations))
         print(json.dumps(rows[-1]), flush=True)
     print(table(rows))
     if args.json:

@@ -9,6 +9,7 @@ import sys
 import textwrap
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -340,6 +341,28 @@ def test_benchmark_function_runs_through_the_same_machinery():
     assert -float(result.history["best_fitness"][-1]) < 1e-8
     np.testing.assert_allclose(result.center["action"], np.zeros(5), atol=1e-4)
     assert result.env_steps == 150 * solver.pop_size
+
+
+def test_swimmer_runs_on_generalized_only_and_brax_fluid_takes_clip_a_min_on_this_jax():
+    from evojax_rl.tasks.brax import fluid_compatibility
+    with pytest.raises(ValueError, match=r"brax's 'swimmer' runs on backend 'generalized' only .*got backend 'mjx'"):
+        tasks.brax("swimmer", backend="mjx")
+    import brax.fluid as fluid
+
+    fluid_compatibility()
+    assert fluid_compatibility() is False                           # applied once
+    x = jnp.array([-1.0, 1e-20, 2.0])
+    np.testing.assert_array_equal(np.asarray(fluid.jp.clip(x, a_min=1e-12)), np.float32([1e-12, 1e-12, 2.0]))
+    np.testing.assert_array_equal(np.asarray(fluid.jp.clip(x, None, 1.0)), np.float32([-1.0, 1e-20, 1.0]))
+    assert fluid.jp.sqrt is jnp.sqrt                                 # the rest of jax.numpy as it is
+
+
+@pytest.mark.slow
+def test_swimmer_steps_on_the_generalized_pipeline():
+    """brax 0.14.2's swimmer failed at its first step on jax 0.10 (``jnp.clip(a_min=)`` in brax.fluid)."""
+    task = tasks.brax("swimmer", backend="generalized", episode_length=5)
+    state = jax.jit(task.step)(jax.jit(task.reset)(jax.random.PRNGKey(0)), jnp.zeros(2))
+    assert task.obs_size == 8 and task.action_size == 2 and np.all(np.isfinite(np.asarray(state.obs)))
 
 
 def test_brax_observation_sizes_are_kept_per_constructor_arguments():

@@ -45,6 +45,18 @@ def test_bench_neat_times_both_sides_on_the_same_generations(capsys, tmp_path):
     assert f"| {ours['solver_seconds_per_generation']:.4g} |" in table
 
 
+def test_bench_neat_swimmer_reads_its_config_and_has_no_neat_python_row(capsys):
+    bench = load("bench_neat")
+    with pytest.raises(SystemExit):
+        bench.main(["--task", "swimmer", "--neat-python-pops", "150"])
+    assert "--neat-python-pops: neat-python has no brax, so --task swimmer has no neat-python row" in \
+        capsys.readouterr().err
+    from evojax_rl.solvers.neat_config import from_neat_python_config
+    config = from_neat_python_config(bench.SWIMMER_CONFIG)
+    assert (config.num_inputs, config.num_outputs, config.pop_size) == (8, 2, 10000)
+    assert bench.TASKS["swimmer"]["max_nodes"] >= config.num_inputs + config.num_outputs
+
+
 def test_fitness_shaping_study_writes_cells_and_resumes(capsys, tmp_path):
     study = load("neat_fitness_shaping")
     args = ["--out", str(tmp_path), "--tasks", "cartpole", "--fitness", "return,standardized", "--episodes", "1",

@@ -28,9 +28,36 @@ BACKENDS = ("mjx", "spring", "positional", "generalized")
 # The MuJoCo tasks of the ES (Salimans et al. 2017) and ARS (Mania et al. 2018) papers, in brax.
 ENVIRONMENTS = ("ant", "halfcheetah", "hopper", "walker2d", "humanoid", "humanoidstandup", "swimmer",
                 "inverted_pendulum", "inverted_double_pendulum", "reacher", "pusher")
+# brax environments that run on one backend only (brax's own constructors refuse the others).
+ONLY_BACKEND = {"swimmer": "generalized"}
 # Observation size per (name, backend, registered class, constructor arguments): tracing a reset for it takes
 # about a second, and scripts and sweeps build the same environment many times in one process.
 _OBSERVATION_SIZES: dict = {}
+
+
+def _clip_with_a_min(x, min=None, max=None, *, a_min=None, a_max=None):
+    """``jnp.clip`` that still takes the ``a_min`` / ``a_max`` keywords jax 0.10 removed."""
+    return jnp.clip(x, a_min if min is None else min, a_max if max is None else max)
+
+
+def fluid_compatibility() -> bool:
+    """Makes brax's fluid model (``brax.fluid``, the drag of swimmer's generalized pipeline) run on this jax.
+
+    brax 0.14.2, the newest, calls ``jnp.clip(..., a_min=1e-12)`` there, a keyword that jax 0.10 removed, so
+    swimmer failed at its first step. Where ``jnp.clip`` refuses the keyword, ``brax.fluid`` is given a copy of
+    ``jax.numpy`` whose ``clip`` accepts both spellings; nothing else changes. Returns whether it was needed."""
+    import inspect
+    import types
+
+    import brax.fluid as fluid
+
+    if "a_min" in inspect.signature(jnp.clip).parameters or getattr(fluid.jp, "clip", None) is _clip_with_a_min:
+        return False
+    numpy_namespace = types.ModuleType("jax.numpy (brax.fluid's, with clip(a_min=))")
+    numpy_namespace.__dict__.update({name: getattr(jnp, name) for name in dir(jnp) if not name.startswith("__")})
+    numpy_namespace.clip = _clip_with_a_min
+    fluid.jp = numpy_namespace
+    return True
 
 
 @contextlib.contextmanager
@@ -110,6 +137,12 @@ def brax(name_or_env: Any, backend: str = "mjx", episode_length: int = 1000, *, 
                              f"{', '.join(registered)}{closest_hint(name_or_env, registered)}")
         if backend not in BACKENDS:
             raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}{closest_hint(backend, BACKENDS)}")
+        only = ONLY_BACKEND.get(name_or_env)
+        if only is not None and backend != only:
+            raise ValueError(f"brax's {name_or_env!r} runs on backend {only!r} only (its constructor refuses the "
+                             f"others), got backend {backend!r}")
+        if backend == "generalized":
+            fluid_compatibility()
         with _devices_of_this_process():
             env = envs.get_environment(name_or_env, backend=backend, **env_kwargs)
         name = name_or_env
@@ -119,6 +152,8 @@ def brax(name_or_env: Any, backend: str = "mjx", episode_length: int = 1000, *, 
         if env_kwargs:
             raise ValueError(f"env_kwargs {sorted(env_kwargs)} apply to a name, not to an Env instance")
         env = name_or_env
+        if getattr(env.unwrapped, "_backend", None) == "generalized":
+            fluid_compatibility()
         name = type(env.unwrapped).__name__.lower()
         size_key = None
     else:
