@@ -166,8 +166,10 @@ def test_mjx_steps_each_candidates_own_body():
         pick = lambda leaf, i=index: jnp.repeat(leaf[i:i + 1], count, axis=0)  # noqa: E731
         single = run(jax.tree_util.tree_map(pick, batch), pick(reset_keys), pick(policy_keys), *stats)
         np.testing.assert_array_equal(np.asarray(single.total_return)[0], np.asarray(together.total_return)[index])
-    starts = jax.jit(jax.vmap(task.genome.reset))(genomes, reset_keys).obs[:, 0]
-    assert float(starts[1]) > float(starts[0]) > float(starts[2]) - 1.0   # longer legs (sigmoid(2) > 0.5) higher
+    # The torso starts higher on longer legs (sigmoid(2) > 0.5 of the range) and lower on shorter ones.
+    shorter = jnp.full((1, 3), -2.0, jnp.float32)
+    starts = jax.jit(jax.vmap(task.genome.reset))(jnp.concatenate([genomes[:2], shorter]), reset_keys).obs[:, 0]
+    assert float(starts[1]) > float(starts[0]) + 0.05 and float(starts[0]) > float(starts[2]) + 0.05
     assert len(set(np.round(np.asarray(together.total_return), 4))) == count
 
 
