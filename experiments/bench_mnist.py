@@ -104,6 +104,15 @@ def main(argv=None) -> dict:
     print(json.dumps(header), flush=True)
     key = jax.random.PRNGKey(0)
     rows = {}
+
+    def write_json():
+        # after every row, so that a run cut short (a device call's time limit) keeps the rows it finished
+        if args.json:
+            os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
+            with open(args.json + ".tmp", "w") as handle:
+                json.dump({"header": header, "rows": rows}, handle, indent=1)
+            os.replace(args.json + ".tmp", args.json)
+
     for name in names:
         timers, compile_seconds = {}, {}
         for label, program in (("ours", ours(name, args.pop_size, args.sigma, fn, x0.size)),
@@ -119,6 +128,7 @@ def main(argv=None) -> dict:
         for label, values in seconds.items():
             print(f"{name} {label}: " + ", ".join(f"{v:.3f}" for v in values)
                   + f" s per {args.generations} generations (compile {compile_seconds[label]:.1f} s)", flush=True)
+        write_json()
     header["load_after"] = os.getloadavg()
     print(f"| solver | ours ms/gen | evosax ms/gen | evosax / ours |  ({dataset.name}, {args.network}, "
           f"{x0.size} weights, pop {args.pop_size}, batch {args.batch_size})")
@@ -127,12 +137,8 @@ def main(argv=None) -> dict:
         ms = row["ms_per_generation"]
         print(f"| {name} | {ms['ours']:.2f} | {ms['evosax']:.2f} | {row['evosax_over_ours']:.2f} |")
     print(f"load average before {header['load_before']}, after {header['load_after']}")
-    result = {"header": header, "rows": rows}
-    if args.json:
-        os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
-        with open(args.json, "w") as handle:
-            json.dump(result, handle, indent=1)
-    return result
+    write_json()
+    return {"header": header, "rows": rows}
 
 
 if __name__ == "__main__":

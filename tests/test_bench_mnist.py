@@ -25,4 +25,6 @@ def test_a_tiny_bench_times_ours_and_evosax_on_one_objective(tmp_path):
     for row in result["rows"].values():
         assert {label: len(values) for label, values in row["seconds"].items()} == {"ours": 3, "evosax": 3}
         assert row["evosax_over_ours"] > 0
-    assert (tmp_path / "b.json").stat().st_size > 0
+    import json
+    written = json.loads((tmp_path / "b.json").read_text())      # rewritten after every row, atomically
+    assert list(written["rows"]) == ["openai_es", "sep_cma_es"] and not (tmp_path / "b.json.tmp").exists()
